@@ -1,0 +1,55 @@
+cmake_minimum_required(VERSION 3.25)
+project(vset VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+option(VSET_WERROR "Treat compiler warnings as errors" OFF)
+option(VSET_BUILD_TESTS "Build the test suite" ON)
+option(VSET_BUILD_BENCH "Build the benchmarks" ON)
+
+# Every library and program gets the same warnings.
+add_library(vset_warnings INTERFACE)
+target_compile_options(vset_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor
+                                               -Wold-style-cast -Woverloaded-virtual -Wimplicit-fallthrough)
+if(VSET_WERROR)
+  target_compile_options(vset_warnings INTERFACE -Werror)
+endif()
+
+find_package(PkgConfig REQUIRED)
+find_package(Threads REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc)
+find_package(glm REQUIRED)
+find_package(tomlplusplus REQUIRED)
+find_package(Boost REQUIRED)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+
+# One library per folder, in data-flow order; each may use only the ones before it.
+#   core -> tracking -> config -> drivers -> render -> sinks -> sim -> daemon
+function(vset_library name folder)
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${folder}/*.cpp)
+  list(FILTER sources EXCLUDE REGEX ".*_main\\.cpp$")
+  add_library(${name} STATIC ${sources})
+  target_include_directories(${name} PUBLIC ${CMAKE_SOURCE_DIR})
+  target_link_libraries(${name} PRIVATE vset_warnings)
+endfunction()
+
+foreach(folder core tracking config drivers render sinks sim daemon)
+  file(GLOB folder_sources ${CMAKE_SOURCE_DIR}/${folder}/*.cpp)
+  if(folder_sources)
+    add_subdirectory(${folder})
+  endif()
+endforeach()
+
+if(VSET_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(VSET_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

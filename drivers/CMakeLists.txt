@@ -1,0 +1,3 @@
+vset_library(vset_drivers drivers)
+target_link_libraries(vset_drivers PUBLIC vset_tracking vset_config)
+target_include_directories(vset_drivers SYSTEM PUBLIC ${Boost_INCLUDE_DIRS})

@@ -1,0 +1,2 @@
+vset_library(vset_render render)
+target_link_libraries(vset_render PUBLIC vset_tracking vset_config)

@@ -1,0 +1,2 @@
+vset_library(vset_sinks sinks)
+target_link_libraries(vset_sinks PUBLIC vset_core vset_config)
