@@ -1,0 +1,31 @@
+// Live video in: the interface a capture device (V4L2, later) and the simulated camera share.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include "core/image.hpp"
+#include "core/video_format.hpp"
+
+namespace vset::drivers {
+
+struct VideoInputHealth {
+    std::uint64_t fields_captured = 0;
+    std::uint64_t fields_missing = 0;  // asked for by the field loop but not there in time
+    std::string state;
+};
+
+class VideoInput {
+public:
+    virtual ~VideoInput() = default;
+    virtual const std::string& name() const = 0;
+    // Starts capturing in `format`; throws DeviceError naming the device.
+    virtual void start(const VideoFormat& format) = 0;
+    virtual void stop() = 0;
+    // Copies the field with absolute field-clock index `index` into `out` if it has been
+    // captured; returns false when it is not (yet, or any more) available. Never blocks.
+    virtual bool take_field(std::int64_t index, VideoField& out) = 0;
+    virtual VideoInputHealth health() const = 0;
+};
+
+}  // namespace vset::drivers
