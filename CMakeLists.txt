@@ -30,7 +30,7 @@ find_package(Boost REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 
 # One library per folder, in data-flow order; each may use only the ones before it.
-#   core -> tracking -> config -> drivers -> render -> sinks -> sim -> daemon
+#   core -> config -> tracking -> drivers -> render -> sinks -> sim -> daemon
 function(vset_library name folder)
   file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${folder}/*.cpp)
   list(FILTER sources EXCLUDE REGEX ".*_main\\.cpp$")
@@ -39,7 +39,7 @@ function(vset_library name folder)
   target_link_libraries(${name} PRIVATE vset_warnings)
 endfunction()
 
-foreach(folder core tracking config drivers render sinks sim daemon)
+foreach(folder core config tracking drivers render sinks sim daemon)
   file(GLOB folder_sources ${CMAKE_SOURCE_DIR}/${folder}/*.cpp)
   if(folder_sources)
     add_subdirectory(${folder})
