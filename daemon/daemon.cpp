@@ -1,0 +1,173 @@
+#include "daemon/daemon.hpp"
+
+#include <csignal>
+#include <cstdio>
+#include <exception>
+
+#include "config/reader.hpp"
+#include "core/log.hpp"
+#include "daemon/field_loop.hpp"
+#include "daemon/notify.hpp"
+#include "sinks/y4m.hpp"
+
+namespace vset::daemon {
+
+namespace {
+
+constexpr int kExitConfig = 78;
+constexpr int kExitDevice = 69;  // EX_UNAVAILABLE: a device could not be opened
+
+std::atomic<bool> g_stop{false};
+std::atomic<bool> g_reload_requested{false};
+
+extern "C" void on_stop_signal(int) { g_stop.store(true); }
+extern "C" void on_hup(int) { g_reload_requested.store(true); }
+
+void install_signal_handlers() {
+    struct sigaction sa {};
+    sa.sa_handler = on_stop_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGTERM, &sa, nullptr);
+    sigaction(SIGINT, &sa, nullptr);
+    sa.sa_handler = on_hup;
+    sigaction(SIGHUP, &sa, nullptr);
+    // A vanished pipe reader must be an error return from write(), not the daemon's death.
+    std::signal(SIGPIPE, SIG_IGN);
+}
+
+std::string fmt_ms(Duration d) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.2f ms", d.ms());
+    return b;
+}
+
+void print_summary(const Studio& studio, const FieldStats& st, Duration elapsed) {
+    const TickClock clock(studio.format.field_rate());
+    std::printf("vsetd: %s, %llu fields delivered in %.2f s (fields %lld..%lld), %llu late, %llu skipped\n",
+                studio.format.name.c_str(), static_cast<unsigned long long>(st.delivered), elapsed.seconds(),
+                static_cast<long long>(st.first_index), static_cast<long long>(st.last_index),
+                static_cast<unsigned long long>(st.late), static_cast<unsigned long long>(st.skipped));
+    std::printf("  per-field cost: median %s, p99 %s, max %s (render median %s); field period %s\n",
+                fmt_ms(st.cost.percentile(50)).c_str(), fmt_ms(st.cost.percentile(99)).c_str(),
+                fmt_ms(st.cost.max()).c_str(), fmt_ms(st.render_cost.percentile(50)).c_str(),
+                fmt_ms(clock.nominal_period()).c_str());
+    std::printf("  tracking: %llu fields held the newest sample, %llu starved, %llu before any sample\n",
+                static_cast<unsigned long long>(st.tracking_held), static_cast<unsigned long long>(st.tracking_starved),
+                static_cast<unsigned long long>(st.tracking_empty));
+    for (const auto& s : studio.sources) {
+        const auto h = s->health();
+        std::string rejected;
+        for (const auto& [why, n] : h.rejected) {
+            rejected += (rejected.empty() ? "" : ", ") + why + " " + std::to_string(n);
+        }
+        std::printf("  source \"%s\": %llu frames, %llu samples, %llu queue overflows, rejected: %s\n", s->name().c_str(),
+                    static_cast<unsigned long long>(h.frames_received),
+                    static_cast<unsigned long long>(h.samples_accepted),
+                    static_cast<unsigned long long>(h.queue_overflows), rejected.empty() ? "none" : rejected.c_str());
+    }
+    if (studio.input) {
+        const auto h = studio.input->health();
+        std::printf("  video \"%s\": %llu fields captured, %llu missing at the loop\n", studio.input->name().c_str(),
+                    static_cast<unsigned long long>(h.fields_captured), static_cast<unsigned long long>(st.video_missing));
+    }
+    for (const auto& k : studio.sinks) {
+        const auto h = k->health();
+        std::printf("  sink \"%s\": %llu frames written, %llu dropped\n", k->name().c_str(),
+                    static_cast<unsigned long long>(h.frames_written), static_cast<unsigned long long>(h.frames_dropped));
+    }
+    std::fflush(stdout);
+}
+
+}  // namespace
+
+Studio load_config(const std::string& path) {
+    const auto doc = path.empty()
+                         ? config::Document::parse_string(embedded_default_config(), "<built-in studio-sim.toml>")
+                         : config::Document::parse_file(path);
+    return load_studio(*doc);
+}
+
+std::string describe(const Studio& studio) {
+    std::string s = studio.format.name + ", " + std::to_string(studio.sources.size()) + " tracking source(s), " +
+                    (studio.input ? "video input \"" + studio.input->name() + "\"" : std::string("no video input")) +
+                    ", " + std::to_string(studio.sinks.size()) + " sink(s)";
+    if (!studio.simulated_devices.empty()) {
+        s += ", " + std::to_string(studio.simulated_devices.size()) + " simulated device(s)";
+    }
+    return s;
+}
+
+int run_daemon(const Options& options) {
+    Studio studio;
+    try {
+        studio = load_config(options.config_file);
+        if (options.duration_s > 0) {
+            studio.run.duration_s = options.duration_s;
+        }
+        if (!options.field_log.empty()) {
+            studio.run.field_log = options.field_log;
+        }
+        if (!options.extra_y4m_output.empty()) {
+            studio.sinks.push_back(std::make_unique<sinks::Y4mSink>("output", options.extra_y4m_output,
+                                                                    sinks::SinkContent::program, 4));
+        }
+    } catch (const config::ConfigError& e) {
+        log::error(e.what());
+        return kExitConfig;
+    }
+
+    install_signal_handlers();
+    Notifier notifier;
+    log::notice("starting: " + describe(studio));
+    // Open everything before the first field; any failure names the device and stops here.
+    try {
+        for (auto& k : studio.sinks) {
+            k->open(studio.format);
+        }
+        for (auto& d : studio.simulated_devices) {
+            d->start();
+        }
+        for (auto& s : studio.sources) {
+            s->start();
+        }
+        if (studio.input) {
+            studio.input->start(studio.format);
+        }
+    } catch (const std::exception& e) {
+        log::error(e.what());
+        notifier.status(std::string("failed: ") + e.what());
+        return kExitDevice;
+    }
+
+    int code = 0;
+    const MonoInstant started = now_monotonic();
+    try {
+        FieldLoop loop(studio, notifier);
+        loop.run(g_stop);
+        notifier.stopping();
+        notifier.status("stopping: " + loop.status_line());
+        const Duration elapsed = now_monotonic() - started;
+        if (studio.input) {
+            studio.input->stop();
+        }
+        for (auto& s : studio.sources) {
+            s->stop();
+        }
+        for (auto& d : studio.simulated_devices) {
+            d->stop();
+        }
+        for (auto& k : studio.sinks) {
+            k->close();
+        }
+        print_summary(studio, loop.stats(), elapsed);
+        if (g_reload_requested.load()) {
+            log::warning("SIGHUP received: live reload is not implemented yet; restart the service to apply a new config");
+        }
+    } catch (const std::exception& e) {
+        log::error(std::string("field loop stopped: ") + e.what());
+        code = 1;
+    }
+    return code;
+}
+
+}  // namespace vset::daemon

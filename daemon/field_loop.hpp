@@ -1,0 +1,69 @@
+// The field loop: once per field of the reference clock, evaluate the camera at the field's
+// capture instant, render the set, key the live video, composite, hand the result to every
+// sink. It never blocks on a device; a late field is counted, a starved one flagged.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/histogram.hpp"
+#include "core/image.hpp"
+#include "core/time.hpp"
+#include "daemon/notify.hpp"
+#include "daemon/studio.hpp"
+#include "render/compositor.hpp"
+#include "tracking/pose_buffer.hpp"
+
+namespace vset::daemon {
+
+struct FieldStats {
+    std::uint64_t delivered = 0;         // fields handed to the sinks
+    std::uint64_t late = 0;              // finished after their deadline (the next field's tick)
+    std::uint64_t skipped = 0;           // never processed because the loop fell too far behind
+    std::uint64_t video_missing = 0;     // no live field in time: the last one (or black) was used
+    std::uint64_t tracking_held = 0;     // no sample after the field instant: the newest was held
+    std::uint64_t tracking_starved = 0;  // the held sample was older than starve_after_ms
+    std::uint64_t tracking_empty = 0;    // no sample at all yet: the default camera was used
+    std::int64_t first_index = -1;
+    std::int64_t last_index = -1;
+    DurationHistogram cost;              // wake-up to sinks fed, per field
+    DurationHistogram render_cost;       // the compositor alone
+};
+
+class FieldLoop {
+public:
+    FieldLoop(Studio& studio, Notifier& notifier);
+    ~FieldLoop();
+
+    // Runs until `stop` becomes true (checked once per field, so SIGTERM ends cleanly after the
+    // current field) or the configured duration has passed.
+    void run(const std::atomic<bool>& stop);
+    const FieldStats& stats() const { return stats_; }
+    // One line for STATUS= and the journal.
+    std::string status_line() const;
+
+private:
+    void process_field(std::int64_t tick, MonoInstant wake);
+    void write_field_log(const VideoField& field, const tracking::PoseQuery& q, bool video_ok, Duration cost, bool late);
+
+    Studio& studio_;
+    Notifier& notifier_;
+    TickClock clock_;
+    drivers::TrackingSource* camera_source_ = nullptr;
+    tracking::PoseBuffer poses_;
+    std::vector<tracking::TrackingSample> drained_;
+    render::FieldCompositor compositor_;
+    VideoField live_;
+    VideoField out_;
+    cv::Mat matte_;
+    tracking::CameraState last_camera_;
+    bool have_live_ = false;
+    FieldStats stats_;
+    std::FILE* field_log_ = nullptr;
+};
+
+}  // namespace vset::daemon

@@ -1,0 +1,66 @@
+// Everything one config file describes, built but not yet started: the daemon's wiring.
+// Loading validates the whole file and constructs every component without opening any device,
+// so `vsetd --check-config` and a real start share one code path and fail identically.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/video_format.hpp"
+#include "drivers/source.hpp"
+#include "drivers/video_input.hpp"
+#include "render/settings.hpp"
+#include "sim/freed_sender.hpp"
+#include "sinks/sink.hpp"
+#include "tracking/pose_buffer.hpp"
+
+namespace vset::config {
+class Document;
+}
+
+namespace vset::daemon {
+
+struct TimingSettings {
+    // The live video reaches the compositor this many fields after it was captured (a frame
+    // store's delay): it gives late tracking samples time to arrive before they are needed.
+    int video_delay_fields = 2;
+    // Added to each field's capture instant when the camera is evaluated (fine trim, signed).
+    double tracking_offset_ms = 0.0;
+    tracking::Interpolation interpolation = tracking::Interpolation::linear;
+    // A field whose newest usable sample is older than this is flagged "tracking starved".
+    double starve_after_ms = 100.0;
+    // When the loop falls further behind than this, it skips ahead (counted and logged).
+    int max_lag_fields = 4;
+    // Which source drives the camera (default: the first [[source]]).
+    std::string camera_source;
+};
+
+struct RunSettings {
+    double duration_s = 0.0;         // 0: run until stopped
+    std::string field_log;           // per-field JSON lines (diagnostics); empty: off
+    double status_interval_s = 1.0;  // STATUS= and journal status cadence
+};
+
+struct Studio {
+    std::string config_name;
+    VideoFormat format;
+    TimingSettings timing;
+    RunSettings run;
+    render::RenderSettings render;
+    std::vector<std::unique_ptr<drivers::TrackingSource>> sources;
+    std::unique_ptr<drivers::VideoInput> input;
+    std::vector<std::unique_ptr<sinks::Sink>> sinks;
+    // Devices simulated inside the daemon (the embedded studio): they speak real bytes over
+    // real transports to the daemon's own drivers.
+    std::vector<std::unique_ptr<sim::FreedSender>> simulated_devices;
+};
+
+// Validates and builds; throws config::ConfigError (file:line:col: key: expectation).
+Studio load_studio(const config::Document& doc);
+
+// The built-in simulated studio (config/examples/studio-sim.toml, compiled in).
+std::string_view embedded_default_config();
+
+}  // namespace vset::daemon

@@ -1,0 +1,88 @@
+// vsetd: the virtual-set daemon. See README.md and config/vsetd.toml.
+#include <csignal>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "config/reader.hpp"
+#include "core/log.hpp"
+#include "daemon/daemon.hpp"
+
+namespace {
+
+// sysexits.h EX_CONFIG; the unit's RestartPreventExitStatus keeps systemd from looping on it.
+constexpr int kExitConfig = 78;
+constexpr int kExitUsage = 64;
+
+void usage(std::FILE* to) {
+    std::fputs(
+        "usage: vsetd [options]\n"
+        "  --config FILE          run with this config (default: the built-in simulated studio)\n"
+        "  --check-config FILE    validate FILE and exit: 0 if valid, 78 with the error otherwise\n"
+        "  --duration SECONDS     stop after this long (overrides run.duration_s)\n"
+        "  --output FILE.y4m      also write the program to a Y4M file ('-' for stdout)\n"
+        "  --field-log FILE       write one JSON line per field (overrides run.field_log)\n"
+        "  --print-default-config print the built-in config and exit\n"
+        "  --help                 this text\n",
+        to);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    vset::log::set_program_name("vsetd");
+    vset::daemon::Options opt;
+    std::string check_file;
+    for (int i = 1; i < argc; ++i) {
+        const std::string a = argv[i];
+        auto value = [&](const char* what) -> std::string {
+            if (i + 1 >= argc) {
+                std::fprintf(stderr, "vsetd: %s needs %s\n", a.c_str(), what);
+                std::exit(kExitUsage);
+            }
+            return argv[++i];
+        };
+        if (a == "--config") {
+            opt.config_file = value("a file");
+        } else if (a == "--check-config") {
+            check_file = value("a file");
+        } else if (a == "--duration") {
+            const std::string v = value("seconds");
+            char* end = nullptr;
+            opt.duration_s = std::strtod(v.c_str(), &end);
+            if (end == v.c_str() || *end != '\0' || !(opt.duration_s > 0)) {
+                std::fprintf(stderr, "vsetd: --duration needs a positive number of seconds, got '%s'\n", v.c_str());
+                return kExitUsage;
+            }
+        } else if (a == "--output") {
+            opt.extra_y4m_output = value("a file");
+        } else if (a == "--field-log") {
+            opt.field_log = value("a file");
+        } else if (a == "--print-default-config") {
+            std::fwrite(vset::daemon::embedded_default_config().data(), 1, vset::daemon::embedded_default_config().size(),
+                        stdout);
+            return 0;
+        } else if (a == "--help" || a == "-h") {
+            usage(stdout);
+            return 0;
+        } else {
+            std::fprintf(stderr, "vsetd: unknown option '%s'\n", a.c_str());
+            usage(stderr);
+            return kExitUsage;
+        }
+    }
+
+    if (!check_file.empty()) {
+        try {
+            const auto studio = vset::daemon::load_config(check_file);
+            std::printf("%s: valid (%s)\n", check_file.c_str(), vset::daemon::describe(studio).c_str());
+            return 0;
+        } catch (const vset::config::ConfigError& e) {
+            std::fprintf(stderr, "vsetd: error: %s\n", e.what());
+            return kExitConfig;
+        }
+    }
+    return vset::daemon::run_daemon(opt);
+}
