@@ -209,6 +209,30 @@ std::vector<double> Table::numbers(std::string_view key, std::size_t min_len, st
     return out;
 }
 
+std::vector<std::string> Table::strings(std::string_view key, std::size_t max_len) {
+    const auto* n = as_node(get(key));
+    std::vector<std::string> out;
+    if (!n) {
+        return out;
+    }
+    const std::string what = "an array of at most " + std::to_string(max_len) + " strings";
+    const auto* arr = n->as_array();
+    if (!arr) {
+        fail_at(n, key, "expected " + what + ", got " + type_name(*n));
+    }
+    if (arr->size() > max_len) {
+        fail_at(n, key, "expected " + what + ", got " + std::to_string(arr->size()) + " elements");
+    }
+    for (const auto& e : *arr) {
+        const auto v = e.value_exact<std::string>();
+        if (!v) {
+            fail_at(&e, key, "expected " + what + ", got an element that is " + type_name(e));
+        }
+        out.push_back(*v);
+    }
+    return out;
+}
+
 std::optional<Table> Table::table(std::string_view key) {
     const auto* n = as_node(get(key));
     if (!n) {

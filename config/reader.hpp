@@ -48,6 +48,9 @@ public:
     // An array of numbers with a length in [min_len, max_len]; each element in [min, max].
     std::vector<double> numbers(std::string_view key, std::size_t min_len, std::size_t max_len, double min, double max);
 
+    // An array of strings (absent: empty).
+    std::vector<std::string> strings(std::string_view key, std::size_t max_len);
+
     std::optional<Table> table(std::string_view key);
     std::vector<Table> tables(std::string_view key);  // an array of tables ([[key]])
 

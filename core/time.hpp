@@ -6,6 +6,7 @@
 // has exactly zero drift against the rational.
 #pragma once
 
+#include <cmath>
 #include <compare>
 #include <cstdint>
 #include <string>
@@ -20,8 +21,9 @@ enum class ClockId : std::uint8_t { monotonic, tai };
 struct Duration {
     std::int64_t ns = 0;
 
-    static constexpr Duration from_seconds(double s) { return Duration{static_cast<std::int64_t>(s * 1e9)}; }
-    static constexpr Duration from_ms(double ms) { return Duration{static_cast<std::int64_t>(ms * 1e6)}; }
+    // Rounded to the nearest nanosecond (4.35 ms is 4 350 000 ns, not one less).
+    static Duration from_seconds(double s) { return Duration{std::llround(s * 1e9)}; }
+    static Duration from_ms(double ms) { return Duration{std::llround(ms * 1e6)}; }
     constexpr double seconds() const { return static_cast<double>(ns) * 1e-9; }
     constexpr double ms() const { return static_cast<double>(ns) * 1e-6; }
     constexpr auto operator<=>(const Duration&) const = default;

@@ -56,10 +56,14 @@ void write_s24(std::array<std::uint8_t, kD1Size>& b, std::size_t at, double unit
 
 std::string_view reject_reason(Reject r) {
     switch (r) {
-        case Reject::none: return "none";
-        case Reject::wrong_length: return "wrong length";
-        case Reject::wrong_type: return "wrong message type";
-        case Reject::bad_checksum: return "bad checksum";
+        case Reject::none:
+            return "none";
+        case Reject::wrong_length:
+            return "wrong length";
+        case Reject::wrong_type:
+            return "wrong message type";
+        case Reject::bad_checksum:
+            return "bad checksum";
     }
     return "unknown";
 }

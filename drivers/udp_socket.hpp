@@ -59,7 +59,7 @@ public:
     // Reads one datagram, waiting up to timeout_ms (0: do not wait) when none is queued.
     ReceiveStatus receive(Datagram& out, int timeout_ms);
 
-    std::uint16_t port() const { return port_; }  // the bound port (the kernel's pick for port 0)
+    std::uint16_t port() const { return port_; }               // the bound port (the kernel's pick for port 0)
     const std::string& endpoint() const { return endpoint_; }  // "127.0.0.1:40000"
     const UdpReceiverCounters& counters() const { return counters_; }
     int last_error() const { return last_errno_; }  // errno of the last ReceiveStatus::error

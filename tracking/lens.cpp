@@ -72,8 +72,9 @@ LensTable::LensTable(std::vector<double> zoom_counts, std::vector<double> hfov_r
                                         std::to_string(i) + ")");
         }
         if (!(hfov_[i] > 0.0 && hfov_[i] < std::numbers::pi)) {
-            throw std::invalid_argument("lens table: field of view must lie strictly between 0 and 180 degrees (entry " +
-                                        std::to_string(i) + ")");
+            throw std::invalid_argument(
+                "lens table: field of view must lie strictly between 0 and 180 degrees (entry " + std::to_string(i) +
+                ")");
         }
     }
     const bool increasing = hfov_[1] > hfov_[0];

@@ -17,15 +17,17 @@ namespace vset::tracking {
 
 enum class Interpolation : std::uint8_t { nearest, linear };
 
+enum class PoseStatus : std::uint8_t {
+    interpolated,       // between two samples, blended (linear mode)
+    exact,              // a sample lies exactly at t
+    nearest,            // between two samples, the closer one taken (nearest mode)
+    held_after_newest,  // t is later than the newest sample: the newest is held, not extrapolated
+    before_oldest,      // t is earlier than the oldest sample: the oldest is held
+    empty,              // no samples: `camera` is default-constructed
+};
+
 struct PoseQuery {
-    enum class Status : std::uint8_t {
-        interpolated,       // between two samples, blended (linear mode)
-        exact,              // a sample lies exactly at t
-        nearest,            // between two samples, the closer one taken (nearest mode)
-        held_after_newest,  // t is later than the newest sample: the newest is held, not extrapolated
-        before_oldest,      // t is earlier than the oldest sample: the oldest is held
-        empty,              // no samples: `camera` is default-constructed
-    };
+    using Status = PoseStatus;
 
     CameraState camera;
     Status status = Status::empty;

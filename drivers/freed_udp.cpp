@@ -1,0 +1,209 @@
+#include "drivers/freed_udp.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <system_error>
+#include <thread>
+
+#include "config/reader.hpp"
+#include "drivers/udp_socket.hpp"
+#include "tracking/camera.hpp"
+
+namespace vset::drivers {
+
+tracking::LensTable default_freed_lens() {
+    return tracking::LensTable({0.0, 65536.0}, {tracking::deg_to_rad(60.0), tracking::deg_to_rad(5.0)});
+}
+
+FreedUdpSettings freed_udp_settings_from(config::Table& t) {
+    // The caller has read these to pick the driver; reading them again marks them known to finish().
+    (void)t.string("type", "");
+    (void)t.string("name", "");
+    FreedUdpSettings s;
+    s.bind = t.string("bind", s.bind);
+    std::uint32_t ip = 0;
+    if (!parse_ipv4(s.bind, ip)) {
+        t.fail("bind", "expected an IPv4 address such as \"127.0.0.1\" or \"0.0.0.0\", got \"" + s.bind + "\"");
+    }
+    s.port = static_cast<std::uint16_t>(t.integer("port", 40000, 1, 65535));
+    s.camera_id = static_cast<std::uint8_t>(t.integer("camera_id", freed::kAnyCamera, 0, 255));
+    s.latency = Duration::from_ms(t.number("latency_ms", 0.0, 0.0, 1000.0));
+    s.allowed_senders = t.strings("allowed_senders", 64);
+    for (const auto& a : s.allowed_senders) {
+        if (!parse_ipv4(a, ip)) {
+            t.fail("allowed_senders", "expected IPv4 addresses such as \"127.0.0.1\", got \"" + a + "\"");
+        }
+    }
+    if (auto lens = t.table("lens")) {
+        s.lens = tracking::lens_table_from(*lens);
+        lens->finish();
+    } else {
+        s.lens = default_freed_lens();
+    }
+    t.finish();
+    return s;
+}
+
+std::unique_ptr<TrackingSource> make_freed_udp(const std::string& name, config::Table& settings) {
+    return std::make_unique<FreedUdpSource>(name, freed_udp_settings_from(settings));
+}
+
+const char* FreedUdpSource::reason_text(Reason r) {
+    switch (r) {
+        case Reason::wrong_length:
+            return "wrong length";
+        case Reason::wrong_type:
+            return "wrong message type";
+        case Reason::bad_checksum:
+            return "bad checksum";
+        case Reason::camera_mismatch:
+            return "camera id mismatch";
+        case Reason::sender_not_allowed:
+            return "sender not allowed";
+        case Reason::too_large:
+            return "datagram too large";
+        case Reason::count_:
+            break;
+    }
+    return "unknown";
+}
+
+FreedUdpSource::FreedUdpSource(std::string name, FreedUdpSettings settings)
+    : name_(std::move(name)), settings_(std::move(settings)) {}
+
+FreedUdpSource::~FreedUdpSource() {
+    stop();
+}
+
+void FreedUdpSource::start() {
+    if (thread_.joinable()) {
+        return;
+    }
+    UdpReceiverOptions o;
+    o.bind_address = settings_.bind;
+    o.port = settings_.port;
+    o.allowed_senders = settings_.allowed_senders;
+    o.buffer_size = kReceiveBuffer;
+    // Opened here, on the caller's thread, so a bind failure reaches the caller as DeviceError.
+    auto rx = std::make_unique<UdpReceiver>(o);
+    bound_port_.store(rx->port(), std::memory_order_release);
+    stop_requested_.store(false, std::memory_order_relaxed);
+    state_.store(State::waiting, std::memory_order_relaxed);
+    thread_ = std::thread([this, r = std::move(rx)]() mutable { run(std::move(r)); });
+}
+
+void FreedUdpSource::stop() {
+    if (!thread_.joinable()) {
+        return;
+    }
+    stop_requested_.store(true, std::memory_order_relaxed);
+    thread_.join();
+    bound_port_.store(0, std::memory_order_release);
+    state_.store(State::stopped, std::memory_order_relaxed);
+}
+
+void FreedUdpSource::run(std::unique_ptr<UdpReceiver> rx) {
+    Datagram d;
+    while (!stop_requested_.load(std::memory_order_relaxed)) {
+        const ReceiveStatus st = rx->receive(d, kPollTimeoutMs);
+        switch (st) {
+            case ReceiveStatus::timeout:
+                continue;
+            case ReceiveStatus::error:
+                last_errno_.store(rx->last_error(), std::memory_order_relaxed);
+                state_.store(State::receive_error, std::memory_order_relaxed);
+                // A persistent error returns at once; pausing keeps it from spinning a core.
+                std::this_thread::sleep_for(std::chrono::milliseconds(kPollTimeoutMs));
+                continue;
+            case ReceiveStatus::sender_not_allowed:
+                frames_received_.fetch_add(1, std::memory_order_relaxed);
+                reject(Reason::sender_not_allowed);
+                continue;
+            case ReceiveStatus::truncated:
+                frames_received_.fetch_add(1, std::memory_order_relaxed);
+                reject(Reason::too_large);
+                continue;
+            case ReceiveStatus::datagram:
+                break;
+        }
+        frames_received_.fetch_add(1, std::memory_order_relaxed);
+        const freed::DecodeResult r = freed::decode_d1(d.bytes);
+        switch (r.reject) {
+            case freed::Reject::none:
+                break;
+            case freed::Reject::wrong_length:
+                reject(Reason::wrong_length);
+                continue;
+            case freed::Reject::wrong_type:
+                reject(Reason::wrong_type);
+                continue;
+            case freed::Reject::bad_checksum:
+                reject(Reason::bad_checksum);
+                continue;
+        }
+        const freed::D1& m = r.message;
+        if (settings_.camera_id != freed::kAnyCamera && m.camera != settings_.camera_id) {
+            reject(Reason::camera_mismatch);
+            continue;
+        }
+        tracking::TrackingSample s;
+        s.received = d.received;
+        s.t = d.received - settings_.latency;
+        s.sequence = sequence_++;
+        // FreeD's studio axes (X right, Y forward, Z up) are ours; only the units change.
+        s.pose.position = glm::dvec3(m.x_mm, m.y_mm, m.z_mm) * 1e-3;
+        s.pose.orientation = tracking::orientation_from_ptr(
+            {tracking::deg_to_rad(m.pan_deg), tracking::deg_to_rad(m.tilt_deg), tracking::deg_to_rad(m.roll_deg)});
+        bool clamped = false;
+        s.hfov = settings_.lens.hfov_for_zoom(static_cast<double>(m.zoom), &clamped);
+        if (clamped) {
+            lens_clamped_.fetch_add(1, std::memory_order_relaxed);
+        }
+        s.focus_m = 0.0;  // FreeD focus counts are vendor-specific; no focus model yet
+        s.zoom_raw = static_cast<double>(m.zoom);
+        s.focus_raw = static_cast<double>(m.focus);
+        samples_accepted_.fetch_add(1, std::memory_order_relaxed);
+        last_sample_ns_.store(s.received.ns, std::memory_order_relaxed);
+        state_.store(State::running, std::memory_order_relaxed);
+        if (!queue_.push(s)) {
+            queue_overflows_.fetch_add(1, std::memory_order_relaxed);
+        }
+    }
+}
+
+void FreedUdpSource::drain(std::vector<tracking::TrackingSample>& out) {
+    queue_.consume_all([&out](const tracking::TrackingSample& s) { out.push_back(s); });
+}
+
+SourceHealth FreedUdpSource::health() const {
+    SourceHealth h;
+    h.frames_received = frames_received_.load(std::memory_order_relaxed);
+    h.samples_accepted = samples_accepted_.load(std::memory_order_relaxed);
+    h.queue_overflows = queue_overflows_.load(std::memory_order_relaxed);
+    h.last_sample = MonoInstant{last_sample_ns_.load(std::memory_order_relaxed)};
+    // Only reasons that occurred, so a healthy source reports an empty map.
+    for (std::size_t i = 0; i < rejected_.size(); ++i) {
+        const std::uint64_t n = rejected_[i].load(std::memory_order_relaxed);
+        if (n != 0) {
+            h.rejected[reason_text(static_cast<Reason>(i))] = n;
+        }
+    }
+    switch (state_.load(std::memory_order_relaxed)) {
+        case State::stopped:
+            h.state = "stopped";
+            break;
+        case State::waiting:
+            h.state = "waiting for data";
+            break;
+        case State::running:
+            h.state = "running";
+            break;
+        case State::receive_error:
+            h.state = "receive error: " +
+                      std::error_code(last_errno_.load(std::memory_order_relaxed), std::system_category()).message();
+            break;
+    }
+    return h;
+}
+
+}  // namespace vset::drivers
