@@ -27,7 +27,7 @@ enum class SinkContent : std::uint8_t { program, matte };
 
 struct SinkHealth {
     std::uint64_t frames_written = 0;
-    std::uint64_t frames_dropped = 0;  // the writer could not keep up; counted and logged, never silent
+    std::uint64_t frames_dropped = 0;       // the writer could not keep up; counted and logged, never silent
     std::uint64_t frames_field_filled = 0;  // written with one field missing, its lines repeated from the other
     std::uint64_t fields_missing = 0;       // field indices that never arrived (gaps in the index)
     std::uint64_t fields_rejected = 0;      // out of order, repeated or of the wrong size; not written

@@ -1,0 +1,42 @@
+// V4L2 video output sink (v4l2loopback, vivid, output cards): one write() per frame.
+//
+// Set-up, in the order drivers expect: open, VIDIOC_QUERYCAP (video output + read/write I/O),
+// VIDIOC_S_FMT (size, YUYV/UYVY, field, colorimetry, limited range), check what the driver kept,
+// VIDIOC_S_PARM (timeperframe = 1 / frame rate). The structs are built by pure functions so they
+// are tested without a kernel.
+#pragma once
+
+#include <linux/videodev2.h>
+
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "core/video_format.hpp"
+#include "sinks/frame_sink.hpp"
+#include "sinks/packing.hpp"
+#include "sinks/sink.hpp"
+
+namespace vset::sinks {
+
+// "auto": interlaced formats go out as woven frames flagged V4L2_FIELD_INTERLACED_TB/_BT.
+// "progressive": every frame is flagged V4L2_FIELD_NONE (v4l2loopback takes nothing else).
+enum class V4l2FieldMode : std::uint8_t { automatic, progressive };
+
+std::uint32_t v4l2_pixelformat(PackedFormat f);
+std::uint32_t v4l2_field_code(const VideoFormat& format, V4l2FieldMode mode);
+v4l2_format make_output_format(const VideoFormat& format, PackedFormat pixel_format, V4l2FieldMode mode);
+v4l2_streamparm make_output_parm(const VideoFormat& format);
+// Empty when the device can take frames by write() on a video output queue; else why not.
+std::string check_output_caps(const v4l2_capability& caps);
+// Empty when the driver kept size, pixel format and field; else what it changed.
+std::string check_output_format(const v4l2_format& wanted, const v4l2_format& got);
+std::string v4l2_field_name(std::uint32_t field);  // "NONE", "INTERLACED_TB", ...
+
+class V4l2OutputSink final : public FrameSink {
+public:
+    V4l2OutputSink(SinkOptions options, std::string device, PackedFormat pixel_format = PackedFormat::yuyv,
+                   V4l2FieldMode field_mode = V4l2FieldMode::automatic);
+};
+
+}  // namespace vset::sinks
