@@ -1,0 +1,77 @@
+// The simulated camera as a live video input: renders the ground truth on the field clock.
+//
+// A thread waits until each field's capture instant t_n = instant_ns(n) of
+// TickClock(format.field_rate()) on CLOCK_MONOTONIC (epoch 0), renders field n with the camera
+// of the ground truth at t_n into a spare buffer and publishes it into a small ring. take_field()
+// copies from the ring under a per-slot lock that is only ever held for a copy or a buffer swap,
+// so it never waits for a render.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "drivers/video_input.hpp"
+#include "sim/camera_script.hpp"
+#include "sim/synthetic_camera.hpp"
+
+namespace vset::sim {
+
+class SimCameraInput final : public drivers::VideoInput {
+public:
+    static constexpr int kDefaultRing = 6;
+
+    // keep_alpha: also keep each field's ground-truth alpha (CV_32F) for take_alpha().
+    SimCameraInput(std::string name, CameraScript script, SceneSettings scene = {}, int ring_size = kDefaultRing,
+                   bool keep_alpha = false);
+    ~SimCameraInput() override;
+
+    const std::string& name() const override { return name_; }
+    // Starts rendering from the first field whose capture instant is not yet past. Throws
+    // drivers::DeviceError when already running or for a format with an odd width.
+    void start(const VideoFormat& format) override;
+    void stop() override;
+    bool take_field(std::int64_t index, VideoField& out) override;
+    drivers::VideoInputHealth health() const override;
+
+    // The ground-truth alpha of field `index` if it is still in the ring (keep_alpha only).
+    bool take_alpha(std::int64_t index, cv::Mat& out);
+    const CameraScript& script() const { return script_; }
+    // Fields not rendered because the renderer fell more than a field behind (a render takes
+    // longer than a field period on a loaded machine); the camera then resumes at the newest field.
+    std::uint64_t fields_skipped() const { return skipped_.load(); }
+    // Index of the newest field in the ring; -1 before the first.
+    std::int64_t latest_index() const { return latest_.load(); }
+
+private:
+    struct Slot {
+        std::mutex m;
+        VideoField field;
+        cv::Mat alpha;
+        std::int64_t index = -1;  // -1: empty
+    };
+    void run(std::int64_t first);
+
+    std::string name_;
+    CameraScript script_;
+    SceneSettings scene_;
+    bool keep_alpha_;
+    VideoFormat format_;
+    std::unique_ptr<SyntheticCamera> camera_;
+    std::vector<std::unique_ptr<Slot>> ring_;
+    VideoField spare_;
+    cv::Mat spare_alpha_;
+    std::thread thread_;
+    std::atomic<bool> stop_{false};
+    std::atomic<bool> running_{false};
+    std::atomic<std::uint64_t> captured_{0}, missing_{0}, skipped_{0};
+    std::atomic<std::int64_t> latest_{-1};
+};
+
+}  // namespace vset::sim

@@ -1,0 +1,298 @@
+// vset-sim: the simulated FreeD device of the simulated studio, and a ground-truth oracle.
+//
+//   vset-sim [--config FILE] [--freed HOST:PORT] [--rate R] [--latency-ms L] [--noise-deg S]
+//            [--duration SECONDS] [--camera-id N]
+//   vset-sim truth --at-ns T [--config FILE]
+#include <signal.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <ctime>
+#include <iostream>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "config/reader.hpp"
+#include "sim/camera_script.hpp"
+#include "sim/freed_sender.hpp"
+
+namespace {
+
+using namespace vset;
+
+constexpr const char* kUsage =
+    "usage: vset-sim [--config FILE] [--freed HOST:PORT] [--rate R] [--latency-ms L] [--noise-deg S]\n"
+    "                [--duration SECONDS] [--camera-id N]\n"
+    "       vset-sim truth --at-ns T [--config FILE]\n"
+    "\n"
+    "Sends the ground-truth camera move as FreeD D1 over UDP until SIGINT/SIGTERM or the duration,\n"
+    "then prints a summary. Sample k describes the camera at k / rate seconds of CLOCK_MONOTONIC and\n"
+    "is sent `latency` later; the spare field carries k mod 65536.\n"
+    "\n"
+    "  --config FILE      read [sim.move] and [sim.freed] (or the daemon's [[sim.freed]] devices, all\n"
+    "                     run; the options below then apply to each) from a TOML file\n"
+    "  --freed HOST:PORT  destination (default 127.0.0.1:40000; IPv6 as [ADDR]:PORT)\n"
+    "  --rate R           samples per second: 50, 59.94, 60000/1001 ... (default 60000/1001)\n"
+    "  --latency-ms L     send each sample L ms after its instant (default 0)\n"
+    "  --noise-deg S      Gaussian noise sigma on pan, tilt and roll, degrees (default 0)\n"
+    "  --duration SECONDS stop after this long (default: run until a signal)\n"
+    "  --camera-id N      FreeD camera id 0..255 (default 1)\n"
+    "  truth --at-ns T    print the ground-truth camera at CLOCK_MONOTONIC instant T as one JSON line\n";
+
+struct Usage : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+double parse_double(const std::string& opt, const std::string& v, double lo, double hi) {
+    std::size_t used = 0;
+    double d = 0.0;
+    try {
+        d = std::stod(v, &used);
+    } catch (const std::exception&) {
+        used = 0;
+    }
+    if (used != v.size() || v.empty() || !std::isfinite(d) || d < lo || d > hi) {
+        throw Usage(opt + ": expected a number from " + std::to_string(lo) + " to " + std::to_string(hi) + ", got '" +
+                    v + "'");
+    }
+    return d;
+}
+
+long long parse_int(const std::string& opt, const std::string& v, long long lo, long long hi) {
+    std::size_t used = 0;
+    long long n = 0;
+    try {
+        n = std::stoll(v, &used);
+    } catch (const std::exception&) {
+        used = 0;
+    }
+    if (used != v.size() || v.empty() || n < lo || n > hi) {
+        throw Usage(opt + ": expected an integer from " + std::to_string(lo) + " to " + std::to_string(hi) + ", got '" +
+                    v + "'");
+    }
+    return n;
+}
+
+struct Options {
+    bool truth = false;
+    std::optional<std::int64_t> at_ns;
+    std::optional<std::string> config;
+    std::optional<std::string> freed;
+    std::optional<std::string> rate;
+    std::optional<double> latency_ms;
+    std::optional<double> noise_deg;
+    std::optional<double> duration_s;
+    std::optional<int> camera_id;
+};
+
+Options parse_args(int argc, char** argv) {
+    Options o;
+    std::vector<std::string> args(argv + 1, argv + argc);
+    std::size_t i = 0;
+    if (!args.empty() && args[0] == "truth") {
+        o.truth = true;
+        i = 1;
+    }
+    auto value = [&](const std::string& opt) -> std::string {
+        if (i + 1 >= args.size()) {
+            throw Usage(opt + " needs a value");
+        }
+        return args[++i];
+    };
+    for (; i < args.size(); ++i) {
+        const std::string& a = args[i];
+        if (a == "--help" || a == "-h") {
+            std::cout << kUsage;
+            std::exit(0);
+        } else if (a == "--config") {
+            o.config = value(a);
+        } else if (o.truth && a == "--at-ns") {
+            o.at_ns = parse_int(a, value(a), INT64_MIN, INT64_MAX);
+        } else if (!o.truth && a == "--freed") {
+            o.freed = value(a);
+        } else if (!o.truth && a == "--rate") {
+            o.rate = value(a);
+        } else if (!o.truth && a == "--latency-ms") {
+            o.latency_ms = parse_double(a, value(a), 0.0, 1000.0);
+        } else if (!o.truth && a == "--noise-deg") {
+            o.noise_deg = parse_double(a, value(a), 0.0, 10.0);
+        } else if (!o.truth && a == "--duration") {
+            o.duration_s = parse_double(a, value(a), 0.0, 1e7);
+        } else if (!o.truth && a == "--camera-id") {
+            o.camera_id = static_cast<int>(parse_int(a, value(a), 0, 255));
+        } else {
+            throw Usage("unknown argument '" + a + "'" + (o.truth ? " for 'truth'" : ""));
+        }
+    }
+    if (o.truth && !o.at_ns) {
+        throw Usage("truth needs --at-ns T");
+    }
+    return o;
+}
+
+// Reads [sim.move] and [sim.freed] (one table, or the daemon's [[sim.freed]] array of devices);
+// other sections belong to the daemon and are left alone.
+void read_config(const std::string& path, sim::CameraScript& script, std::vector<sim::FreedSenderSettings>& freed) {
+    auto doc = config::Document::parse_file(path);
+    config::Table root = doc->root();
+    auto sim_table = root.table("sim");
+    if (!sim_table) {
+        return;
+    }
+    if (auto move = sim_table->table("move")) {
+        script = sim::camera_script_from(*move);
+    }
+    if (!sim_table->has("freed")) {
+        return;
+    }
+    std::optional<config::Table> single;
+    try {
+        single = sim_table->table("freed");
+    } catch (const config::ConfigError&) {
+        // Not a table: the daemon's form, an array of tables (tables() reports anything else).
+    }
+    freed.clear();
+    if (single) {
+        freed.push_back(sim::freed_sender_settings_from(*single));
+        return;
+    }
+    for (auto& t : sim_table->tables("freed")) {
+        freed.push_back(sim::freed_sender_settings_from(t));
+    }
+}
+
+void print_truth(const sim::CameraScript& script, std::int64_t t_ns) {
+    const MonoInstant t{t_ns};
+    const sim::Keyframe k = script.sample_at(t);
+    const tracking::CameraState s = script.at(t);
+    const glm::dquat& q = s.pose.orientation;
+    std::printf(
+        "{\"t_ns\":%lld,\"script_s\":%.9f,\"pan_deg\":%.9f,\"tilt_deg\":%.9f,\"roll_deg\":%.9f,"
+        "\"x_m\":%.9f,\"y_m\":%.9f,\"z_m\":%.9f,\"hfov_deg\":%.9f,\"focus_m\":%.9f,"
+        "\"quat_wxyz\":[%.12f,%.12f,%.12f,%.12f],\"angular_speed_deg_s\":%.6f}\n",
+        static_cast<long long>(t_ns), k.t_s, k.pan_deg, k.tilt_deg, k.roll_deg, k.x_m, k.y_m, k.z_m, k.hfov_deg,
+        k.focus_m, q.w, q.x, q.y, q.z, tracking::rad_to_deg(script.angular_speed(t)));
+}
+
+// Command-line settings override the config's, on every device.
+void apply_overrides(const Options& o, sim::FreedSenderSettings& fs) {
+    if (o.freed) {
+        try {
+            sim::parse_host_port(*o.freed, fs.host, fs.port);
+        } catch (const std::invalid_argument& e) {
+            throw Usage(std::string("--freed: ") + e.what());
+        }
+    }
+    if (o.rate) {
+        try {
+            fs.rate = parse_rate(*o.rate);
+        } catch (const std::invalid_argument& e) {
+            throw Usage(std::string("--rate: ") + e.what());
+        }
+        if (fs.rate.value() > 1000.0) {
+            throw Usage("--rate: at most 1000 samples per second");
+        }
+    }
+    if (o.latency_ms) {
+        fs.latency_ms = *o.latency_ms;
+    }
+    if (o.noise_deg) {
+        fs.noise_angle_deg = *o.noise_deg;
+    }
+    if (o.camera_id) {
+        fs.camera_id = static_cast<std::uint8_t>(*o.camera_id);
+    }
+}
+
+int run_senders(const Options& o, const sim::CameraScript& script, std::vector<sim::FreedSenderSettings> devices) {
+    if (devices.empty()) {
+        throw Usage("the config's [[sim.freed]] array is empty: no device to run");
+    }
+    for (auto& fs : devices) {
+        apply_overrides(o, fs);
+    }
+
+    // Signals are taken synchronously by this thread; the sender threads inherit the mask.
+    sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGINT);
+    sigaddset(&set, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &set, nullptr);
+
+    std::vector<std::unique_ptr<sim::FreedSender>> senders;
+    for (const auto& fs : devices) {
+        senders.push_back(std::make_unique<sim::FreedSender>(script, fs));
+    }
+    const MonoInstant began = now_monotonic();
+    for (std::size_t i = 0; i < senders.size(); ++i) {
+        const auto& fs = devices[i];
+        senders[i]->start();
+        std::fprintf(stderr, "vset-sim: sending FreeD to %s:%u at %s Hz, latency %.3f ms, camera %u\n", fs.host.c_str(),
+                     static_cast<unsigned>(fs.port), fs.rate.str().c_str(), fs.latency_ms,
+                     static_cast<unsigned>(fs.camera_id));
+    }
+    const char* why = "duration reached";
+    for (;;) {
+        timespec wait{0, 200'000'000};
+        if (o.duration_s) {
+            const double left = *o.duration_s - (now_monotonic() - began).seconds();
+            if (left <= 0.0) {
+                break;
+            }
+            if (left < 0.2) {
+                wait.tv_nsec = static_cast<long>(left * 1e9);
+            }
+        }
+        const int sig = sigtimedwait(&set, nullptr, &wait);
+        if (sig == SIGINT || sig == SIGTERM) {
+            why = sig == SIGINT ? "SIGINT" : "SIGTERM";
+            break;
+        }
+    }
+    sim::FreedSenderCounters c;
+    for (auto& sender : senders) {
+        sender->stop();
+        const sim::FreedSenderCounters d = sender->counters();
+        c.sent += d.sent, c.corrupted += d.corrupted, c.dropped += d.dropped, c.skipped += d.skipped;
+        c.send_errors += d.send_errors;
+    }
+    std::printf(
+        "vset-sim: %s after %.3f s: %zu device(s) sent %llu datagrams (%llu corrupted), dropped %llu, skipped %llu, "
+        "send errors %llu\n",
+        why, (now_monotonic() - began).seconds(), senders.size(), static_cast<unsigned long long>(c.sent),
+        static_cast<unsigned long long>(c.corrupted), static_cast<unsigned long long>(c.dropped),
+        static_cast<unsigned long long>(c.skipped), static_cast<unsigned long long>(c.send_errors));
+    return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    try {
+        const Options o = parse_args(argc, argv);
+        sim::CameraScript script = sim::CameraScript::default_move();
+        std::vector<sim::FreedSenderSettings> devices(1);
+        if (o.config) {
+            read_config(*o.config, script, devices);
+        }
+        if (o.truth) {
+            print_truth(script, *o.at_ns);
+            return 0;
+        }
+        return run_senders(o, script, std::move(devices));
+    } catch (const Usage& e) {
+        std::fprintf(stderr, "vset-sim: %s\n(see vset-sim --help)\n", e.what());
+        return 2;
+    } catch (const config::ConfigError& e) {
+        std::fprintf(stderr, "vset-sim: config error: %s\n", e.what());
+        return 2;
+    } catch (const std::exception& e) {
+        std::fprintf(stderr, "vset-sim: %s\n", e.what());
+        return 1;
+    }
+}
