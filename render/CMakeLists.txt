@@ -1,2 +1,3 @@
 vset_library(vset_render render)
-target_link_libraries(vset_render PUBLIC vset_tracking vset_config)
+find_package(OpenCV REQUIRED COMPONENTS imgcodecs)
+target_link_libraries(vset_render PUBLIC vset_tracking vset_config opencv_imgcodecs)

@@ -1,0 +1,104 @@
+// Per-field costs of the render stages at 1080i59.94 field size (1920 x 540).
+#include <benchmark/benchmark.h>
+
+#include <cmath>
+#include <vector>
+
+#include "core/colour.hpp"
+#include "render/compositor.hpp"
+
+namespace {
+
+using namespace vset;
+using namespace vset::render;
+
+const VideoFormat& format_1080i() {
+    static const VideoFormat f = *find_format("1080i59.94");
+    return f;
+}
+
+Panorama& studio() {
+    static Panorama p = make_builtin_panorama(4096);
+    return p;
+}
+
+tracking::CameraState camera_at(int n) {
+    tracking::CameraState c;
+    c.pose.orientation = tracking::orientation_from_ptr({0.3 + 1e-3 * n, 0.1, 0.02});
+    c.hfov = 0.9;
+    return c;
+}
+
+// Backing with a talent-sized block and a soft edge, so every keyer path runs.
+VideoField live_field() {
+    const VideoFormat& f = format_1080i();
+    const ColourCodec codec(f.matrix);
+    const KeyerSettings k;
+    VideoField v;
+    v.interlaced = true;
+    v.image.create(f.width, f.field_height());
+    std::vector<float> rgb(3 * static_cast<std::size_t>(f.width));
+    for (int r = 0; r < f.field_height(); ++r) {
+        for (int c = 0; c < f.width; ++c) {
+            const float a = std::clamp((c - 700.f) / 40.f, 0.f, 1.f) * std::clamp((1300.f - c) / 40.f, 0.f, 1.f);
+            float* p = &rgb[3 * static_cast<std::size_t>(c)];
+            p[0] = a * 0.5f + (1 - a) * k.backing.r;
+            p[1] = a * 0.3f + (1 - a) * k.backing.g;
+            p[2] = a * 0.2f + (1 - a) * k.backing.b;
+        }
+        codec.encode_row(rgb.data(), f.width, v.image.y.ptr<std::uint8_t>(r), v.image.cb.ptr<std::uint8_t>(r),
+                         v.image.cr.ptr<std::uint8_t>(r));
+    }
+    return v;
+}
+
+void BM_PanoramaBackground(benchmark::State& state) {
+    Panorama& p = studio();
+    p.set_map_step(static_cast<int>(state.range(0)));
+    cv::Mat out;
+    int n = 0;
+    for (auto _ : state) {
+        p.render_planar(camera_at(n), format_1080i(), n & 1, out);
+        ++n;
+        benchmark::DoNotOptimize(out.data);
+    }
+    const LookupError e = measure_lookup_error(p, camera_at(0), format_1080i(), 0, p.map_step());
+    state.counters["lookup_max_px"] = e.max_px;
+    state.counters["lookup_rms_px"] = e.rms_px;
+    p.set_map_step(8);
+}
+BENCHMARK(BM_PanoramaBackground)->Arg(1)->Arg(4)->Arg(8)->Arg(16)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Decode, key, over and encode of one field (the background already rendered).
+void BM_KeyComposite(benchmark::State& state) {
+    FieldCompositor comp(default_render_settings(), format_1080i(), studio());
+    const VideoField live = live_field();
+    VideoField out;
+    cv::Mat matte;
+    comp.process(live, camera_at(0), out, matte);
+    double total = 0.0;
+    for (auto _ : state) {
+        comp.process(live, camera_at(0), out, matte);
+        total += static_cast<double>(comp.last_times().key_composite_ns);
+        state.SetIterationTime(static_cast<double>(comp.last_times().key_composite_ns) * 1e-9);
+    }
+    state.counters["key_composite_ms"] = benchmark::Counter(total * 1e-6, benchmark::Counter::kAvgIterations);
+}
+BENCHMARK(BM_KeyComposite)->Unit(benchmark::kMillisecond)->UseManualTime();
+
+void BM_FieldCompositorProcess(benchmark::State& state) {
+    FieldCompositor comp(default_render_settings(), format_1080i(), studio());
+    VideoField live = live_field();
+    VideoField out;
+    cv::Mat matte;
+    int n = 0;
+    for (auto _ : state) {
+        live.parity = n & 1;
+        comp.process(live, camera_at(n), out, matte);
+        ++n;
+        benchmark::DoNotOptimize(out.image.y.data);
+    }
+}
+BENCHMARK(BM_FieldCompositorProcess)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace

@@ -1,0 +1,112 @@
+#include "render/compositor.hpp"
+
+#include <algorithm>
+#include <stdexcept>
+#include <string>
+
+#include <opencv2/core/hal/intrin.hpp>
+
+namespace vset::render {
+
+namespace {
+
+// Bands of rows processed in parallel, each with its own scratch rows (allocated once).
+constexpr int kBands = 16;
+
+}  // namespace
+
+FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format)
+    : FieldCompositor(settings, format, make_background(settings.background)) {}
+
+FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background)
+    : format_(format), panorama_(std::move(background)), keyer_(settings.keyer, format.matrix), codec_(format.matrix) {
+    if (format.width <= 0 || format.width % 2 != 0 || format.field_height() <= 0) {
+        throw std::invalid_argument("compositor: format " + format.name + " needs an even width and rows");
+    }
+    panorama_.set_map_step(settings.background.map_step);
+    const auto w = static_cast<std::size_t>(format.width);
+    band_floats_ = 9 * w;  // 3 live rows, 3 composite rows, 3 rows of encode scratch
+    scratch_.assign(band_floats_ * kBands, 0.f);
+    background_.create(format.field_height(), 3 * format.width, CV_32FC1);
+}
+
+void FieldCompositor::process(const VideoField& live, const tracking::CameraState& camera, VideoField& out,
+                              cv::Mat& matte) {
+    const int width = format_.width;
+    const int rows = format_.field_height();
+    if (live.image.width() != width || live.image.height() != rows) {
+        throw std::invalid_argument("compositor: live field is " + std::to_string(live.image.width()) + " x " +
+                                    std::to_string(live.image.height()) + ", format " + format_.name + " needs " +
+                                    std::to_string(width) + " x " + std::to_string(rows));
+    }
+    const int parity = format_.interlaced() ? (live.parity != 0 ? 1 : 0) : 0;
+
+    const MonoInstant t0 = now_monotonic();
+    panorama_.render_planar(camera, format_, parity, background_);
+    const MonoInstant t1 = now_monotonic();
+
+    out.index = live.index;
+    out.parity = live.parity;
+    out.interlaced = live.interlaced;
+    out.capture = live.capture;
+    out.image.create(width, rows);
+    matte.create(rows, width, CV_8UC1);
+
+    const auto w = static_cast<std::size_t>(width);
+    cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
+        for (int band = bands.start; band < bands.end; ++band) {
+            float* s = scratch_.data() + band_floats_ * static_cast<std::size_t>(band);
+            float* __restrict lr = s;
+            float* __restrict lg = s + w;
+            float* __restrict lb = s + 2 * w;
+            float* __restrict orr = s + 3 * w;
+            float* __restrict og = s + 4 * w;
+            float* __restrict ob = s + 5 * w;
+            float* encode_scratch = s + 6 * w;
+            // A local copy: its constants stay in registers (stores to the rows cannot alias it).
+            const LinearKeyer keyer = keyer_;
+            for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
+                codec_.decode(live.image.y.ptr<std::uint8_t>(r), live.image.cb.ptr<std::uint8_t>(r),
+                              live.image.cr.ptr<std::uint8_t>(r), width, lr, lg, lb);
+                const float* __restrict bg = background_.ptr<float>(r);
+                std::uint8_t* __restrict m = matte.ptr<std::uint8_t>(r);
+                // Four pixels: key, then premultiplied over in linear light.
+                const auto over4 = [&](int i) __attribute__((always_inline)) {
+                    cv::v_float32x4 fr, fg, fb;
+                    const cv::v_float32x4 br = cv::v_load(bg + i);
+                    const cv::v_float32x4 bgg = cv::v_load(bg + w + i);
+                    const cv::v_float32x4 bb = cv::v_load(bg + 2 * w + i);
+                    const cv::v_float32x4 a =
+                        keyer.key(cv::v_load(lr + i), cv::v_load(lg + i), cv::v_load(lb + i), fr, fg, fb);
+                    const cv::v_float32x4 t = cv::v_setall_f32(1.f) - a;
+                    cv::v_store(orr + i, cv::v_fma(t, br, fr));
+                    cv::v_store(og + i, cv::v_fma(t, bgg, fg));
+                    cv::v_store(ob + i, cv::v_fma(t, bb, fb));
+                    return cv::v_trunc(cv::v_fma(a, cv::v_setall_f32(255.f), cv::v_setall_f32(0.5f)));
+                };
+                int i = 0;
+                for (; i + 8 <= width; i += 8) {
+                    cv::v_pack_u_store(m + i, cv::v_pack(over4(i), over4(i + 4)));
+                }
+                for (; i < width; ++i) {
+                    float fr;
+                    float fg;
+                    float fb;
+                    const float a = keyer.key(lr[i], lg[i], lb[i], fr, fg, fb);
+                    const float t = 1.f - a;
+                    orr[i] = fr + t * bg[i];
+                    og[i] = fg + t * bg[w + i];
+                    ob[i] = fb + t * bg[2 * w + i];
+                    m[i] = static_cast<std::uint8_t>(a * 255.f + 0.5f);
+                }
+                codec_.encode(orr, og, ob, width, out.image.y.ptr<std::uint8_t>(r), out.image.cb.ptr<std::uint8_t>(r),
+                              out.image.cr.ptr<std::uint8_t>(r), encode_scratch);
+            }
+        }
+    });
+    const MonoInstant t2 = now_monotonic();
+    times_.background_ns = (t1 - t0).ns;
+    times_.key_composite_ns = (t2 - t1).ns;
+}
+
+}  // namespace vset::render

@@ -1,0 +1,74 @@
+#include "render/keyer.hpp"
+
+#include <functional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace vset::render {
+
+namespace {
+
+constexpr float kMinScreenLevel = 0.02f;
+
+void validate(const KeyerSettings& s, const std::function<void(const char*, const std::string&)>& fail) {
+    const float level = s.backing.g - std::max(s.backing.r, s.backing.b);
+    if (!(level >= kMinScreenLevel)) {
+        fail("backing", "a green backing needs G - max(R, B) >= 0.02 (linear)");
+    }
+    if (!(s.gain > 0.f)) {
+        fail("gain", "must be positive");
+    }
+    if (!(s.black_clip >= 0.f && s.white_clip <= 1.f && s.white_clip - s.black_clip >= 0.05f)) {
+        fail("white_clip", "needs 0 <= black_clip and black_clip + 0.05 <= white_clip <= 1");
+    }
+    if (!(s.spill >= 0.f && s.spill <= 1.f)) {
+        fail("spill", "must be in [0, 1]");
+    }
+    if (!(s.desaturation >= 0.f && s.desaturation <= 1.f)) {
+        fail("desaturation", "must be in [0, 1]");
+    }
+}
+
+}  // namespace
+
+KeyerSettings keyer_settings_from(config::Table& t) {
+    KeyerSettings s;
+    if (t.has("backing")) {
+        const std::vector<double> b = t.numbers("backing", 3, 3, 0.0, 1.0);
+        s.backing = Rgb{static_cast<float>(b[0]), static_cast<float>(b[1]), static_cast<float>(b[2])};
+    }
+    s.gain = static_cast<float>(t.number("gain", s.gain, 0.1, 10.0));
+    s.black_clip = static_cast<float>(t.number("black_clip", s.black_clip, 0.0, 0.5));
+    s.white_clip = static_cast<float>(t.number("white_clip", s.white_clip, 0.5, 1.0));
+    s.spill = static_cast<float>(t.number("spill", s.spill, 0.0, 1.0));
+    s.desaturation = static_cast<float>(t.number("desaturation", s.desaturation, 0.0, 1.0));
+    validate(s, [&](const char* key, const std::string& what) { t.fail(key, what); });
+    t.finish();
+    return s;
+}
+
+LinearKeyer::LinearKeyer(const KeyerSettings& s, Matrix matrix) : settings_(s), backing_(s.backing) {
+    validate(s, [](const char* key, const std::string& what) {
+        throw std::invalid_argument(std::string("keyer ") + key + ": " + what);
+    });
+    screen_level_ = s.backing.g - std::max(s.backing.r, s.backing.b);
+    gain_over_screen_ = s.gain / screen_level_;
+    black_clip_ = s.black_clip;
+    inv_clip_range_ = 1.f / (s.white_clip - s.black_clip);
+    spill_ = s.spill;
+    desaturation_ = s.desaturation;
+    const LumaCoefficients k = luma_coefficients(matrix);
+    kr_ = k.kr;
+    kb_ = k.kb;
+    kg_ = 1.f - k.kr - k.kb;
+}
+
+void LinearKeyer::key_row(const float* rgb, int width, float* fg_premult, float* alpha) const {
+    for (int i = 0; i < width; ++i) {
+        alpha[i] = key(rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2], fg_premult[3 * i], fg_premult[3 * i + 1],
+                       fg_premult[3 * i + 2]);
+    }
+}
+
+}  // namespace vset::render

@@ -1,0 +1,618 @@
+#include "render/panorama.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <filesystem>
+#include <numbers>
+#include <stdexcept>
+
+#include <glm/geometric.hpp>
+#include <glm/gtc/quaternion.hpp>
+#include <glm/mat3x3.hpp>
+#include <opencv2/core/hal/intrin.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "core/colour.hpp"
+
+namespace vset::render {
+
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+constexpr double kTwoPi = 2.0 * std::numbers::pi;
+constexpr double kDeg = kPi / 180.0;
+constexpr float kU16ToUnit = 1.f / 65535.f;
+// Rows are processed in this many bands; more bands than cores keeps the load balanced when one
+// core is busy with something else.
+constexpr int kBands = 16;
+
+std::uint16_t to_u16(double v) {
+    return static_cast<std::uint16_t>(std::clamp(v, 0.0, 1.0) * 65535.0 + 0.5);
+}
+
+// Copies an RGB image into the padded 4-channel texture layout (extra columns wrap, extra row clamps).
+cv::Mat padded_texture(const cv::Mat& rgb16) {
+    const int w = rgb16.cols;
+    const int h = rgb16.rows;
+    cv::Mat tex(h + 1, w + 2, CV_16UC4);
+    for (int r = 0; r <= h; ++r) {
+        const auto* src = rgb16.ptr<std::uint16_t>(std::min(r, h - 1));
+        auto* dst = tex.ptr<std::uint16_t>(r);
+        for (int c = 0; c < w + 2; ++c) {
+            const int sc = c % w;
+            dst[4 * c + 0] = src[3 * sc + 0];
+            dst[4 * c + 1] = src[3 * sc + 1];
+            dst[4 * c + 2] = src[3 * sc + 2];
+            dst[4 * c + 3] = 0;
+        }
+    }
+    return tex;
+}
+
+// The unit-rate camera rotation as a plain matrix (camera axes -> world), for the grid loop.
+glm::dmat3 rotation_of(const tracking::CameraState& camera) {
+    return glm::mat3_cast(glm::normalize(camera.pose.orientation));
+}
+
+struct Lens {
+    tracking::Intrinsics k;
+    bool interlaced = false;
+    int parity = 0;
+    int width = 0;
+    int rows = 0;
+};
+
+Lens lens_of(const tracking::CameraState& camera, const VideoFormat& format, int parity) {
+    if (format.width <= 0 || format.height <= 0) {
+        throw std::invalid_argument("panorama render: empty video format");
+    }
+    if (!(camera.hfov > 0.0 && camera.hfov < kPi)) {
+        throw std::invalid_argument("panorama render: hfov must be in (0, 180) degrees");
+    }
+    Lens l;
+    l.k = tracking::Intrinsics::from_hfov(camera.hfov, format.width, format.height, format.pixel_aspect.value());
+    l.interlaced = format.interlaced();
+    l.parity = l.interlaced ? (parity != 0 ? 1 : 0) : 0;
+    l.width = format.width;
+    l.rows = format.field_height();
+    return l;
+}
+
+// Frame v coordinate of the centre of field row `row` (continuous, so grid nodes past the last
+// row extrapolate consistently).
+double frame_v(const Lens& l, double row) {
+    return l.interlaced ? 2.0 * row + l.parity + 0.5 : row + 0.5;
+}
+
+}  // namespace
+
+glm::dvec3 direction_of(double lon, double lat) {
+    return {std::cos(lat) * std::sin(lon), std::cos(lat) * std::cos(lon), std::sin(lat)};
+}
+
+Panorama::Panorama(const cv::Mat& linear_rgb, int map_step) {
+    if (linear_rgb.empty() || linear_rgb.cols < 8 || linear_rgb.rows < 4) {
+        throw std::invalid_argument("panorama: texture must be at least 8 x 4 pixels");
+    }
+    cv::Mat rgb16;
+    if (linear_rgb.type() == CV_16UC3) {
+        rgb16 = linear_rgb;
+    } else if (linear_rgb.type() == CV_32FC3) {
+        linear_rgb.convertTo(rgb16, CV_16UC3, 65535.0);  // saturates to [0, 65535]
+    } else {
+        throw std::invalid_argument("panorama: texture must be CV_16UC3 or CV_32FC3 linear RGB");
+    }
+    width_ = rgb16.cols;
+    height_ = rgb16.rows;
+    texture_ = padded_texture(rgb16);
+    set_map_step(map_step);
+}
+
+Panorama Panorama::from_file(const std::string& path, Transfer transfer, int map_step) {
+    // Checked first so a missing file is our error, not an OpenCV log line.
+    if (!std::filesystem::is_regular_file(path)) {
+        throw std::runtime_error("panorama: no image file '" + path + "'");
+    }
+    const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
+    if (bgr.empty()) {
+        throw std::runtime_error("panorama: cannot read image '" + path + "'");
+    }
+    if (std::abs(bgr.cols - 2 * bgr.rows) > std::max(2, bgr.cols / 100)) {
+        throw std::runtime_error("panorama: image '" + path + "' is " + std::to_string(bgr.cols) + " x " +
+                                 std::to_string(bgr.rows) + ", an equirectangular panorama must be 2:1");
+    }
+    std::array<std::uint16_t, 256> lut{};
+    for (int i = 0; i < 256; ++i) {
+        const double s = i / 255.0;
+        double lin = 0.0;
+        if (transfer == Transfer::srgb) {
+            lin = s <= 0.04045 ? s / 12.92 : std::pow((s + 0.055) / 1.055, 2.4);
+        } else {
+            lin = inverse_oetf_709(static_cast<float>(s));
+        }
+        lut[static_cast<std::size_t>(i)] = to_u16(lin);
+    }
+    cv::Mat rgb16(bgr.rows, bgr.cols, CV_16UC3);
+    for (int r = 0; r < bgr.rows; ++r) {
+        const auto* src = bgr.ptr<std::uint8_t>(r);
+        auto* dst = rgb16.ptr<std::uint16_t>(r);
+        for (int c = 0; c < bgr.cols; ++c) {
+            dst[3 * c + 0] = lut[src[3 * c + 2]];
+            dst[3 * c + 1] = lut[src[3 * c + 1]];
+            dst[3 * c + 2] = lut[src[3 * c + 0]];
+        }
+    }
+    return Panorama(rgb16, map_step);
+}
+
+void Panorama::set_map_step(int step) {
+    if (step < 1 || step > 64) {
+        throw std::invalid_argument("panorama: map_step must be in 1..64");
+    }
+    map_step_ = step;
+}
+
+glm::dvec2 Panorama::texel_of(const glm::dvec3& d) const {
+    const double lon = std::atan2(d.x, d.y);
+    const double lat = std::atan2(d.z, std::hypot(d.x, d.y));
+    const double x = (lon / kTwoPi + 0.5) * width_ - 0.5;
+    const double y = std::clamp((0.5 - lat / kPi) * height_ - 0.5, 0.0, height_ - 1.0);
+    return {x, y};
+}
+
+glm::dvec3 Panorama::sample(double x, double y) const {
+    x -= width_ * std::floor(x / width_);
+    y = std::clamp(y, 0.0, height_ - 1.0);
+    const int ix = std::min(static_cast<int>(x), width_ - 1);
+    const int iy = static_cast<int>(y);
+    const double fx = x - ix;
+    const double fy = y - iy;
+    const auto* p0 = texture_.ptr<std::uint16_t>(iy) + 4 * ix;
+    const auto* p1 = texture_.ptr<std::uint16_t>(iy + 1) + 4 * ix;
+    glm::dvec3 out;
+    for (int k = 0; k < 3; ++k) {
+        const double top = p0[k] + fx * (p0[k + 4] - p0[k]);
+        const double bot = p1[k] + fx * (p1[k + 4] - p1[k]);
+        out[k] = (top + fy * (bot - top)) / 65535.0;
+    }
+    return out;
+}
+
+void Panorama::build_grid(const tracking::CameraState& camera, const VideoFormat& format, int parity, int step) {
+    const Lens l = lens_of(camera, format, parity);
+    const glm::dmat3 rot = rotation_of(camera);
+    // Nodes every `step` pixels, the last one at or past the last pixel centre.
+    grid_cols_ = (l.width - 1 + step - 1) / step + 1;
+    grid_rows_ = (l.rows - 1 + step - 1) / step + 1;
+    grid_step_ = step;
+    field_width_ = l.width;
+    field_rows_ = l.rows;
+    const std::size_t n = static_cast<std::size_t>(grid_cols_) * static_cast<std::size_t>(grid_rows_);
+    if (grid_x_.size() != n) {
+        grid_x_.resize(n);
+        grid_y_.resize(n);
+    }
+    const double w = width_;
+    const double h = height_;
+    cv::parallel_for_(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
+        for (int i = range.start; i < range.end; ++i) {
+            const double cz = -(frame_v(l, static_cast<double>(i) * step) - l.k.cy) / l.k.fy;
+            float* gx = grid_x_.data() + static_cast<std::size_t>(i) * grid_cols_;
+            float* gy = grid_y_.data() + static_cast<std::size_t>(i) * grid_cols_;
+            for (int j = 0; j < grid_cols_; ++j) {
+                const double cx = (static_cast<double>(j) * step + 0.5 - l.k.cx) / l.k.fx;
+                // rot * (cx, 1, cz); the direction needs no normalising for atan2.
+                const glm::dvec3 d = rot[0] * cx + rot[1] + rot[2] * cz;
+                const double lon = std::atan2(d.x, d.y);
+                const double lat = std::atan2(d.z, std::hypot(d.x, d.y));
+                gx[j] = static_cast<float>((lon / kTwoPi + 0.5) * w - 0.5);
+                gy[j] = static_cast<float>(std::clamp((0.5 - lat / kPi) * h - 0.5, 0.0, h - 1.0));
+            }
+        }
+    });
+}
+
+void Panorama::lookup_row(int row, float* xs, float* ys) const {
+    const int width = field_width_;
+    const int step = grid_step_;
+    const float w = static_cast<float>(width_);
+    const float half = 0.5f * w;
+    const auto unwrap = [&](float v, float ref) __attribute__((always_inline)) {
+        return v - ref > half ? v - w : (ref - v > half ? v + w : v);
+    };
+    int i = row / step;
+    float fy = 0.f;
+    if (grid_rows_ > 1) {
+        i = std::min(i, grid_rows_ - 2);
+        fy = static_cast<float>(row - i * step) / static_cast<float>(step);
+    }
+    const int i1 = grid_rows_ > 1 ? i + 1 : i;
+    const float* tx = grid_x_.data() + static_cast<std::size_t>(i) * grid_cols_;
+    const float* ty = grid_y_.data() + static_cast<std::size_t>(i) * grid_cols_;
+    const float* bx = grid_x_.data() + static_cast<std::size_t>(i1) * grid_cols_;
+    const float* by = grid_y_.data() + static_cast<std::size_t>(i1) * grid_cols_;
+    // Node values of this row, unwrapped vertically (bottom relative to top), then each cell's
+    // right node relative to its left one, so no interpolation spans the seam.
+    const auto node = [&](int j, float& x, float& y) __attribute__((always_inline)) {
+        x = tx[j] + fy * (unwrap(bx[j], tx[j]) - tx[j]);
+        y = ty[j] + fy * (by[j] - ty[j]);
+    };
+    const float inv_step = 1.f / static_cast<float>(step);
+    float xl = 0.f;
+    float yl = 0.f;
+    node(0, xl, yl);
+    for (int j = 0, col = 0; col < width; ++j) {
+        float xr = xl;
+        float yr = yl;
+        if (j + 1 < grid_cols_) {
+            node(j + 1, xr, yr);
+            xr = unwrap(xr, xl);
+        }
+        const float dx = (xr - xl) * inv_step;
+        const float dy = (yr - yl) * inv_step;
+        const int end = std::min(width, col + step);
+        int k = 0;
+        // Four pixels at a time, wrapping x into [0, W) with selects.
+        const cv::v_float32x4 vw = cv::v_setall_f32(w);
+        const cv::v_float32x4 vzero = cv::v_setzero_f32();
+        const cv::v_float32x4 ramp(0.f, 1.f, 2.f, 3.f);
+        for (; col + 4 <= end; col += 4, k += 4) {
+            const cv::v_float32x4 kk = ramp + cv::v_setall_f32(static_cast<float>(k));
+            cv::v_float32x4 x = cv::v_fma(kk, cv::v_setall_f32(dx), cv::v_setall_f32(xl));
+            x = x + (vw & (x < vzero)) - (vw & (x >= vw));
+            cv::v_store(xs + col, x);
+            cv::v_store(ys + col, cv::v_fma(kk, cv::v_setall_f32(dy), cv::v_setall_f32(yl)));
+        }
+        for (; col < end; ++col, ++k) {
+            float x = xl + dx * static_cast<float>(k);
+            x = x < 0.f ? x + w : (x >= w ? x - w : x);
+            xs[col] = x;
+            ys[col] = yl + dy * static_cast<float>(k);
+        }
+        // Next cell starts from the (unwrapped) right node, re-wrapped into the texture.
+        xl = xr < -0.5f ? xr + w : (xr >= w - 0.5f ? xr - w : xr);
+        yl = yr;
+    }
+}
+
+void Panorama::prepare(const tracking::CameraState& camera, const VideoFormat& format, int parity) {
+    build_grid(camera, format, parity, map_step_);
+}
+
+void Panorama::render_row(int row, float* __restrict r, float* __restrict g, float* __restrict b,
+                          float* scratch) const {
+    const int width = field_width_;
+    float* __restrict xs = scratch;
+    float* __restrict ys = scratch + width;
+    lookup_row(row, xs, ys);
+    const std::size_t tex_step = texture_.step1();
+    const std::uint16_t* __restrict tex = texture_.ptr<std::uint16_t>(0);
+    const cv::v_float32x4 scale = cv::v_setall_f32(kU16ToUnit);
+    // One pixel: the two texels of each texture row are 16 contiguous bytes (R, G, B, unused),
+    // so one load per texture row feeds a 4-lane bilinear lerp.
+    const auto pixel = [&](int c) __attribute__((always_inline)) {
+        const float x = xs[c];
+        const float y = ys[c];
+        const int ix = static_cast<int>(x);  // x, y >= 0: truncation is floor
+        const int iy = static_cast<int>(y);
+        const cv::v_float32x4 fx = cv::v_setall_f32(x - static_cast<float>(ix));
+        const cv::v_float32x4 fy = cv::v_setall_f32(y - static_cast<float>(iy));
+        const std::uint16_t* p0 = tex + static_cast<std::size_t>(iy) * tex_step + 4 * static_cast<std::size_t>(ix);
+        cv::v_uint32x4 a0, a1, b0, b1;
+        cv::v_expand(cv::v_load(p0), a0, a1);
+        cv::v_expand(cv::v_load(p0 + tex_step), b0, b1);
+        const cv::v_float32x4 fa0 = cv::v_cvt_f32(cv::v_reinterpret_as_s32(a0));
+        const cv::v_float32x4 fa1 = cv::v_cvt_f32(cv::v_reinterpret_as_s32(a1));
+        const cv::v_float32x4 fb0 = cv::v_cvt_f32(cv::v_reinterpret_as_s32(b0));
+        const cv::v_float32x4 fb1 = cv::v_cvt_f32(cv::v_reinterpret_as_s32(b1));
+        const cv::v_float32x4 top = cv::v_fma(fa1 - fa0, fx, fa0);
+        const cv::v_float32x4 bot = cv::v_fma(fb1 - fb0, fx, fb0);
+        return cv::v_fma(bot - top, fy, top) * scale;
+    };
+    int c = 0;
+    // Four pixels' (R, G, B, unused) vectors transpose into R, G, B vectors of four pixels.
+    for (; c + 4 <= width; c += 4) {
+        cv::v_float32x4 p0 = pixel(c), p1 = pixel(c + 1), p2 = pixel(c + 2), p3 = pixel(c + 3);
+        cv::v_float32x4 vr, vg, vb, unused;
+        cv::v_transpose4x4(p0, p1, p2, p3, vr, vg, vb, unused);
+        cv::v_store(r + c, vr);
+        cv::v_store(g + c, vg);
+        cv::v_store(b + c, vb);
+    }
+    for (; c < width; ++c) {
+        float v[4];
+        cv::v_store(v, pixel(c));
+        r[c] = v[0];
+        g[c] = v[1];
+        b[c] = v[2];
+    }
+}
+
+void Panorama::render(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out) {
+    prepare(camera, format, parity);
+    const int width = field_width_;
+    const int rows = field_rows_;
+    out.create(rows, width, CV_32FC3);
+    const auto w = static_cast<std::size_t>(width);
+    const std::size_t per_band = 5 * w;
+    if (band_scratch_.size() < per_band * kBands) {
+        band_scratch_.resize(per_band * kBands);
+    }
+    cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
+        for (int band = bands.start; band < bands.end; ++band) {
+            float* s = band_scratch_.data() + per_band * static_cast<std::size_t>(band);
+            float* pr = s + 2 * w;
+            float* pg = s + 3 * w;
+            float* pb = s + 4 * w;
+            for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
+                render_row(r, pr, pg, pb, s);
+                float* o = out.ptr<float>(r);
+                int c = 0;
+                for (; c + 4 <= width; c += 4) {
+                    cv::v_store_interleave(o + 3 * c, cv::v_load(pr + c), cv::v_load(pg + c), cv::v_load(pb + c));
+                }
+                for (; c < width; ++c) {
+                    o[3 * c + 0] = pr[c];
+                    o[3 * c + 1] = pg[c];
+                    o[3 * c + 2] = pb[c];
+                }
+            }
+        }
+    });
+}
+
+void Panorama::render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out) {
+    prepare(camera, format, parity);
+    const int width = field_width_;
+    const int rows = field_rows_;
+    out.create(rows, 3 * width, CV_32FC1);
+    const auto w = static_cast<std::size_t>(width);
+    const std::size_t per_band = 2 * w;
+    if (band_scratch_.size() < per_band * kBands) {
+        band_scratch_.resize(per_band * kBands);
+    }
+    cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
+        for (int band = bands.start; band < bands.end; ++band) {
+            float* s = band_scratch_.data() + per_band * static_cast<std::size_t>(band);
+            for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
+                float* o = out.ptr<float>(r);
+                render_row(r, o, o + w, o + 2 * w, s);
+            }
+        }
+    });
+}
+
+LookupError measure_lookup_error(Panorama& p, const tracking::CameraState& camera, const VideoFormat& format,
+                                 int parity, int map_step) {
+    if (map_step < 1 || map_step > 64) {
+        throw std::invalid_argument("measure_lookup_error: map_step must be in 1..64");
+    }
+    const Lens l = lens_of(camera, format, parity);
+    p.build_grid(camera, format, parity, map_step);
+    std::vector<float> xs(static_cast<std::size_t>(l.width));
+    std::vector<float> ys(static_cast<std::size_t>(l.width));
+    const glm::dquat q = glm::normalize(camera.pose.orientation);
+    double max_err = 0.0;
+    double sum_sq = 0.0;
+    std::size_t count = 0;
+    for (int r = 0; r < l.rows; ++r) {
+        p.lookup_row(r, xs.data(), ys.data());
+        const double v = frame_v(l, r);
+        for (int c = 0; c < l.width; ++c) {
+            const double lon = ((xs[static_cast<std::size_t>(c)] + 0.5) / p.width_ - 0.5) * kTwoPi;
+            const double lat = (0.5 - (ys[static_cast<std::size_t>(c)] + 0.5) / p.height_) * kPi;
+            const auto uv = tracking::project_direction(l.k, q, direction_of(lon, lat));
+            // A lookup behind the camera is as wrong as it gets: count it as a raster diagonal.
+            const double err = uv ? std::hypot(uv->x - (c + 0.5), uv->y - v)
+                                  : std::hypot(static_cast<double>(format.width), static_cast<double>(format.height));
+            max_err = std::max(max_err, err);
+            sum_sq += err * err;
+            ++count;
+        }
+    }
+    return {max_err, std::sqrt(sum_sq / static_cast<double>(count))};
+}
+
+// ---------------------------------------------------------------------------------------------
+// The built-in studio.
+
+namespace {
+
+struct Rgbd {
+    double r, g, b;
+};
+
+Rgbd mix(const Rgbd& a, const Rgbd& b, double t) {
+    return {a.r + t * (b.r - a.r), a.g + t * (b.g - a.g), a.b + t * (b.b - a.b)};
+}
+Rgbd scale(const Rgbd& a, double s) {
+    return {a.r * s, a.g * s, a.b * s};
+}
+double clamp01(double v) {
+    return std::clamp(v, 0.0, 1.0);
+}
+// Coverage of a band |d| < half_width by a texel of footprint `fw` (box-filtered edge).
+double band_coverage(double d, double half_width, double fw) {
+    fw = std::max(fw, 1e-9);
+    return clamp01(0.5 + (half_width - std::abs(d)) / fw) * std::min(1.0, 2.0 * half_width / fw);
+}
+
+constexpr double kWallTop = 40.0 * kDeg;   // walls up to here, ceiling above
+constexpr double kSkirting = -1.2 * kDeg;  // horizon strip between this and 0
+constexpr double kCameraHeight = 1.6;      // metres above the floor, for the floor grid
+constexpr int kPanels = 18;                // 20-degree wall panels
+
+const std::array<Rgbd, 6> kPalette = {{
+    {0.10, 0.15, 0.32},  // blue
+    {0.05, 0.20, 0.22},  // teal
+    {0.34, 0.15, 0.05},  // warm orange
+    {0.17, 0.08, 0.25},  // purple
+    {0.19, 0.19, 0.20},  // grey
+    {0.30, 0.25, 0.10},  // ochre
+}};
+
+// Linear colour of the studio (without markers) in direction (lon, lat); `ta` is a texel's angle.
+Rgbd studio(double lon, double lat, double ta) {
+    if (lat > kWallTop) {
+        // Dim ceiling with a ring of soft lights.
+        const double t = (lat - kWallTop) / (0.5 * kPi - kWallTop);
+        Rgbd c = mix({0.05, 0.05, 0.06}, {0.015, 0.015, 0.02}, t);
+        const double ring = std::exp(-std::pow((lat - 62.0 * kDeg) / (2.5 * kDeg), 2));
+        const double az = std::cos(8.0 * lon);  // 8 lights around
+        const double light = ring * std::pow(std::max(0.0, az), 60.0 * std::cos(lat) + 1.0);
+        c.r += 0.9 * light;
+        c.g += 0.88 * light;
+        c.b += 0.8 * light;
+        return c;
+    }
+    if (lat >= 0.0) {
+        const double panel_width = kTwoPi / kPanels;
+        const double pos = (lon + kPi) / panel_width;
+        const int index = static_cast<int>(std::floor(pos)) % kPanels;
+        const double u = pos - std::floor(pos);  // 0..1 across the panel
+        Rgbd c = kPalette[static_cast<std::size_t>(index) % kPalette.size()];
+        // Soft wash of light: brightest at eye height, falling toward the top and the sides.
+        const double wash = 0.55 + 0.6 * std::exp(-std::pow((lat - 12.0 * kDeg) / (14.0 * kDeg), 2));
+        c = scale(c, wash * (0.8 + 0.2 * std::sin(kPi * u)));
+        // Dark seams between panels (0.3 degree wide), box-filtered by the texel's width.
+        const double seam_d = std::min(u, 1.0 - u) * panel_width * std::cos(lat);
+        c = mix(c, {0.01, 0.01, 0.01}, band_coverage(seam_d, 0.15 * kDeg, ta * std::cos(lat)));
+        // A cyan light strip near the top of the walls.
+        c = mix(c, {0.25, 0.75, 0.85}, band_coverage(lat - 33.0 * kDeg, 0.4 * kDeg, ta));
+        return c;
+    }
+    if (lat >= kSkirting) {
+        return {0.03, 0.03, 0.035};
+    }
+    // Floor: a plane kCameraHeight below the eye with a 1 m grid, lit in a pool near the centre.
+    const double down = -std::sin(lat);
+    const double t = kCameraHeight * std::cos(lat) / down;  // horizontal distance to the floor point
+    const double px = t * std::sin(lon);
+    const double py = t * std::cos(lon);
+    Rgbd c = scale({0.13, 0.12, 0.11}, 0.35 + 0.65 * std::exp(-t * t / 60.0));
+    // A texel's footprint on the floor: across (t * ta) and along the view (dt/dlat * ta).
+    const double fw = std::max(t * ta, kCameraHeight / (down * down) * ta);
+    const double line =
+        std::max(band_coverage(px - std::round(px), 0.015, fw), band_coverage(py - std::round(py), 0.015, fw));
+    const double fade = std::exp(-t / 25.0);
+    return mix(c, {0.38, 0.37, 0.34}, line * fade);
+}
+
+struct MarkerSpec {
+    double lon_deg;
+    double lat_deg;
+};
+
+// Three rings of twelve in the band the cameras usually see, offset so no two share a
+// longitude, plus a few high and low ones so steep tilts still see some.
+std::vector<MarkerSpec> marker_specs() {
+    std::vector<MarkerSpec> m;
+    const std::array<double, 3> ring_lat = {-15.0, 5.0, 25.0};
+    const std::array<double, 3> ring_offset = {0.0, 10.0, 20.0};
+    for (std::size_t ring = 0; ring < ring_lat.size(); ++ring) {
+        for (int k = 0; k < 12; ++k) {
+            double lon = ring_offset[ring] + 30.0 * k;
+            if (lon > 180.0) {
+                lon -= 360.0;
+            }
+            m.push_back({lon, ring_lat[ring]});
+        }
+    }
+    for (double lon : {45.0, 135.0, -45.0, -135.0}) {
+        m.push_back({lon, 70.0});
+    }
+    for (double lon : {0.0, 120.0, -120.0}) {
+        m.push_back({lon, -55.0});
+    }
+    return m;
+}
+
+// Draws one marker: a near-black tangent-plane square with a Gaussian blob in its centre.
+void draw_marker(cv::Mat& rgb16, const glm::dvec3& m, double sigma) {
+    const int w = rgb16.cols;
+    const int h = rgb16.rows;
+    const double lon_m = std::atan2(m.x, m.y);
+    const double lat_m = std::asin(std::clamp(m.z, -1.0, 1.0));
+    const glm::dvec3 east(std::cos(lon_m), -std::sin(lon_m), 0.0);
+    const glm::dvec3 north = glm::cross(east, m);
+    const double half = std::tan(kMarkerPatchHalfAngle);
+    // Bounding box in texels, generous enough for the square's corners.
+    const double reach = kMarkerPatchHalfAngle * 1.5;
+    const double lat_hi = std::min(0.5 * kPi, lat_m + reach);
+    const double lat_lo = std::max(-0.5 * kPi, lat_m - reach);
+    const double widest = std::max(std::cos(std::max(std::abs(lat_hi), std::abs(lat_lo))), 0.05);
+    const double lon_reach = std::min(kPi, reach / widest);
+    const int j0 = std::max(0, static_cast<int>(std::floor((0.5 - lat_hi / kPi) * h)));
+    const int j1 = std::min(h - 1, static_cast<int>(std::ceil((0.5 - lat_lo / kPi) * h)));
+    const int i0 = static_cast<int>(std::floor(((lon_m - lon_reach) / kTwoPi + 0.5) * w));
+    const int i1 = static_cast<int>(std::ceil(((lon_m + lon_reach) / kTwoPi + 0.5) * w));
+    const std::uint16_t patch = to_u16(kMarkerPatchLevel);
+    for (int j = j0; j <= j1; ++j) {
+        const double lat = (0.5 - (j + 0.5) / h) * kPi;
+        auto* row = rgb16.ptr<std::uint16_t>(j);
+        for (int i = i0; i <= i1; ++i) {
+            const int wi = ((i % w) + w) % w;  // wraps across the seam
+            const double lon = ((wi + 0.5) / w - 0.5) * kTwoPi;
+            const glm::dvec3 d = direction_of(lon, lat);
+            const double along = glm::dot(d, m);
+            if (along <= 0.0) {
+                continue;
+            }
+            const double a = glm::dot(d, east) / along;
+            const double b = glm::dot(d, north) / along;
+            if (std::abs(a) > half || std::abs(b) > half) {
+                continue;
+            }
+            const double theta = std::atan(std::hypot(a, b));
+            const double blob = std::exp(-0.5 * theta * theta / (sigma * sigma));
+            const std::uint16_t v = std::max(patch, to_u16(kMarkerPatchLevel + (1.0 - kMarkerPatchLevel) * blob));
+            row[3 * wi + 0] = v;
+            row[3 * wi + 1] = v;
+            row[3 * wi + 2] = v;
+        }
+    }
+}
+
+}  // namespace
+
+double builtin_marker_sigma(int width) {
+    return std::max(0.1 * kDeg, kTwoPi / std::max(width, 1));
+}
+
+std::vector<glm::dvec3> builtin_markers() {
+    std::vector<glm::dvec3> out;
+    for (const MarkerSpec& s : marker_specs()) {
+        out.push_back(direction_of(s.lon_deg * kDeg, s.lat_deg * kDeg));
+    }
+    return out;
+}
+
+Panorama make_builtin_panorama(int width, int map_step) {
+    if (width < 1024 || width > 16384 || width % 2 != 0) {
+        throw std::invalid_argument("built-in panorama: width must be even and in 1024..16384");
+    }
+    const int height = width / 2;
+    cv::Mat rgb16(height, width, CV_16UC3);
+    const double ta = kTwoPi / width;
+    cv::parallel_for_(cv::Range(0, height), [&](const cv::Range& range) {
+        for (int j = range.start; j < range.end; ++j) {
+            const double lat = (0.5 - (j + 0.5) / height) * kPi;
+            auto* row = rgb16.ptr<std::uint16_t>(j);
+            for (int i = 0; i < width; ++i) {
+                const double lon = ((i + 0.5) / width - 0.5) * kTwoPi;
+                const Rgbd c = studio(lon, lat, ta);
+                row[3 * i + 0] = to_u16(c.r);
+                row[3 * i + 1] = to_u16(c.g);
+                row[3 * i + 2] = to_u16(c.b);
+            }
+        }
+    });
+    const double sigma = builtin_marker_sigma(width);
+    for (const glm::dvec3& m : builtin_markers()) {
+        draw_marker(rgb16, m, sigma);
+    }
+    return Panorama(rgb16, map_step);
+}
+
+}  // namespace vset::render

@@ -1,0 +1,283 @@
+#include "render/compositor.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <functional>
+#include <vector>
+
+#include "core/colour.hpp"
+
+namespace vset::render {
+namespace {
+
+constexpr float kBg[3] = {0.2f, 0.1f, 0.05f};
+constexpr float kSkin[3] = {0.5f, 0.3f, 0.2f};
+constexpr float kGrey[3] = {0.5f, 0.5f, 0.5f};
+
+VideoFormat fmt(const char* name) {
+    return *find_format(name);
+}
+
+Panorama flat_background() {
+    cv::Mat tex(64, 128, CV_32FC3, cv::Scalar(kBg[0], kBg[1], kBg[2]));
+    return Panorama(tex);
+}
+
+tracking::CameraState any_camera() {
+    tracking::CameraState c;
+    c.pose.orientation = tracking::orientation_from_ptr({0.4, 0.1, 0.0});
+    c.hfov = 0.8;
+    return c;
+}
+
+// A live field: backing everywhere, an opaque skin square, a half-transparent grey square.
+using Painter = std::function<void(int row, int col, float* rgb)>;
+VideoField live_field(const VideoFormat& f, int parity, const Painter& paint) {
+    const ColourCodec codec(f.matrix);
+    VideoField v;
+    v.index = 1234 + parity;
+    v.parity = parity;
+    v.interlaced = f.interlaced();
+    v.capture = MonoInstant{987654321};
+    v.image.create(f.width, f.field_height());
+    std::vector<float> rgb(3 * static_cast<std::size_t>(f.width));
+    for (int r = 0; r < f.field_height(); ++r) {
+        for (int c = 0; c < f.width; ++c) {
+            paint(r, c, &rgb[3 * static_cast<std::size_t>(c)]);
+        }
+        codec.encode_row(rgb.data(), f.width, v.image.y.ptr<std::uint8_t>(r), v.image.cb.ptr<std::uint8_t>(r),
+                         v.image.cr.ptr<std::uint8_t>(r));
+    }
+    return v;
+}
+
+Painter squares(const KeyerSettings& k) {
+    return [k](int r, int c, float* p) {
+        const Rgb& bk = k.backing;
+        p[0] = bk.r;
+        p[1] = bk.g;
+        p[2] = bk.b;
+        if (r >= 100 && r < 300 && c >= 400 && c < 800) {
+            std::copy(kSkin, kSkin + 3, p);
+        } else if (r >= 100 && r < 300 && c >= 1000 && c < 1400) {
+            p[0] = 0.5f * kGrey[0] + 0.5f * bk.r;
+            p[1] = 0.5f * kGrey[1] + 0.5f * bk.g;
+            p[2] = 0.5f * kGrey[2] + 0.5f * bk.b;
+        }
+    };
+}
+
+TEST(Compositor, MatchesTheLinearLightReferenceFormula) {
+    const VideoFormat f = fmt("1080i59.94");
+    const RenderSettings s = default_render_settings();
+    FieldCompositor comp(s, f, flat_background());
+    const VideoField live = live_field(f, 1, squares(s.keyer));
+    VideoField out;
+    cv::Mat matte;
+    comp.process(live, any_camera(), out, matte);
+
+    EXPECT_EQ(out.index, live.index);
+    EXPECT_EQ(out.parity, 1);
+    EXPECT_TRUE(out.interlaced);
+    EXPECT_EQ(out.capture, live.capture);
+    ASSERT_EQ(out.image.width(), f.width);
+    ASSERT_EQ(out.image.height(), f.field_height());
+    ASSERT_EQ(matte.type(), CV_8UC1);
+    ASSERT_EQ(matte.size(), cv::Size(f.width, f.field_height()));
+
+    // Reference: core's codec decodes, the keyer keys, over in linear light, core's codec encodes.
+    const ColourCodec codec(f.matrix);
+    const LinearKeyer keyer(s.keyer, f.matrix);
+    const int w = f.width;
+    std::vector<float> in(3 * w), ref(3 * w), got(3 * w);
+    std::vector<std::uint8_t> y(w), cb(w / 2), cr(w / 2);
+    int worst_y = 0;
+    int worst_c = 0;
+    double worst_linear = 0.0;
+    for (int r = 0; r < f.field_height(); ++r) {
+        codec.decode_row(live.image.y.ptr<std::uint8_t>(r), live.image.cb.ptr<std::uint8_t>(r),
+                         live.image.cr.ptr<std::uint8_t>(r), w, in.data());
+        for (int i = 0; i < w; ++i) {
+            float fg[3];
+            const float a = keyer.key(in[3 * i], in[3 * i + 1], in[3 * i + 2], fg[0], fg[1], fg[2]);
+            for (int ch = 0; ch < 3; ++ch) {
+                ref[3 * i + ch] = fg[ch] + (1.f - a) * kBg[ch];
+            }
+            ASSERT_LE(
+                std::abs(static_cast<int>(matte.at<std::uint8_t>(r, i)) - static_cast<int>(std::lround(a * 255.f))), 1);
+        }
+        codec.encode_row(ref.data(), w, y.data(), cb.data(), cr.data());
+        codec.decode_row(out.image.y.ptr<std::uint8_t>(r), out.image.cb.ptr<std::uint8_t>(r),
+                         out.image.cr.ptr<std::uint8_t>(r), w, got.data());
+        for (int i = 0; i < w; ++i) {
+            worst_y = std::max(worst_y, std::abs(y[i] - out.image.y.at<std::uint8_t>(r, i)));
+            // In linear light away from edges, where 4:2:2 itself leaves the colour alone.
+            bool flat = i >= 3 && i + 3 < w;
+            for (int d = -3; flat && d <= 3; ++d) {
+                for (int ch = 0; ch < 3; ++ch) {
+                    flat = flat && std::abs(ref[3 * (i + d) + ch] - ref[3 * i + ch]) < 1e-3f;
+                }
+            }
+            for (int ch = 0; flat && ch < 3; ++ch) {
+                worst_linear = std::max(worst_linear, std::abs(static_cast<double>(got[3 * i + ch] - ref[3 * i + ch])) /
+                                                          (0.01 + 0.03 * ref[3 * i + ch]));
+            }
+        }
+        for (int c = 0; c < w / 2; ++c) {
+            worst_c = std::max(worst_c, std::abs(cb[c] - out.image.cb.at<std::uint8_t>(r, c)));
+            worst_c = std::max(worst_c, std::abs(cr[c] - out.image.cr.at<std::uint8_t>(r, c)));
+        }
+    }
+    EXPECT_LE(worst_y, 1);
+    EXPECT_LE(worst_c, 1);
+    EXPECT_LE(worst_linear, 1.0);  // within the 8-bit tolerance of the core codec's own round trip
+
+    // The picture itself: background where the screen was, talent where it stood, a 50% mix.
+    const auto decoded = [&](int r, int c) {
+        return codec.decode_pixel(out.image.y.at<std::uint8_t>(r, c), out.image.cb.at<std::uint8_t>(r, c / 2),
+                                  out.image.cr.at<std::uint8_t>(r, c / 2));
+    };
+    const Rgb bg = decoded(20, 20);
+    EXPECT_NEAR(bg.r, kBg[0], 0.01f);
+    EXPECT_NEAR(bg.g, kBg[1], 0.01f);
+    EXPECT_NEAR(bg.b, kBg[2], 0.01f);
+    const Rgb skin = decoded(200, 600);
+    EXPECT_NEAR(skin.r, kSkin[0], 0.02f);
+    EXPECT_NEAR(skin.g, kSkin[1], 0.02f);
+    EXPECT_NEAR(skin.b, kSkin[2], 0.02f);
+    const Rgb mix = decoded(200, 1200);
+    EXPECT_NEAR(mix.r, 0.5f * kGrey[0] + 0.5f * kBg[0], 0.02f);
+    EXPECT_NEAR(mix.g, 0.5f * kGrey[1] + 0.5f * kBg[1], 0.02f);
+    EXPECT_EQ(matte.at<std::uint8_t>(20, 20), 0);
+    EXPECT_EQ(matte.at<std::uint8_t>(200, 600), 255);
+    EXPECT_NEAR(matte.at<std::uint8_t>(200, 1200), 127, 4);
+    const StageTimes t = comp.last_times();
+    EXPECT_GT(t.background_ns, 0);
+    EXPECT_GT(t.key_composite_ns, 0);
+}
+
+// Output chroma is co-sited with even luma samples: a one-pixel talent at an even column shows
+// up in the chroma sample of that column, one at an odd column equally in its two neighbours.
+TEST(Compositor, OutputChromaIsCoSitedWithEvenPixels) {
+    const VideoFormat f = fmt("720p59.94");
+    const RenderSettings s = default_render_settings();
+    FieldCompositor comp(s, f, flat_background());
+    const VideoField background_only = live_field(f, 0, squares(KeyerSettings{}));
+    for (int col : {600, 601}) {
+        const VideoField live = live_field(f, 0, [&](int r, int c, float* p) {
+            const Rgb& bk = s.keyer.backing;
+            p[0] = bk.r;
+            p[1] = bk.g;
+            p[2] = bk.b;
+            if (c == col && r > 50) {
+                // Blue talent: far from the background's chroma.
+                p[0] = 0.05f;
+                p[1] = 0.05f;
+                p[2] = 0.9f;
+            }
+        });
+        VideoField out;
+        cv::Mat matte;
+        comp.process(live, any_camera(), out, matte);
+        const int r = 200;
+        const auto dev = [&](int c) {
+            return std::abs(out.image.cb.at<std::uint8_t>(r, c) - out.image.cb.at<std::uint8_t>(r, 10));
+        };
+        const int k = col / 2;
+        if (col % 2 == 0) {
+            EXPECT_GT(dev(k), 0);
+            EXPECT_GT(dev(k), dev(k - 1) + 2) << "even talent pixel";
+            EXPECT_GT(dev(k), dev(k + 1) + 2) << "even talent pixel";
+        } else {
+            EXPECT_GT(dev(k), 2);
+            EXPECT_LE(std::abs(dev(k) - dev(k + 1)), 1) << "odd talent pixel";
+            EXPECT_GT(dev(k), dev(k - 1) + 2);
+        }
+    }
+}
+
+// Each field is rendered for its own parity: bottom-field rows are frame rows 2r + 1.
+TEST(Compositor, RendersTheBackgroundForTheFieldsParity) {
+    const VideoFormat f = fmt("1080i59.94");
+    // A background that changes quickly with latitude, so half a frame line shows.
+    const int w = 1024;
+    const int h = 512;
+    cv::Mat tex(h, w, CV_32FC3);
+    for (int j = 0; j < h; ++j) {
+        const float v = 0.5f + 0.4f * std::sin(1.2f * static_cast<float>(j));
+        tex.row(j).setTo(cv::Scalar(v, v, v));
+    }
+    RenderSettings s = default_render_settings();
+    s.background.map_step = 1;
+    FieldCompositor comp(s, f, Panorama(tex));
+    tracking::CameraState cam;
+    cam.hfov = 1.2;  // a texel spans a few frame lines
+    const ColourCodec codec(f.matrix);
+    cv::Mat expect[2];
+    Image422 got[2];
+    for (int parity : {0, 1}) {
+        const VideoField live = live_field(f, parity, squares(KeyerSettings{}));  // screen only where no squares
+        VideoField out;
+        cv::Mat matte;
+        comp.process(live, cam, out, matte);
+        EXPECT_EQ(out.parity, parity);
+        Panorama p(tex, 1);
+        p.render(cam, f, parity, expect[parity]);
+        got[parity] = Image422{};
+        out.image.copy_to(got[parity]);
+    }
+    // Where the live field was pure screen, the output is the parity's own background.
+    int checked = 0;
+    std::vector<float> ref(3 * f.width);
+    std::vector<std::uint8_t> y(f.width), cb(f.width / 2), cr(f.width / 2);
+    for (int parity : {0, 1}) {
+        for (int r = 0; r < 90; r += 3) {
+            codec.encode_row(expect[parity].ptr<float>(r), f.width, y.data(), cb.data(), cr.data());
+            for (int c = 0; c < f.width; c += 13) {
+                ASSERT_LE(std::abs(y[c] - got[parity].y.at<std::uint8_t>(r, c)), 1)
+                    << "parity " << parity << " row " << r;
+                ++checked;
+            }
+        }
+    }
+    EXPECT_GT(checked, 1000);
+    // And the two fields really differ (the test background resolves half lines).
+    double diff = 0.0;
+    for (int r = 0; r < 90; ++r) {
+        diff += std::abs(got[0].y.at<std::uint8_t>(r, 960) - got[1].y.at<std::uint8_t>(r, 960));
+    }
+    EXPECT_GT(diff / 90.0, 2.0);
+}
+
+TEST(Compositor, RejectsAFieldOfTheWrongSize) {
+    const VideoFormat f = fmt("720p59.94");
+    FieldCompositor comp(default_render_settings(), f, flat_background());
+    VideoField live;
+    live.image.create(640, 360);
+    VideoField out;
+    cv::Mat matte;
+    EXPECT_THROW(comp.process(live, any_camera(), out, matte), std::invalid_argument);
+}
+
+TEST(Compositor, SteadyStateReusesItsBuffers) {
+    const VideoFormat f = fmt("1080i59.94");
+    FieldCompositor comp(default_render_settings(), f, flat_background());
+    const VideoField live = live_field(f, 0, squares(KeyerSettings{}));
+    VideoField out;
+    cv::Mat matte;
+    comp.process(live, any_camera(), out, matte);
+    const void* y = out.image.y.data;
+    const void* m = matte.data;
+    const void* bg = comp.background().data;
+    for (int i = 0; i < 3; ++i) {
+        comp.process(live, any_camera(), out, matte);
+    }
+    EXPECT_EQ(out.image.y.data, y);
+    EXPECT_EQ(matte.data, m);
+    EXPECT_EQ(comp.background().data, bg);
+}
+
+}  // namespace
+}  // namespace vset::render
