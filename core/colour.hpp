@@ -33,7 +33,8 @@ LumaCoefficients luma_coefficients(Matrix m);
 // One 8-bit limited-range pixel from a non-linear R'G'B' triple in [0, 1].
 void encode_ycbcr(Matrix m, const Rgb& nonlinear, std::uint8_t& y, float& cb, float& cr);
 
-// Decoding and encoding whole rows, the hot path of the keyer, compositor and simulator.
+// The reference codec: plain scalar code that states the maths once, readably. The per-field
+// paths (compositor, simulator) use RowCodec (core/row_codec.hpp), which is tested against this.
 class ColourCodec {
 public:
     explicit ColourCodec(Matrix m);

@@ -11,7 +11,7 @@
 #include "core/video_format.hpp"
 #include "render/keyer.hpp"
 #include "render/panorama.hpp"
-#include "render/row_codec.hpp"
+#include "core/row_codec.hpp"
 #include "render/settings.hpp"
 #include "tracking/camera.hpp"
 

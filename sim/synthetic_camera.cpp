@@ -90,14 +90,14 @@ struct SyntheticCamera::Part {
 
 // Per-stripe scratch: one row of every intermediate, structure of arrays.
 struct SyntheticCamera::Scratch {
-    std::vector<float> s, h, best, illum, a, pr, pg, pb, depth, rgb;
+    std::vector<float> s, h, best, illum, a, pr, pg, pb, depth, out_r, out_g, out_b, encode;
     std::vector<int> which;
     explicit Scratch(int width) {
         const auto w = static_cast<std::size_t>(width);
-        for (auto* v : {&s, &h, &best, &illum, &a, &pr, &pg, &pb, &depth}) {
+        for (auto* v : {&s, &h, &best, &illum, &a, &pr, &pg, &pb, &depth, &out_r, &out_g, &out_b}) {
             v->assign(w, 0.f);
         }
-        rgb.assign(3 * w, 0.f);
+        encode.assign(3 * w, 0.f);
         which.assign(w, -1);
     }
 };
@@ -178,15 +178,16 @@ void veil_span(const PartT& veil, float veil_alpha, float inv_soft, const float*
 // Linear-light composite: premultiplied talent + green spill + (1 - alpha) * lit backing.
 void composite_span(const float* __restrict a, const float* __restrict pr, const float* __restrict pg,
                     const float* __restrict pb, const float* __restrict depth, const float* __restrict illum,
-                    Rgb backing, float spill, float inv_spill_depth, float* __restrict rgb, int c0, int c1) {
+                    Rgb backing, float spill, float inv_spill_depth, float* __restrict r, float* __restrict g,
+                    float* __restrict b, int c0, int c1) {
     for (int col = c0; col < c1; ++col) {
         // Green light bounced off the backing, strongest at the outline.
         const float f = std::max(0.f, 1.f - depth[col] * inv_spill_depth);
         const float spill_g = a[col] * spill * f * f * illum[col];
         const float bgw = (1.f - a[col]) * illum[col];
-        rgb[3 * col + 0] = pr[col] + bgw * backing.r;
-        rgb[3 * col + 1] = pg[col] + spill_g + bgw * backing.g;
-        rgb[3 * col + 2] = pb[col] + bgw * backing.b;
+        r[col] = pr[col] + bgw * backing.r;
+        g[col] = pg[col] + spill_g + bgw * backing.g;
+        b[col] = pb[col] + bgw * backing.b;
     }
 }
 
@@ -197,11 +198,12 @@ void interleave_span(const float* __restrict pr, const float* __restrict pg, con
     }
 }
 
-void backing_span(const float* __restrict illum, Rgb backing, float* __restrict rgb, int c0, int c1) {
+void backing_span(const float* __restrict illum, Rgb backing, float* __restrict r, float* __restrict g,
+                  float* __restrict b, int c0, int c1) {
     for (int col = c0; col < c1; ++col) {
-        rgb[3 * col + 0] = illum[col] * backing.r;
-        rgb[3 * col + 1] = illum[col] * backing.g;
-        rgb[3 * col + 2] = illum[col] * backing.b;
+        r[col] = illum[col] * backing.r;
+        g[col] = illum[col] * backing.g;
+        b[col] = illum[col] * backing.b;
     }
 }
 
@@ -502,12 +504,14 @@ void SyntheticCamera::render(const tracking::CameraState& cam, int parity, std::
             veil_span(veil, veil_alpha, inv_soft, s, h, a, pr, pg, pb, c0, c1);
         }
 
-        float* rgb = w.rgb.data();
+        float* r = w.out_r.data();
+        float* g = w.out_g.data();
+        float* b = w.out_b.data();
         float* arow = alpha ? alpha->ptr<float>(row) : nullptr;
         float* frow = foreground ? foreground->ptr<float>(row) : nullptr;
-        backing_span(illum, backing, rgb, 0, t0);
-        composite_span(a, pr, pg, pb, depth, illum, backing, spill, inv_spill_depth, rgb, t0, t1);
-        backing_span(illum, backing, rgb, t1, width);
+        backing_span(illum, backing, r, g, b, 0, t0);
+        composite_span(a, pr, pg, pb, depth, illum, backing, spill, inv_spill_depth, r, g, b, t0, t1);
+        backing_span(illum, backing, r, g, b, t1, width);
         if (arow) {
             std::fill(arow, arow + t0, 0.f);
             std::copy(a + t0, a + t1, arow + t0);
@@ -522,7 +526,7 @@ void SyntheticCamera::render(const tracking::CameraState& cam, int parity, std::
         std::uint8_t* y = out.y.ptr<std::uint8_t>(row);
         std::uint8_t* cb = out.cb.ptr<std::uint8_t>(row);
         std::uint8_t* cr = out.cr.ptr<std::uint8_t>(row);
-        codec_.encode_row(rgb, width, y, cb, cr);
+        codec_.encode(r, g, b, width, y, cb, cr, w.encode.data());
         if (noisy) {
             const std::uint64_t hsh = splitmix64(noise_base + static_cast<std::uint64_t>(row));
             const std::size_t span = kNoiseBankSize - static_cast<std::size_t>(width);

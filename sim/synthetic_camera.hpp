@@ -9,7 +9,7 @@
 // Every other ray sees an infinitely large green backing whose illumination varies smoothly with
 // the world direction (uneven lighting). Green spill is added to the talent near its edges.
 // Mixing is in linear light (observed = premultiplied fg + (1 - alpha) * backing), then the row is
-// encoded to Y'CbCr 4:2:2 by ColourCodec and sensor noise is added in code values.
+// encoded to Y'CbCr 4:2:2 by RowCodec and sensor noise is added in code values.
 //
 // Rendering is deterministic: the same camera, parity and noise key give the same bytes.
 #pragma once
@@ -21,6 +21,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/colour.hpp"
+#include "core/row_codec.hpp"
 #include "core/image.hpp"
 #include "core/video_format.hpp"
 #include "tracking/camera.hpp"
@@ -105,7 +106,7 @@ public:
 private:
     VideoFormat format_;
     SceneSettings scene_;
-    ColourCodec codec_;
+    RowCodec codec_;
     std::vector<Part> parts_;              // opaque parts in plane coordinates, scaled to the height
     std::vector<std::int8_t> noise_bank_;  // pre-generated Gaussian noise, code values
     double scale_ = 1.0;                   // talent_height_m / 1.8

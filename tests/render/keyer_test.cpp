@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "core/colour.hpp"
-#include "render/row_codec.hpp"
+#include "core/row_codec.hpp"
 
 namespace vset::render {
 namespace {

@@ -1,4 +1,4 @@
-#include "render/row_codec.hpp"
+#include "core/row_codec.hpp"
 
 #include <gtest/gtest.h>
 
@@ -7,7 +7,7 @@
 #include <random>
 #include <vector>
 
-namespace vset::render {
+namespace vset {
 namespace {
 
 // The fast codec must agree with core's ColourCodec (the reference the simulator encodes with).
@@ -77,4 +77,4 @@ TEST(RowCodec, NonFiniteLightEncodesAsBlack) {
 }
 
 }  // namespace
-}  // namespace vset::render
+}  // namespace vset

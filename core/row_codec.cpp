@@ -1,11 +1,11 @@
-#include "render/row_codec.hpp"
+#include "core/row_codec.hpp"
 
 #include <algorithm>
 #include <cmath>
 
 #include <opencv2/core/hal/intrin.hpp>
 
-namespace vset::render {
+namespace vset {
 
 namespace {
 
@@ -194,4 +194,4 @@ void RowCodec::encode(const float* __restrict r, const float* __restrict g, cons
     }
 }
 
-}  // namespace vset::render
+}  // namespace vset

@@ -15,7 +15,7 @@
 #include "core/colour.hpp"
 #include "core/video_format.hpp"
 
-namespace vset::render {
+namespace vset {
 
 class RowCodec {
 public:
@@ -49,4 +49,4 @@ private:
     std::vector<float> to_signal_;  // kLinearSteps + 1 entries
 };
 
-}  // namespace vset::render
+}  // namespace vset
