@@ -1,5 +1,8 @@
 #include "sim/sim_camera_input.hpp"
 
+#include <sys/resource.h>
+#include <unistd.h>
+
 #include <utility>
 
 #include "drivers/source.hpp"
@@ -30,6 +33,7 @@ void SimCameraInput::start(const VideoFormat& format) {
     }
     format_ = format;
     camera_ = std::make_unique<SyntheticCamera>(format_, scene_);
+    camera_->set_parallel(false);
     // Allocate every buffer now so the render thread never allocates.
     const int rows = format_.field_height();
     for (auto& s : ring_) {
@@ -61,6 +65,10 @@ void SimCameraInput::stop() {
 }
 
 void SimCameraInput::run(std::int64_t n) {
+    // The simulated camera stands in for hardware outside the daemon: when both share two cores,
+    // the field loop must win, so this thread runs at a lower priority (per-thread nice). If it
+    // then falls behind, fields go missing at the loop and are counted, as with a real camera.
+    setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), 10);
     const TickClock clock(format_.field_rate());
     while (!stop_.load(std::memory_order_relaxed)) {
         const MonoInstant t{clock.instant_ns(n)};

@@ -539,19 +539,21 @@ void SyntheticCamera::render(const tracking::CameraState& cam, int parity, std::
         }
     };
 
-    cv::parallel_for_(
-        cv::Range(0, kStripes),
-        [&](const cv::Range& r) {
-            for (int stripe = r.start; stripe < r.end; ++stripe) {
-                Scratch& w = scratch_[static_cast<std::size_t>(stripe)];
-                const int row_begin = rows * stripe / kStripes;
-                const int row_end = rows * (stripe + 1) / kStripes;
-                for (int row = row_begin; row < row_end; ++row) {
-                    do_row(row, w);
-                }
+    auto stripes = [&](const cv::Range& r) {
+        for (int stripe = r.start; stripe < r.end; ++stripe) {
+            Scratch& w = scratch_[static_cast<std::size_t>(stripe)];
+            const int row_begin = rows * stripe / kStripes;
+            const int row_end = rows * (stripe + 1) / kStripes;
+            for (int row = row_begin; row < row_end; ++row) {
+                do_row(row, w);
             }
-        },
-        kStripes);
+        }
+    };
+    if (parallel_) {
+        cv::parallel_for_(cv::Range(0, kStripes), stripes, kStripes);
+    } else {
+        stripes(cv::Range(0, kStripes));
+    }
 }
 
 void SyntheticCamera::render_field(const CameraScript& script, std::int64_t index, MonoInstant capture, VideoField& out,

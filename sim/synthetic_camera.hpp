@@ -72,6 +72,10 @@ class SyntheticCamera {
 public:
     explicit SyntheticCamera(const VideoFormat& format, const SceneSettings& scene = {});
     ~SyntheticCamera();  // out of line: Part is defined in the .cpp
+    // Rows in parallel on OpenCV's pool (default), or all on the calling thread: a simulated
+    // camera running beside the daemon is a device of its own and must leave the pool to the
+    // field loop (OpenCV runs a second concurrent parallel_for_ serially).
+    void set_parallel(bool parallel) { parallel_ = parallel; }
 
     const VideoFormat& format() const { return format_; }
     const SceneSettings& scene() const { return scene_; }
@@ -111,6 +115,7 @@ private:
     std::vector<std::int8_t> noise_bank_;  // pre-generated Gaussian noise, code values
     double scale_ = 1.0;                   // talent_height_m / 1.8
     std::vector<Scratch> scratch_;         // per stripe of rows: preallocated row buffers
+    bool parallel_ = true;
 };
 
 }  // namespace vset::sim
