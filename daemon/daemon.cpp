@@ -54,16 +54,20 @@ void print_summary(const Studio& studio, const FieldStats& st, Duration elapsed)
     std::printf("  tracking: %llu fields held the newest sample, %llu starved, %llu before any sample\n",
                 static_cast<unsigned long long>(st.tracking_held), static_cast<unsigned long long>(st.tracking_starved),
                 static_cast<unsigned long long>(st.tracking_empty));
+    auto join = [](const std::map<std::string, std::uint64_t>& counts) {
+        std::string out;
+        for (const auto& [what, n] : counts) {
+            out += (out.empty() ? "" : ", ") + what + " " + std::to_string(n);
+        }
+        return out.empty() ? std::string("none") : out;
+    };
     for (const auto& s : studio.sources) {
         const auto h = s->health();
-        std::string rejected;
-        for (const auto& [why, n] : h.rejected) {
-            rejected += (rejected.empty() ? "" : ", ") + why + " " + std::to_string(n);
-        }
-        std::printf("  source \"%s\": %llu frames, %llu samples, %llu queue overflows, rejected: %s\n", s->name().c_str(),
-                    static_cast<unsigned long long>(h.frames_received),
+        std::printf("  source \"%s\": %llu frames, %llu samples, %llu queue overflows; rejected: %s; events: %s\n",
+                    s->name().c_str(), static_cast<unsigned long long>(h.frames_received),
                     static_cast<unsigned long long>(h.samples_accepted),
-                    static_cast<unsigned long long>(h.queue_overflows), rejected.empty() ? "none" : rejected.c_str());
+                    static_cast<unsigned long long>(h.queue_overflows), join(h.rejected).c_str(),
+                    join(h.events).c_str());
     }
     if (studio.input) {
         const auto h = studio.input->health();
@@ -118,6 +122,15 @@ int run_daemon(const Options& options) {
 
     install_signal_handlers();
     Notifier notifier;
+    // The loop builds the compositor (and loads a panorama image) and opens the field log: do
+    // that before any device is opened, so such a failure is a config error like the others.
+    std::unique_ptr<FieldLoop> loop;
+    try {
+        loop = std::make_unique<FieldLoop>(studio, notifier);
+    } catch (const std::exception& e) {
+        log::error(std::string(e.what()));
+        return kExitConfig;
+    }
     log::notice("starting: " + describe(studio));
     // Open everything before the first field; any failure names the device and stops here.
     try {
@@ -142,10 +155,9 @@ int run_daemon(const Options& options) {
     int code = 0;
     const MonoInstant started = now_monotonic();
     try {
-        FieldLoop loop(studio, notifier);
-        loop.run(g_stop);
+        loop->run(g_stop, g_reload_requested);
         notifier.stopping();
-        notifier.status("stopping: " + loop.status_line());
+        notifier.status("stopping: " + loop->status_line());
         const Duration elapsed = now_monotonic() - started;
         if (studio.input) {
             studio.input->stop();
@@ -159,10 +171,7 @@ int run_daemon(const Options& options) {
         for (auto& k : studio.sinks) {
             k->close();
         }
-        print_summary(studio, loop.stats(), elapsed);
-        if (g_reload_requested.load()) {
-            log::warning("SIGHUP received: live reload is not implemented yet; restart the service to apply a new config");
-        }
+        print_summary(studio, loop->stats(), elapsed);
     } catch (const std::exception& e) {
         log::error(std::string("field loop stopped: ") + e.what());
         code = 1;

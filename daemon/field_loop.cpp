@@ -2,8 +2,10 @@
 
 #include <algorithm>
 #include <cinttypes>
+#include <cmath>
 #include <stdexcept>
 
+#include "core/colour.hpp"
 #include "core/log.hpp"
 
 namespace vset::daemon {
@@ -45,8 +47,17 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
         }
     }
     drained_.reserve(4096);
+    // Until the first live field arrives (or with no input at all) the loop keys an empty,
+    // evenly lit screen of the keyer's backing colour: the set shows on its own.
     live_.image.create(studio.format.width, studio.format.field_height());
-    live_.image.fill(16, 128, 128);
+    {
+        std::uint8_t y = 16;
+        float cb = 128.f;
+        float cr = 128.f;
+        const Rgb& b = studio.render.keyer.backing;
+        encode_ycbcr(studio.format.matrix, Rgb{oetf_709(b.r), oetf_709(b.g), oetf_709(b.b)}, y, cb, cr);
+        live_.image.fill(y, static_cast<std::uint8_t>(std::lround(cb)), static_cast<std::uint8_t>(std::lround(cr)));
+    }
     out_.image.create(studio.format.width, studio.format.field_height());
     matte_.create(studio.format.field_height(), studio.format.width, CV_8UC1);
     if (!studio_.run.field_log.empty()) {
@@ -57,6 +68,9 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
         // Buffered: the loop only copies into memory; the kernel write happens rarely.
         std::setvbuf(field_log_, nullptr, _IOFBF, 1 << 20);
     }
+    // One field before the clock starts: the first real field must not pay for first-touch page
+    // faults and lazily built tables, or it is late by construction.
+    compositor_.process(live_, last_camera_, out_, matte_);
 }
 
 FieldLoop::~FieldLoop() {
@@ -65,7 +79,7 @@ FieldLoop::~FieldLoop() {
     }
 }
 
-void FieldLoop::run(const std::atomic<bool>& stop) {
+void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
     const MonoInstant start = now_monotonic();
     const MonoInstant end = studio_.run.duration_s > 0 ? start + Duration::from_seconds(studio_.run.duration_s)
                                                         : MonoInstant{INT64_MAX};
@@ -76,10 +90,16 @@ void FieldLoop::run(const std::atomic<bool>& stop) {
     if (studio_.format.interlaced() && (tick - studio_.timing.video_delay_fields) % 2 != 0) {
         ++tick;
     }
-    while (!stop.load(std::memory_order_relaxed)) {
+    for (;;) {
         const MonoInstant due{clock_.instant_ns(tick)};
-        if (due >= end) {
+        // Stop (on SIGTERM or at the end of the run) only between frames, so sinks never get
+        // half a frame: with interlaced video that is at most one more field.
+        const bool frame_start = !studio_.format.interlaced() || (tick - studio_.timing.video_delay_fields) % 2 == 0;
+        if (frame_start && (stop.load(std::memory_order_relaxed) || due >= end)) {
             break;
+        }
+        if (reload.exchange(false)) {
+            log::warning("SIGHUP: live reload is not implemented yet; restart the service to apply a new config");
         }
         sleep_until(due);
         const MonoInstant wake = now_monotonic();
@@ -89,8 +109,9 @@ void FieldLoop::run(const std::atomic<bool>& stop) {
         const std::int64_t now_tick = clock_.last_tick_at_or_before(now_monotonic().ns);
         std::int64_t next = tick + 1;
         if (now_tick - next > studio_.timing.max_lag_fields) {
+            // Resume on the first field of a frame, so the sinks lose whole frames, not halves.
             std::int64_t resume = now_tick + 1;
-            if (studio_.format.interlaced() && (resume - next) % 2 != 0) {
+            if (studio_.format.interlaced() && (resume - studio_.timing.video_delay_fields) % 2 != 0) {
                 ++resume;
             }
             stats_.skipped += static_cast<std::uint64_t>(resume - next);
@@ -117,11 +138,15 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     const int parity = studio_.format.parity_of_field(index);
 
     // Tracking: take what arrived, evaluate at the field's own instant.
-    if (camera_source_) {
+    // Every source is drained every field so no queue overflows; until fusion combines them,
+    // only the camera source's samples drive the camera.
+    for (auto& source : studio_.sources) {
         drained_.clear();
-        camera_source_->drain(drained_);
-        for (const auto& s : drained_) {
-            poses_.insert(s);
+        source->drain(drained_);
+        if (source.get() == camera_source_) {
+            for (const auto& s : drained_) {
+                poses_.insert(s);
+            }
         }
     }
     const MonoInstant eval = capture + Duration::from_ms(studio_.timing.tracking_offset_ms);

@@ -39,9 +39,10 @@ public:
     FieldLoop(Studio& studio, Notifier& notifier);
     ~FieldLoop();
 
-    // Runs until `stop` becomes true (checked once per field, so SIGTERM ends cleanly after the
-    // current field) or the configured duration has passed.
-    void run(const std::atomic<bool>& stop);
+    // Runs until `stop` becomes true or the configured duration has passed; either ends the run
+    // at the next frame boundary (after the current field; with interlaced video, after the
+    // current frame's second field). `reload` (SIGHUP) is acknowledged in the log.
+    void run(const std::atomic<bool>& stop, std::atomic<bool>& reload);
     const FieldStats& stats() const { return stats_; }
     // One line for STATUS= and the journal.
     std::string status_line() const;

@@ -125,8 +125,12 @@ Studio load_studio(const config::Document& doc) {
         s.render = render::default_render_settings();
     }
 
+    std::set<std::string> sink_names;
     for (auto& t : root.tables("sink")) {
         s.sinks.push_back(sinks::make_sink(t));
+        if (!sink_names.insert(s.sinks.back()->name()).second) {
+            t.fail("name", "two sinks are named \"" + s.sinks.back()->name() + "\"; give each [[sink]] its own name");
+        }
     }
     root.finish();
     return s;

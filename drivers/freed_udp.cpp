@@ -28,6 +28,14 @@ FreedUdpSettings freed_udp_settings_from(config::Table& t) {
     s.port = static_cast<std::uint16_t>(t.integer("port", 40000, 1, 65535));
     s.camera_id = static_cast<std::uint8_t>(t.integer("camera_id", freed::kAnyCamera, 0, 255));
     s.latency = Duration::from_ms(t.number("latency_ms", 0.0, 0.0, 1000.0));
+    const std::string rate = t.string("sample_rate", "");
+    if (!rate.empty()) {
+        try {
+            s.sample_rate = parse_rate(rate);
+        } catch (const std::invalid_argument& e) {
+            t.fail("sample_rate", std::string("expected the device's send rate, e.g. \"59.94\" or \"50\": ") + e.what());
+        }
+    }
     s.allowed_senders = t.strings("allowed_senders", 64);
     for (const auto& a : s.allowed_senders) {
         if (!parse_ipv4(a, ip)) {
@@ -89,6 +97,9 @@ void FreedUdpSource::start() {
     bound_port_.store(rx->port(), std::memory_order_release);
     stop_requested_.store(false, std::memory_order_relaxed);
     state_.store(State::waiting, std::memory_order_relaxed);
+    if (settings_.sample_rate) {
+        dejitter_.emplace(*settings_.sample_rate);
+    }
     thread_ = std::thread([this, r = std::move(rx)]() mutable { run(std::move(r)); });
 }
 
@@ -148,7 +159,7 @@ void FreedUdpSource::run(std::unique_ptr<UdpReceiver> rx) {
         }
         tracking::TrackingSample s;
         s.received = d.received;
-        s.t = d.received - settings_.latency;
+        s.t = (dejitter_ ? dejitter_->stamp(d.received) : d.received) - settings_.latency;
         s.sequence = sequence_++;
         // FreeD's studio axes (X right, Y forward, Z up) are ours; only the units change.
         s.pose.position = glm::dvec3(m.x_mm, m.y_mm, m.z_mm) * 1e-3;
@@ -165,6 +176,10 @@ void FreedUdpSource::run(std::unique_ptr<UdpReceiver> rx) {
         samples_accepted_.fetch_add(1, std::memory_order_relaxed);
         last_sample_ns_.store(s.received.ns, std::memory_order_relaxed);
         state_.store(State::running, std::memory_order_relaxed);
+        if (dejitter_) {
+            relocks_.store(dejitter_->counters().relocks, std::memory_order_relaxed);
+            late_arrivals_.store(dejitter_->counters().late, std::memory_order_relaxed);
+        }
         if (!queue_.push(s)) {
             queue_overflows_.fetch_add(1, std::memory_order_relaxed);
         }
@@ -186,6 +201,13 @@ SourceHealth FreedUdpSource::health() const {
         const std::uint64_t n = rejected_[i].load(std::memory_order_relaxed);
         if (n != 0) {
             h.rejected[reason_text(static_cast<Reason>(i))] = n;
+        }
+    }
+    for (const auto& [what, counter] : {std::pair<const char*, const std::atomic<std::uint64_t>*>{"lens clamped", &lens_clamped_},
+                                        {"timestamp relocks", &relocks_},
+                                        {"late arrivals", &late_arrivals_}}) {
+        if (const std::uint64_t n = counter->load(std::memory_order_relaxed); n != 0) {
+            h.events[what] = n;
         }
     }
     switch (state_.load(std::memory_order_relaxed)) {

@@ -6,16 +6,18 @@
 //   port = 40000                        1..65535
 //   camera_id = 255                     0..255; 255 accepts every camera
 //   latency_ms = 0                      0..1000; sample.t = receive stamp - latency
+//   sample_rate = "59.94"               optional: the device sends on this regular grid; samples
+//                                       are stamped from it (tracking/arrival_dejitter.hpp)
+//   allowed_senders = ["127.0.0.1"]     optional: only these IPv4 senders (others counted)
 //   [source.lens]                       zoom = [...], hfov_deg = [...] (see tracking/lens.hpp);
 //                                       absent: default_freed_lens()
-// `allowed_senders` is a setting but not yet a config key: the config reader has no
-// array-of-strings getter.
 #pragma once
 
 #include <array>
 #include <atomic>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -25,6 +27,7 @@
 #include "core/time.hpp"
 #include "drivers/freed.hpp"
 #include "drivers/source.hpp"
+#include "tracking/arrival_dejitter.hpp"
 #include "tracking/lens.hpp"
 #include "tracking/sample.hpp"
 
@@ -39,6 +42,10 @@ struct FreedUdpSettings {
     Duration latency{0};
     std::vector<std::string> allowed_senders;  // IPv4; empty: every sender
     tracking::LensTable lens;                  // empty: hfov reported as 0 ("not reported")
+    // The device's send rate, when it sends on a regular, genlocked grid (most FreeD heads send
+    // at field rate): sample instants are then taken from that grid, fitted to the earliest
+    // arrivals, instead of from each datagram's jittery receive time. Unset: receive time.
+    std::optional<Rational> sample_rate;
 };
 
 // The generic FreeD zoom range 0..0x10000 mapped linearly to 60..5 degrees. Real lenses are far
@@ -106,9 +113,12 @@ private:
     std::atomic<std::uint64_t> samples_accepted_{0};
     std::atomic<std::uint64_t> queue_overflows_{0};
     std::atomic<std::uint64_t> lens_clamped_{0};
+    std::atomic<std::uint64_t> relocks_{0};
+    std::atomic<std::uint64_t> late_arrivals_{0};
     std::atomic<std::int64_t> last_sample_ns_{0};
     std::array<std::atomic<std::uint64_t>, static_cast<std::size_t>(Reason::count_)> rejected_{};
     std::uint32_t sequence_ = 0;  // I/O thread only
+    std::optional<tracking::ArrivalDejitter> dejitter_;  // I/O thread only; set when sample_rate is
 };
 
 // The registry's factory for type "freed-udp".

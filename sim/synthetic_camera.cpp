@@ -246,7 +246,7 @@ SyntheticCamera::SyntheticCamera(const VideoFormat& format, const SceneSettings&
         capsule(0.20f, 1.38f, 0.29f, 0.86f, 0.045f, C::shirt),    // right arm
         ellipse(-0.30f, 0.80f, 0.04f, 0.06f, C::skin),            // left hand
         ellipse(0.30f, 0.80f, 0.04f, 0.06f, C::skin),             // right hand
-        box(0.38f, 1.08f, 0.075f, 0.32f, 0.03f, C::scarf),        // sheer scarf (veil), in front
+        box(0.38f, 1.08f, 0.075f, 0.32f, 0.03f, scene.veil_colour),  // sheer scarf (veil), in front
     };
 
     // Noise is drawn once; each row of each field reads it at a pseudo-random offset.
@@ -582,6 +582,10 @@ SceneSettings scene_settings_from(config::Table& t) {
     s.talent_height_m = t.number("talent_height_m", s.talent_height_m, 0.1, 10.0);
     s.edge_softness_m = t.number("edge_softness_m", s.edge_softness_m, 0.0001, 0.1);
     s.veil_alpha = t.number("veil_alpha", s.veil_alpha, 0.0, 1.0);
+    if (t.has("veil_colour")) {
+        const auto c = t.numbers("veil_colour", 3, 3, 0.0, 1.0);
+        s.veil_colour = Rgb{static_cast<float>(c[0]), static_cast<float>(c[1]), static_cast<float>(c[2])};
+    }
     s.noise_seed =
         static_cast<std::uint64_t>(t.integer("noise_seed", static_cast<std::int64_t>(s.noise_seed), 0, INT64_MAX));
     t.finish();

@@ -5,7 +5,7 @@
 // facing the camera (-Y). Its shape is analytic in plane coordinates (s to the right of the
 // talent's centre line, h above its feet, metres): legs, torso with shoulders, arms and hands,
 // neck, head with hair, a fringe of fine partly transparent strands around the top of the head,
-// and a sheer red scarf hanging off the right shoulder, partly transparent beyond the silhouette.
+// and a sheer scarf (white chiffon by default) hanging off the right shoulder, partly transparent beyond the silhouette.
 // Every other ray sees an infinitely large green backing whose illumination varies smoothly with
 // the world direction (uneven lighting). Green spill is added to the talent near its edges.
 // Mixing is in linear light (observed = premultiplied fg + (1 - alpha) * backing), then the row is
@@ -34,6 +34,16 @@ namespace vset::sim {
 
 class CameraScript;
 
+// Nominal figure colours (linear RGB), for tests.
+struct TalentColours {
+    static constexpr Rgb skin{0.45f, 0.26f, 0.19f};
+    static constexpr Rgb shirt{0.05f, 0.05f, 0.08f};  // dark blue-black
+    static constexpr Rgb trousers{0.09f, 0.08f, 0.07f};
+    static constexpr Rgb hair{0.06f, 0.035f, 0.02f};
+    static constexpr Rgb scarf{0.50f, 0.04f, 0.04f};
+    static constexpr Rgb chiffon{0.60f, 0.60f, 0.60f};
+};
+
 struct SceneSettings {
     Rgb backing{0.06f, 0.42f, 0.09f};           // linear RGB of the evenly lit backing
     double unevenness = 0.12;                   // illumination spans 1 +- unevenness over the studio
@@ -44,10 +54,13 @@ struct SceneSettings {
     double talent_height_m = 1.8;               // scales the whole figure
     double edge_softness_m = 0.003;             // alpha ramps 0 -> 1 over this width at hard edges
     double veil_alpha = 0.45;                   // opacity of the sheer scarf
+    // Its colour: white chiffon by default. A saturated one (TalentColours::scarf, red) is the
+    // colour-difference keyer's known hard case: mixed with the screen it reads too opaque.
+    Rgb veil_colour = TalentColours::chiffon;
     std::uint64_t noise_seed = 0x5eed;
 };
 
-// Reads [sim.scene]: backing = [r, g, b] (linear), unevenness, noise_sigma, spill, spill_depth_m,
+// Reads a scene table (the daemon's [input.scene]): backing = [r, g, b] (linear), unevenness, noise_sigma, spill, spill_depth_m,
 // talent_position = [x, y, z], talent_height_m, edge_softness_m, veil_alpha, noise_seed; all
 // optional. Rejects unknown keys.
 SceneSettings scene_settings_from(config::Table& t);
@@ -59,14 +72,6 @@ struct TalentSample {
     float body_depth_m = 0.f;  // distance inside the opaque silhouette (0 outside); drives spill
 };
 
-// Nominal figure colours (linear RGB), for tests.
-struct TalentColours {
-    static constexpr Rgb skin{0.45f, 0.26f, 0.19f};
-    static constexpr Rgb shirt{0.05f, 0.05f, 0.08f};  // dark blue-black
-    static constexpr Rgb trousers{0.09f, 0.08f, 0.07f};
-    static constexpr Rgb hair{0.06f, 0.035f, 0.02f};
-    static constexpr Rgb scarf{0.50f, 0.04f, 0.04f};
-};
 
 class SyntheticCamera {
 public:

@@ -1,4 +1,5 @@
 find_package(GTest REQUIRED)
+find_package(nlohmann_json REQUIRED)
 include(GoogleTest)
 
 # One GoogleTest program per module: tests/<module>/*.cpp, linked against vset_<module>.
@@ -21,4 +22,22 @@ vset_test(drivers)
 vset_test(render)
 vset_test(sinks)
 vset_test(sim)
-vset_test(daemon)
+vset_test(daemon vset_testing)
+
+# Helpers for tests that run the real programs (tests/e2e/process.hpp, y4m_reader.hpp).
+add_library(vset_testing STATIC e2e/process.cpp e2e/y4m_reader.cpp)
+target_include_directories(vset_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/e2e)
+target_link_libraries(vset_testing PUBLIC vset_core PRIVATE vset_warnings)
+target_compile_definitions(vset_testing PRIVATE VSET_BINARY_DIR="${CMAKE_BINARY_DIR}")
+if(TARGET test_daemon)
+  add_dependencies(test_daemon vsetd vset-sim)
+endif()
+
+# End to end: the daemon against the simulator, as separate processes, judged against ground
+# truth. Serial, because the point is a field loop that holds its timing.
+file(GLOB e2e_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/e2e/*_test.cpp)
+add_executable(test_e2e ${e2e_sources})
+target_link_libraries(test_e2e PRIVATE vset_daemon vset_testing nlohmann_json::nlohmann_json GTest::gtest_main vset_warnings)
+target_compile_definitions(test_e2e PRIVATE VSET_SOURCE_DIR="${CMAKE_SOURCE_DIR}" VSET_BINARY_DIR="${CMAKE_BINARY_DIR}")
+add_dependencies(test_e2e vsetd vset-sim)
+gtest_discover_tests(test_e2e DISCOVERY_TIMEOUT 60 PROPERTIES LABELS e2e RUN_SERIAL TRUE TIMEOUT 300)
