@@ -620,13 +620,16 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
           "median (ms) | key+composite median (ms) | median / budget | notes |\n"
        << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
     for (const PipelineRow& r : rows) {
+        std::string notes = r.format == "1080i59.94" && r.map_step == 8 ? "the daemon's default configuration" : "";
+        if (r.total_ns.p99 > r.budget_ns) {
+            notes += std::string(notes.empty() ? "" : "; ") + "p99 over the field budget";
+        }
         md << "| " << r.format << " | " << r.map_step << (r.map_step == 8 ? " (default)" : "") << " | "
            << r.total_ns.count << " | " << ms(r.total_ns.median) << " | " << ms(r.total_ns.p90) << " | "
            << ms(r.total_ns.p99) << " | " << ms(r.total_ns.p999) << " | " << ms(r.total_ns.max) << " | "
            << ms(r.background_ns.median) << " | " << ms(r.key_ns.median) << " | "
-           << fixed(100.0 * r.total_ns.median / r.budget_ns, 0) << "% of " << ms(r.budget_ns) << " ms | "
-           << (r.format == "1080i59.94" && r.map_step == 8 ? "the daemon's default configuration. " : "")
-           << (r.total_ns.p99 > r.budget_ns ? "p99 over the field budget" : "") << " |\n";
+           << fixed(100.0 * r.total_ns.median / r.budget_ns, 0) << "% of " << ms(r.budget_ns) << " ms | " << notes
+           << " |\n";
     }
     md << "\n";
 
