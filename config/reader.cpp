@@ -11,18 +11,29 @@ namespace vset::config {
 
 namespace {
 
-const toml::table& as_table(const void* p) { return *static_cast<const toml::table*>(p); }
-const toml::node* as_node(const void* p) { return static_cast<const toml::node*>(p); }
+const toml::table& as_table(const void* p) {
+    return *static_cast<const toml::table*>(p);
+}
+const toml::node* as_node(const void* p) {
+    return static_cast<const toml::node*>(p);
+}
 
 std::string type_name(const toml::node& n) {
     switch (n.type()) {
-        case toml::node_type::table: return "a table";
-        case toml::node_type::array: return "an array";
-        case toml::node_type::string: return "a string";
-        case toml::node_type::integer: return "an integer";
-        case toml::node_type::floating_point: return "a number";
-        case toml::node_type::boolean: return "a boolean";
-        default: return "a date/time";
+        case toml::node_type::table:
+            return "a table";
+        case toml::node_type::array:
+            return "an array";
+        case toml::node_type::string:
+            return "a string";
+        case toml::node_type::integer:
+            return "an integer";
+        case toml::node_type::floating_point:
+            return "a number";
+        case toml::node_type::boolean:
+            return "a boolean";
+        default:
+            return "a date/time";
     }
 }
 
@@ -52,9 +63,14 @@ ConfigError::ConfigError(const std::string& f, int l, int c, const std::string& 
       what_expected(w) {}
 
 Table::Table(std::shared_ptr<const Document> doc, const void* table, std::string path)
-    : doc_(std::move(doc)), table_(table), path_(std::move(path)), used_(std::make_shared<std::set<std::string, std::less<>>>()) {}
+    : doc_(std::move(doc)),
+      table_(table),
+      path_(std::move(path)),
+      used_(std::make_shared<std::set<std::string, std::less<>>>()) {}
 
-bool Table::has(std::string_view key) const { return as_table(table_).contains(key); }
+bool Table::has(std::string_view key) const {
+    return as_table(table_).contains(key);
+}
 
 const void* Table::get(std::string_view key) {
     used_->insert(std::string(key));
@@ -93,7 +109,8 @@ std::int64_t Table::integer(std::string_view key, std::int64_t fallback, std::in
 
 std::int64_t Table::require_integer(std::string_view key, std::int64_t min, std::int64_t max) {
     if (!has(key)) {
-        fail_at(nullptr, key, "missing: expected an integer from " + std::to_string(min) + " to " + std::to_string(max));
+        fail_at(nullptr, key,
+                "missing: expected an integer from " + std::to_string(min) + " to " + std::to_string(max));
     }
     return integer(key, 0, min, max);
 }
@@ -157,14 +174,16 @@ std::string Table::require_string(std::string_view key) {
     return string(key, {});
 }
 
-std::string Table::choice(std::string_view key, const std::string& fallback, std::initializer_list<std::string_view> choices) {
+std::string Table::choice(std::string_view key, const std::string& fallback,
+                          std::initializer_list<std::string_view> choices) {
     const auto* n = as_node(get(key));
     if (!n) {
         return fallback;
     }
     const auto v = n->value_exact<std::string>();
     if (!v || std::find(choices.begin(), choices.end(), *v) == choices.end()) {
-        fail_at(n, key, "expected one of " + describe_choices(choices) + ", got " + (v ? "\"" + *v + "\"" : type_name(*n)));
+        fail_at(n, key,
+                "expected one of " + describe_choices(choices) + ", got " + (v ? "\"" + *v + "\"" : type_name(*n)));
     }
     return *v;
 }
@@ -176,7 +195,8 @@ std::string Table::require_choice(std::string_view key, std::initializer_list<st
     return choice(key, {}, choices);
 }
 
-std::vector<double> Table::numbers(std::string_view key, std::size_t min_len, std::size_t max_len, double min, double max) {
+std::vector<double> Table::numbers(std::string_view key, std::size_t min_len, std::size_t max_len, double min,
+                                   double max) {
     const auto* n = as_node(get(key));
     std::vector<double> out;
     const std::string what = "an array of " + std::to_string(min_len) + " to " + std::to_string(max_len) +
@@ -259,7 +279,9 @@ std::vector<Table> Table::tables(std::string_view key) {
     for (const auto& e : *arr) {
         const auto* t = e.as_table();
         if (!t) {
-            fail_at(&e, key, "expected an array of tables ([[" + std::string(key) + "]]), got an element that is " + type_name(e));
+            fail_at(
+                &e, key,
+                "expected an array of tables ([[" + std::string(key) + "]]), got an element that is " + type_name(e));
         }
         out.push_back(Table(doc_, t, key_path(key) + "[" + std::to_string(i++) + "]"));
     }
@@ -300,6 +322,8 @@ std::shared_ptr<Document> Document::parse_file(const std::string& path) {
     return parse_string(ss.str(), path);
 }
 
-Table Document::root() const { return Table(shared_from_this(), table_.get(), ""); }
+Table Document::root() const {
+    return Table(shared_from_this(), table_.get(), "");
+}
 
 }  // namespace vset::config

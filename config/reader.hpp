@@ -43,7 +43,8 @@ public:
     std::string string(std::string_view key, const std::string& fallback);
     std::string require_string(std::string_view key);
     // A string that must be one of `choices`.
-    std::string choice(std::string_view key, const std::string& fallback, std::initializer_list<std::string_view> choices);
+    std::string choice(std::string_view key, const std::string& fallback,
+                       std::initializer_list<std::string_view> choices);
     std::string require_choice(std::string_view key, std::initializer_list<std::string_view> choices);
     // An array of numbers with a length in [min_len, max_len]; each element in [min, max].
     std::vector<double> numbers(std::string_view key, std::size_t min_len, std::size_t max_len, double min, double max);

@@ -7,11 +7,15 @@ namespace vset {
 
 namespace {
 
-constexpr float kYScale = 219.f;   // limited range: Y' 16..235
-constexpr float kCScale = 224.f;   // Cb, Cr 16..240 around 128
+constexpr float kYScale = 219.f;  // limited range: Y' 16..235
+constexpr float kCScale = 224.f;  // Cb, Cr 16..240 around 128
 
-inline float clamp01(float v) { return std::min(1.f, std::max(0.f, v)); }
-inline std::uint8_t to_u8(float v) { return static_cast<std::uint8_t>(std::clamp(v + 0.5f, 0.f, 255.f)); }
+inline float clamp01(float v) {
+    return std::min(1.f, std::max(0.f, v));
+}
+inline std::uint8_t to_u8(float v) {
+    return static_cast<std::uint8_t>(std::clamp(v + 0.5f, 0.f, 255.f));
+}
 
 }  // namespace
 

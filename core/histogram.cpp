@@ -26,7 +26,8 @@ Duration DurationHistogram::percentile(double p) const {
     if (count_ == 0) {
         return Duration{0};
     }
-    const auto rank = static_cast<std::uint64_t>(std::ceil(std::clamp(p, 0.0, 100.0) / 100.0 * static_cast<double>(count_)));
+    const auto rank =
+        static_cast<std::uint64_t>(std::ceil(std::clamp(p, 0.0, 100.0) / 100.0 * static_cast<double>(count_)));
     std::uint64_t seen = 0;
     for (std::size_t i = 0; i < bins_.size(); ++i) {
         seen += bins_[i];

@@ -30,8 +30,8 @@ struct VideoField {
     std::int64_t index = 0;  // absolute field number n on the field clock
     int parity = 0;          // 0: top field (even frame lines), 1: bottom field; 0 when progressive
     bool interlaced = false;
-    MonoInstant capture;     // the instant the camera captured this field
-    Image422 image;          // width x field_height
+    MonoInstant capture;  // the instant the camera captured this field
+    Image422 image;       // width x field_height
 };
 
 // Weaves two fields into a frame (top field on even lines), or splits a frame into a field.

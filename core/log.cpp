@@ -21,11 +21,16 @@ bool journal_attached() {
 
 const char* level_word(Level l) {
     switch (l) {
-        case Level::error: return "error: ";
-        case Level::warning: return "warning: ";
-        case Level::notice: return "";
-        case Level::info: return "";
-        case Level::debug: return "debug: ";
+        case Level::error:
+            return "error: ";
+        case Level::warning:
+            return "warning: ";
+        case Level::notice:
+            return "";
+        case Level::info:
+            return "";
+        case Level::debug:
+            return "debug: ";
     }
     return "";
 }
@@ -37,7 +42,9 @@ void set_program_name(std::string_view name) {
     g_program = std::string(name);
 }
 
-void set_threshold(Level level) { g_threshold = static_cast<int>(level); }
+void set_threshold(Level level) {
+    g_threshold = static_cast<int>(level);
+}
 
 void write(Level level, std::string_view message) {
     if (static_cast<int>(level) > g_threshold.load()) {

@@ -20,10 +20,18 @@ void set_program_name(std::string_view name);
 void set_threshold(Level level);
 
 void write(Level level, std::string_view message);
-inline void error(std::string_view m) { write(Level::error, m); }
-inline void warning(std::string_view m) { write(Level::warning, m); }
-inline void notice(std::string_view m) { write(Level::notice, m); }
-inline void info(std::string_view m) { write(Level::info, m); }
+inline void error(std::string_view m) {
+    write(Level::error, m);
+}
+inline void warning(std::string_view m) {
+    write(Level::warning, m);
+}
+inline void notice(std::string_view m) {
+    write(Level::notice, m);
+}
+inline void info(std::string_view m) {
+    write(Level::info, m);
+}
 
 // Allows one message per interval; counts what it suppressed so the next message can say so.
 // Safe to share between threads.

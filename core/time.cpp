@@ -27,8 +27,12 @@ int128 floor_div(int128 a, int128 b) {
 
 }  // namespace
 
-MonoInstant now_monotonic() { return MonoInstant{read_clock(CLOCK_MONOTONIC)}; }
-TaiInstant now_tai() { return TaiInstant{read_clock(CLOCK_TAI)}; }
+MonoInstant now_monotonic() {
+    return MonoInstant{read_clock(CLOCK_MONOTONIC)};
+}
+TaiInstant now_tai() {
+    return TaiInstant{read_clock(CLOCK_TAI)};
+}
 
 void sleep_until(MonoInstant t) {
     timespec ts{};
@@ -55,7 +59,9 @@ std::string Rational::str() const {
 }
 
 Rational parse_rate(const std::string& text) {
-    auto bad = [&]() { return std::invalid_argument("not a rate: '" + text + "' (expected e.g. 50, 59.94 or 60000/1001)"); };
+    auto bad = [&]() {
+        return std::invalid_argument("not a rate: '" + text + "' (expected e.g. 50, 59.94 or 60000/1001)");
+    };
     if (text.empty()) {
         throw bad();
     }
@@ -74,8 +80,11 @@ Rational parse_rate(const std::string& text) {
         static const struct {
             const char* name;
             std::int64_t num, den;
-        } ntsc[] = {{"23.976", 24000, 1001}, {"23.98", 24000, 1001}, {"29.97", 30000, 1001},
-                    {"59.94", 60000, 1001},  {"119.88", 120000, 1001}};
+        } ntsc[] = {{"23.976", 24000, 1001},
+                    {"23.98", 24000, 1001},
+                    {"29.97", 30000, 1001},
+                    {"59.94", 60000, 1001},
+                    {"119.88", 120000, 1001}};
         for (const auto& e : ntsc) {
             if (text == e.name) {
                 return Rational::make(e.num, e.den);
@@ -107,7 +116,8 @@ std::int64_t TickClock::instant_ns(std::int64_t n) const {
 }
 
 std::int64_t TickClock::last_tick_at_or_before(std::int64_t t_ns) const {
-    // Largest n with floor(n*den*1e9/num) <= t  <=>  n*den*1e9 < (t+1)*num  <=>  n <= floor(((t+1)*num - 1) / (den*1e9)).
+    // Largest n with floor(n*den*1e9/num) <= t  <=>  n*den*1e9 < (t+1)*num  <=>  n <= floor(((t+1)*num - 1) /
+    // (den*1e9)).
     const int128 num = static_cast<int128>(t_ns + 1) * rate_.num - 1;
     return static_cast<std::int64_t>(floor_div(num, static_cast<int128>(rate_.den) * 1'000'000'000));
 }
@@ -117,6 +127,8 @@ std::int64_t TickClock::first_tick_at_or_after(std::int64_t t_ns) const {
     return instant_ns(n) == t_ns ? n : n + 1;
 }
 
-Duration TickClock::nominal_period() const { return Duration{instant_ns(1'000'000) / 1'000'000}; }
+Duration TickClock::nominal_period() const {
+    return Duration{instant_ns(1'000'000) / 1'000'000};
+}
 
 }  // namespace vset

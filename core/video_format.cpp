@@ -4,8 +4,8 @@ namespace vset {
 
 namespace {
 
-VideoFormat fmt(const char* name, int w, int h, std::int64_t num, std::int64_t den, Scan scan,
-                FieldOrder order, Matrix m, Rational par = Rational{1, 1}) {
+VideoFormat fmt(const char* name, int w, int h, std::int64_t num, std::int64_t den, Scan scan, FieldOrder order,
+                Matrix m, Rational par = Rational{1, 1}) {
     return VideoFormat{name, w, h, Rational::make(num, den), scan, order, m, par};
 }
 

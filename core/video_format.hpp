@@ -15,10 +15,10 @@ enum class FieldOrder : std::uint8_t { none, top_first, bottom_first };
 enum class Matrix : std::uint8_t { bt709, bt601 };
 
 struct VideoFormat {
-    std::string name;        // "1080i59.94"
-    int width = 0;           // frame raster
+    std::string name;  // "1080i59.94"
+    int width = 0;     // frame raster
     int height = 0;
-    Rational frame_rate;     // frames per second
+    Rational frame_rate;  // frames per second
     Scan scan = Scan::progressive;
     FieldOrder field_order = FieldOrder::none;
     Matrix matrix = Matrix::bt709;
@@ -35,7 +35,8 @@ struct VideoFormat {
     // Parity (0 top, 1 bottom) of the field with absolute index n. Field n with n even is the
     // first field of its frame; for bottom-first formats that first field is the bottom one.
     int parity_of_field(std::int64_t n) const {
-        if (!interlaced()) return 0;
+        if (!interlaced())
+            return 0;
         const int first = field_order == FieldOrder::bottom_first ? 1 : 0;
         return (n % 2 == 0) ? first : 1 - first;
     }

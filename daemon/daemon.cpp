@@ -20,8 +20,12 @@ constexpr int kExitDevice = 69;  // EX_UNAVAILABLE: a device could not be opened
 std::atomic<bool> g_stop{false};
 std::atomic<bool> g_reload_requested{false};
 
-extern "C" void on_stop_signal(int) { g_stop.store(true); }
-extern "C" void on_hup(int) { g_reload_requested.store(true); }
+extern "C" void on_stop_signal(int) {
+    g_stop.store(true);
+}
+extern "C" void on_hup(int) {
+    g_reload_requested.store(true);
+}
 
 void install_signal_handlers() {
     struct sigaction sa {};
@@ -72,12 +76,14 @@ void print_summary(const Studio& studio, const FieldStats& st, Duration elapsed)
     if (studio.input) {
         const auto h = studio.input->health();
         std::printf("  video \"%s\": %llu fields captured, %llu missing at the loop\n", studio.input->name().c_str(),
-                    static_cast<unsigned long long>(h.fields_captured), static_cast<unsigned long long>(st.video_missing));
+                    static_cast<unsigned long long>(h.fields_captured),
+                    static_cast<unsigned long long>(st.video_missing));
     }
     for (const auto& k : studio.sinks) {
         const auto h = k->health();
         std::printf("  sink \"%s\": %llu frames written, %llu dropped\n", k->name().c_str(),
-                    static_cast<unsigned long long>(h.frames_written), static_cast<unsigned long long>(h.frames_dropped));
+                    static_cast<unsigned long long>(h.frames_written),
+                    static_cast<unsigned long long>(h.frames_dropped));
     }
     std::fflush(stdout);
 }
@@ -112,8 +118,8 @@ int run_daemon(const Options& options) {
             studio.run.field_log = options.field_log;
         }
         if (!options.extra_y4m_output.empty()) {
-            studio.sinks.push_back(std::make_unique<sinks::Y4mSink>("output", options.extra_y4m_output,
-                                                                    sinks::SinkContent::program, 4));
+            studio.sinks.push_back(
+                std::make_unique<sinks::Y4mSink>("output", options.extra_y4m_output, sinks::SinkContent::program, 4));
         }
     } catch (const config::ConfigError& e) {
         log::error(e.what());

@@ -16,12 +16,18 @@ constexpr std::size_t kPoseHistory = 512;  // about 8 s of samples at field rate
 
 const char* status_name(tracking::PoseStatus s) {
     switch (s) {
-        case tracking::PoseStatus::interpolated: return "interpolated";
-        case tracking::PoseStatus::exact: return "exact";
-        case tracking::PoseStatus::nearest: return "nearest";
-        case tracking::PoseStatus::held_after_newest: return "held";
-        case tracking::PoseStatus::before_oldest: return "before_oldest";
-        case tracking::PoseStatus::empty: return "empty";
+        case tracking::PoseStatus::interpolated:
+            return "interpolated";
+        case tracking::PoseStatus::exact:
+            return "exact";
+        case tracking::PoseStatus::nearest:
+            return "nearest";
+        case tracking::PoseStatus::held_after_newest:
+            return "held";
+        case tracking::PoseStatus::before_oldest:
+            return "before_oldest";
+        case tracking::PoseStatus::empty:
+            return "empty";
     }
     return "?";
 }
@@ -81,8 +87,8 @@ FieldLoop::~FieldLoop() {
 
 void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
     const MonoInstant start = now_monotonic();
-    const MonoInstant end = studio_.run.duration_s > 0 ? start + Duration::from_seconds(studio_.run.duration_s)
-                                                        : MonoInstant{INT64_MAX};
+    const MonoInstant end =
+        studio_.run.duration_s > 0 ? start + Duration::from_seconds(studio_.run.duration_s) : MonoInstant{INT64_MAX};
     const Duration status_every = Duration::from_seconds(studio_.run.status_interval_s);
     MonoInstant next_status = start + status_every;
     // Start on the first field of a frame so sinks can weave whole frames.

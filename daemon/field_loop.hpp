@@ -30,8 +30,8 @@ struct FieldStats {
     std::uint64_t tracking_empty = 0;    // no sample at all yet: the default camera was used
     std::int64_t first_index = -1;
     std::int64_t last_index = -1;
-    DurationHistogram cost;              // wake-up to sinks fed, per field
-    DurationHistogram render_cost;       // the compositor alone
+    DurationHistogram cost;         // wake-up to sinks fed, per field
+    DurationHistogram render_cost;  // the compositor alone
 };
 
 class FieldLoop {
@@ -49,7 +49,8 @@ public:
 
 private:
     void process_field(std::int64_t tick, MonoInstant wake);
-    void write_field_log(const VideoField& field, const tracking::PoseQuery& q, bool video_ok, Duration cost, bool late);
+    void write_field_log(const VideoField& field, const tracking::PoseQuery& q, bool video_ok, Duration cost,
+                         bool late);
 
     Studio& studio_;
     Notifier& notifier_;

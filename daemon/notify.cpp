@@ -19,9 +19,13 @@ void Notifier::ready() {
     }
 }
 
-void Notifier::status(const std::string& text) { sd_notify(0, ("STATUS=" + text).c_str()); }
+void Notifier::status(const std::string& text) {
+    sd_notify(0, ("STATUS=" + text).c_str());
+}
 
-void Notifier::stopping() { sd_notify(0, "STOPPING=1"); }
+void Notifier::stopping() {
+    sd_notify(0, "STOPPING=1");
+}
 
 void Notifier::watchdog(MonoInstant now) {
     if (watchdog_interval_.ns > 0 && now - last_ping_ >= watchdog_interval_) {

@@ -12,9 +12,9 @@ class Notifier {
 public:
     Notifier();
 
-    void ready();                            // READY=1, once fields flow
-    void status(const std::string& text);    // STATUS=...
-    void stopping();                         // STOPPING=1
+    void ready();                          // READY=1, once fields flow
+    void status(const std::string& text);  // STATUS=...
+    void stopping();                       // STOPPING=1
     // Sends WATCHDOG=1 when half the watchdog interval has passed since the last ping. Only the
     // field loop calls this, and only after a healthy field, so a stalled loop stops the pings.
     void watchdog(MonoInstant now);

@@ -82,7 +82,8 @@ Studio load_studio(const config::Document& doc) {
             script = sim::camera_script_from(*move);
         }
         for (auto& dev : sim_table->tables("freed")) {
-            s.simulated_devices.push_back(std::make_unique<sim::FreedSender>(script, sim::freed_sender_settings_from(dev)));
+            s.simulated_devices.push_back(
+                std::make_unique<sim::FreedSender>(script, sim::freed_sender_settings_from(dev)));
         }
         sim_table->finish();
     }

@@ -61,8 +61,8 @@ int main(int argc, char** argv) {
         } else if (a == "--field-log") {
             opt.field_log = value("a file");
         } else if (a == "--print-default-config") {
-            std::fwrite(vset::daemon::embedded_default_config().data(), 1, vset::daemon::embedded_default_config().size(),
-                        stdout);
+            std::fwrite(vset::daemon::embedded_default_config().data(), 1,
+                        vset::daemon::embedded_default_config().size(), stdout);
             return 0;
         } else if (a == "--help" || a == "-h") {
             usage(stdout);

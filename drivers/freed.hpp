@@ -23,7 +23,7 @@ struct D1 {
     double roll_deg = 0.0;  // positive clockwise seen from behind
     double x_mm = 0.0;      // 1/64 mm units on the wire
     double y_mm = 0.0;
-    double z_mm = 0.0;      // height, positive up
+    double z_mm = 0.0;        // height, positive up
     std::uint32_t zoom = 0;   // unsigned 24-bit
     std::uint32_t focus = 0;  // unsigned 24-bit
     std::uint16_t spare = 0;

@@ -33,7 +33,8 @@ FreedUdpSettings freed_udp_settings_from(config::Table& t) {
         try {
             s.sample_rate = parse_rate(rate);
         } catch (const std::invalid_argument& e) {
-            t.fail("sample_rate", std::string("expected the device's send rate, e.g. \"59.94\" or \"50\": ") + e.what());
+            t.fail("sample_rate",
+                   std::string("expected the device's send rate, e.g. \"59.94\" or \"50\": ") + e.what());
         }
     }
     s.allowed_senders = t.strings("allowed_senders", 64);
@@ -203,9 +204,10 @@ SourceHealth FreedUdpSource::health() const {
             h.rejected[reason_text(static_cast<Reason>(i))] = n;
         }
     }
-    for (const auto& [what, counter] : {std::pair<const char*, const std::atomic<std::uint64_t>*>{"lens clamped", &lens_clamped_},
-                                        {"timestamp relocks", &relocks_},
-                                        {"late arrivals", &late_arrivals_}}) {
+    for (const auto& [what, counter] :
+         {std::pair<const char*, const std::atomic<std::uint64_t>*>{"lens clamped", &lens_clamped_},
+          {"timestamp relocks", &relocks_},
+          {"late arrivals", &late_arrivals_}}) {
         if (const std::uint64_t n = counter->load(std::memory_order_relaxed); n != 0) {
             h.events[what] = n;
         }

@@ -117,7 +117,7 @@ private:
     std::atomic<std::uint64_t> late_arrivals_{0};
     std::atomic<std::int64_t> last_sample_ns_{0};
     std::array<std::atomic<std::uint64_t>, static_cast<std::size_t>(Reason::count_)> rejected_{};
-    std::uint32_t sequence_ = 0;  // I/O thread only
+    std::uint32_t sequence_ = 0;                         // I/O thread only
     std::optional<tracking::ArrivalDejitter> dejitter_;  // I/O thread only; set when sample_rate is
 };
 

@@ -29,13 +29,13 @@ struct DeviceError : std::runtime_error {
 struct SourceHealth {
     std::uint64_t frames_received = 0;  // datagrams / frames read from the transport
     std::uint64_t samples_accepted = 0;
-    std::uint64_t queue_overflows = 0;  // samples lost because the field loop fell behind
+    std::uint64_t queue_overflows = 0;              // samples lost because the field loop fell behind
     std::map<std::string, std::uint64_t> rejected;  // reason -> count ("bad checksum", "wrong length", ...)
     // Events that are not rejections but a studio engineer wants to see ("lens clamped",
     // "timestamp relocks", "late arrivals"); only those that occurred.
     std::map<std::string, std::uint64_t> events;
-    MonoInstant last_sample;            // receive time of the newest accepted sample (0: none)
-    std::string state;                  // "running", "waiting for device", ...
+    MonoInstant last_sample;  // receive time of the newest accepted sample (0: none)
+    std::string state;        // "running", "waiting for device", ...
 };
 
 class TrackingSource {

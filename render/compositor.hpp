@@ -8,10 +8,10 @@
 #include <opencv2/core.hpp>
 
 #include "core/image.hpp"
+#include "core/row_codec.hpp"
 #include "core/video_format.hpp"
 #include "render/keyer.hpp"
 #include "render/panorama.hpp"
-#include "core/row_codec.hpp"
 #include "render/settings.hpp"
 #include "tracking/camera.hpp"
 

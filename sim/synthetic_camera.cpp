@@ -237,15 +237,15 @@ SyntheticCamera::SyntheticCamera(const VideoFormat& format, const SceneSettings&
     using C = TalentColours;
     // Order matters only for the head (index 0: hair is drawn relative to it) and the veil (last).
     parts_ = {
-        ellipse(0.f, 1.655f, 0.085f, 0.105f, C::skin),            // head, top at 1.76 m
-        box(-0.10f, 0.45f, 0.075f, 0.45f, 0.03f, C::trousers),    // left leg (a 5 cm gap between)
-        box(0.10f, 0.45f, 0.075f, 0.45f, 0.03f, C::trousers),     // right leg
-        box(0.f, 1.12f, 0.21f, 0.33f, 0.09f, C::shirt),           // torso with rounded shoulders
-        box(0.f, 1.50f, 0.05f, 0.07f, 0.02f, C::skin),            // neck
-        capsule(-0.20f, 1.38f, -0.29f, 0.86f, 0.045f, C::shirt),  // left arm
-        capsule(0.20f, 1.38f, 0.29f, 0.86f, 0.045f, C::shirt),    // right arm
-        ellipse(-0.30f, 0.80f, 0.04f, 0.06f, C::skin),            // left hand
-        ellipse(0.30f, 0.80f, 0.04f, 0.06f, C::skin),             // right hand
+        ellipse(0.f, 1.655f, 0.085f, 0.105f, C::skin),               // head, top at 1.76 m
+        box(-0.10f, 0.45f, 0.075f, 0.45f, 0.03f, C::trousers),       // left leg (a 5 cm gap between)
+        box(0.10f, 0.45f, 0.075f, 0.45f, 0.03f, C::trousers),        // right leg
+        box(0.f, 1.12f, 0.21f, 0.33f, 0.09f, C::shirt),              // torso with rounded shoulders
+        box(0.f, 1.50f, 0.05f, 0.07f, 0.02f, C::skin),               // neck
+        capsule(-0.20f, 1.38f, -0.29f, 0.86f, 0.045f, C::shirt),     // left arm
+        capsule(0.20f, 1.38f, 0.29f, 0.86f, 0.045f, C::shirt),       // right arm
+        ellipse(-0.30f, 0.80f, 0.04f, 0.06f, C::skin),               // left hand
+        ellipse(0.30f, 0.80f, 0.04f, 0.06f, C::skin),                // right hand
         box(0.38f, 1.08f, 0.075f, 0.32f, 0.03f, scene.veil_colour),  // sheer scarf (veil), in front
     };
 

@@ -5,11 +5,11 @@
 // facing the camera (-Y). Its shape is analytic in plane coordinates (s to the right of the
 // talent's centre line, h above its feet, metres): legs, torso with shoulders, arms and hands,
 // neck, head with hair, a fringe of fine partly transparent strands around the top of the head,
-// and a sheer scarf (white chiffon by default) hanging off the right shoulder, partly transparent beyond the silhouette.
-// Every other ray sees an infinitely large green backing whose illumination varies smoothly with
-// the world direction (uneven lighting). Green spill is added to the talent near its edges.
-// Mixing is in linear light (observed = premultiplied fg + (1 - alpha) * backing), then the row is
-// encoded to Y'CbCr 4:2:2 by RowCodec and sensor noise is added in code values.
+// and a sheer scarf (white chiffon by default) hanging off the right shoulder, partly transparent beyond the
+// silhouette. Every other ray sees an infinitely large green backing whose illumination varies smoothly with the world
+// direction (uneven lighting). Green spill is added to the talent near its edges. Mixing is in linear light (observed =
+// premultiplied fg + (1 - alpha) * backing), then the row is encoded to Y'CbCr 4:2:2 by RowCodec and sensor noise is
+// added in code values.
 //
 // Rendering is deterministic: the same camera, parity and noise key give the same bytes.
 #pragma once
@@ -21,8 +21,8 @@
 #include <opencv2/core.hpp>
 
 #include "core/colour.hpp"
-#include "core/row_codec.hpp"
 #include "core/image.hpp"
+#include "core/row_codec.hpp"
 #include "core/video_format.hpp"
 #include "tracking/camera.hpp"
 
@@ -60,9 +60,9 @@ struct SceneSettings {
     std::uint64_t noise_seed = 0x5eed;
 };
 
-// Reads a scene table (the daemon's [input.scene]): backing = [r, g, b] (linear), unevenness, noise_sigma, spill, spill_depth_m,
-// talent_position = [x, y, z], talent_height_m, edge_softness_m, veil_alpha, noise_seed; all
-// optional. Rejects unknown keys.
+// Reads a scene table (the daemon's [input.scene]): backing = [r, g, b] (linear), unevenness, noise_sigma, spill,
+// spill_depth_m, talent_position = [x, y, z], talent_height_m, edge_softness_m, veil_alpha, noise_seed; all optional.
+// Rejects unknown keys.
 SceneSettings scene_settings_from(config::Table& t);
 
 // The talent at one point of its plane: coverage and premultiplied linear colour, before spill.
@@ -71,7 +71,6 @@ struct TalentSample {
     Rgb premultiplied;
     float body_depth_m = 0.f;  // distance inside the opaque silhouette (0 outside); drives spill
 };
-
 
 class SyntheticCamera {
 public:

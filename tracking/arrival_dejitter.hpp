@@ -20,9 +20,9 @@ namespace vset::tracking {
 
 struct DejitterCounters {
     std::uint64_t samples = 0;
-    std::uint64_t relocks = 0;    // the grid was (re)established: first sample, gap, jump
-    std::uint64_t late = 0;       // arrivals more than a quarter period after their grid instant
-    std::uint64_t early = 0;      // arrivals before the grid: the phase estimate moved earlier
+    std::uint64_t relocks = 0;  // the grid was (re)established: first sample, gap, jump
+    std::uint64_t late = 0;     // arrivals more than a quarter period after their grid instant
+    std::uint64_t early = 0;    // arrivals before the grid: the phase estimate moved earlier
 };
 
 class ArrivalDejitter {

@@ -33,8 +33,8 @@ PanTiltRoll ptr_from_orientation(const glm::dquat& q) {
         return out;
     }
     out.pan = std::atan2(fwd_x, fwd_y);
-    const double up_z = m[2][2];    // cos t cos r
-    const double right_z = m[0][2]; // -cos t sin r  (row 2 of column 0)
+    const double up_z = m[2][2];     // cos t cos r
+    const double right_z = m[0][2];  // -cos t sin r  (row 2 of column 0)
     out.roll = std::atan2(-right_z, up_z);
     return out;
 }

@@ -25,7 +25,7 @@
 namespace vset::tracking {
 
 struct Pose {
-    glm::dvec3 position{0.0};                  // metres, world
+    glm::dvec3 position{0.0};                    // metres, world
     glm::dquat orientation{1.0, 0.0, 0.0, 0.0};  // camera -> world, unit
 };
 
@@ -43,8 +43,8 @@ PanTiltRoll ptr_from_orientation(const glm::dquat& q);
 // The camera the renderer needs for one field: where it is, where it looks, how wide.
 struct CameraState {
     Pose pose;
-    double hfov = 0.7;          // horizontal field of view across the full raster width, radians
-    double focus_m = 0.0;       // focus distance, metres (0: unknown)
+    double hfov = 0.7;     // horizontal field of view across the full raster width, radians
+    double focus_m = 0.0;  // focus distance, metres (0: unknown)
 };
 
 struct Intrinsics {
@@ -66,7 +66,11 @@ std::optional<glm::dvec2> project_point(const Intrinsics& k, const Pose& pose, c
 // The unit world direction of the ray through frame coordinates (u, v).
 glm::dvec3 ray_direction(const Intrinsics& k, const glm::dquat& orientation, double u, double v);
 
-constexpr double deg_to_rad(double d) { return d * 0.017453292519943295769; }
-constexpr double rad_to_deg(double r) { return r * 57.295779513082320877; }
+constexpr double deg_to_rad(double d) {
+    return d * 0.017453292519943295769;
+}
+constexpr double rad_to_deg(double r) {
+    return r * 57.295779513082320877;
+}
 
 }  // namespace vset::tracking

@@ -5,7 +5,9 @@
 namespace vset::config {
 namespace {
 
-std::shared_ptr<Document> doc(const char* text) { return Document::parse_string(text, "test.toml"); }
+std::shared_ptr<Document> doc(const char* text) {
+    return Document::parse_string(text, "test.toml");
+}
 
 // Runs `f` and returns the ConfigError it throws (failing the test if it throws none).
 template <class F>
@@ -53,7 +55,8 @@ TEST(ConfigReader, WrongTypeNamesFileLineColumnKeyAndExpectation) {
 TEST(ConfigReader, OutOfRangeAndBadChoice) {
     auto d = doc("port = 70000\nmode = \"fast\"\nratio = inf\n");
     auto root = d->root();
-    EXPECT_NE(std::string(error_of([&] { root.integer("port", 0, 1, 65535); }).what()).find("got 70000"), std::string::npos);
+    EXPECT_NE(std::string(error_of([&] { root.integer("port", 0, 1, 65535); }).what()).find("got 70000"),
+              std::string::npos);
     const auto c = error_of([&] { root.choice("mode", "linear", {"linear", "nearest"}); });
     EXPECT_EQ(c.line, 2);
     EXPECT_NE(std::string(c.what()).find("expected one of \"linear\", \"nearest\", got \"fast\""), std::string::npos);
@@ -87,9 +90,12 @@ TEST(ConfigReader, MissingRequiredKeyPointsAtItsTable) {
 TEST(ConfigReader, ArrayErrors) {
     auto d = doc("a = [1, \"two\"]\nb = [1, 2, 3]\nc = 5\nd = [1, 2]\n");
     auto root = d->root();
-    EXPECT_NE(std::string(error_of([&] { root.numbers("a", 1, 4, 0, 10); }).what()).find("a string"), std::string::npos);
-    EXPECT_NE(std::string(error_of([&] { root.numbers("b", 1, 2, 0, 10); }).what()).find("3 elements"), std::string::npos);
-    EXPECT_NE(std::string(error_of([&] { root.numbers("c", 1, 2, 0, 10); }).what()).find("an integer"), std::string::npos);
+    EXPECT_NE(std::string(error_of([&] { root.numbers("a", 1, 4, 0, 10); }).what()).find("a string"),
+              std::string::npos);
+    EXPECT_NE(std::string(error_of([&] { root.numbers("b", 1, 2, 0, 10); }).what()).find("3 elements"),
+              std::string::npos);
+    EXPECT_NE(std::string(error_of([&] { root.numbers("c", 1, 2, 0, 10); }).what()).find("an integer"),
+              std::string::npos);
     EXPECT_NE(std::string(error_of([&] { root.tables("d"); }).what()).find("array of tables"), std::string::npos);
 }
 

@@ -75,10 +75,11 @@ TEST(Notify, ReadyStatusWatchdogAndStoppingOnSigterm) {
     const int port = testing::free_udp_port();
     const std::string cfg = dir + "/notify.toml";
     // A small simulated studio in one process, on a port of its own.
-    testing::write_file(cfg, "[video]\nformat = \"720p59.94\"\n[input]\ntype = \"sim\"\n"
-                             "[[source]]\ntype = \"freed-udp\"\nport = " + std::to_string(port) +
-                                 "\n[[sim.freed]]\nport = " + std::to_string(port) +
-                                 "\n[run]\nstatus_interval_s = 0.2\n");
+    testing::write_file(cfg,
+                        "[video]\nformat = \"720p59.94\"\n[input]\ntype = \"sim\"\n"
+                        "[[source]]\ntype = \"freed-udp\"\nport = " +
+                            std::to_string(port) + "\n[[sim.freed]]\nport = " + std::to_string(port) +
+                            "\n[run]\nstatus_interval_s = 0.2\n");
     NotifySocket sock(dir + "/notify.sock");
     testing::Process daemon({testing::binary("daemon/vsetd"), "--config", cfg},
                             {"NOTIFY_SOCKET=" + dir + "/notify.sock", "WATCHDOG_USEC=200000"});
@@ -115,8 +116,8 @@ TEST(Notify, WithoutNotifySocketTheDaemonRunsTheSame) {
     const std::string cfg = dir + "/plain.toml";
     testing::write_file(cfg, "[video]\nformat = \"720p59.94\"\n[[source]]\ntype = \"freed-udp\"\nport = " +
                                  std::to_string(port) + "\n");
-    const auto r = testing::run({testing::binary("daemon/vsetd"), "--config", cfg, "--duration", "0.5"}, 30.0,
-                                {"NOTIFY_SOCKET="});
+    const auto r =
+        testing::run({testing::binary("daemon/vsetd"), "--config", cfg, "--duration", "0.5"}, 30.0, {"NOTIFY_SOCKET="});
     EXPECT_EQ(r.exit_code, 0) << r.err;
     EXPECT_NE(r.out.find("fields delivered"), std::string::npos);
 }
@@ -125,9 +126,9 @@ TEST(Lifecycle, BusyPortIsAClearDeviceErrorBeforeAnyField) {
     const std::string dir = testing::make_temp_dir("busy");
     const int port = testing::free_udp_port();
     const std::string cfg = dir + "/busy.toml";
-    testing::write_file(cfg, "[[source]]\ntype = \"freed-udp\"\nname = \"crane\"\nport = " + std::to_string(port) +
-                                 "\n[[source]]\ntype = \"freed-udp\"\nname = \"again\"\nport = " + std::to_string(port) +
-                                 "\n");
+    testing::write_file(
+        cfg, "[[source]]\ntype = \"freed-udp\"\nname = \"crane\"\nport = " + std::to_string(port) +
+                 "\n[[source]]\ntype = \"freed-udp\"\nname = \"again\"\nport = " + std::to_string(port) + "\n");
     const auto r = testing::run({testing::binary("daemon/vsetd"), "--config", cfg, "--duration", "1"}, 30.0);
     EXPECT_EQ(r.exit_code, 69) << r.out << r.err;  // EX_UNAVAILABLE
     EXPECT_NE(r.err.find("127.0.0.1:" + std::to_string(port)), std::string::npos) << r.err;

@@ -20,7 +20,9 @@ extern char** environ;
 
 namespace vset::testing {
 
-std::string binary(const std::string& relative) { return std::string(VSET_BINARY_DIR) + "/" + relative; }
+std::string binary(const std::string& relative) {
+    return std::string(VSET_BINARY_DIR) + "/" + relative;
+}
 
 std::string make_temp_dir(const std::string& tag) {
     std::string templ = "/tmp/vset-" + tag + "-XXXXXX";
@@ -98,7 +100,9 @@ Process::~Process() {
     }
 }
 
-void Process::send_signal(int sig) { kill(pid_, sig); }
+void Process::send_signal(int sig) {
+    kill(pid_, sig);
+}
 
 ProcessResult Process::wait(double timeout_s) {
     ProcessResult r;

@@ -43,8 +43,9 @@ std::vector<FieldRecord> read_field_log(const std::string& path) {
     std::string line;
     while (std::getline(in, line)) {
         const auto j = nlohmann::json::parse(line);
-        out.push_back({j.at("field").get<std::int64_t>(), j.at("parity").get<int>(), j.at("capture_ns").get<std::int64_t>(),
-                       j.at("tracking").get<std::string>(), j.at("video").get<bool>()});
+        out.push_back({j.at("field").get<std::int64_t>(), j.at("parity").get<int>(),
+                       j.at("capture_ns").get<std::int64_t>(), j.at("tracking").get<std::string>(),
+                       j.at("video").get<bool>()});
     }
     return out;
 }
@@ -97,8 +98,9 @@ field_log = ")" + dir_ + R"(/fields.jsonl"
         // The simulated head is hardware outside the daemon: as root, give it the real-time
         // priority such a device's own processor would have, so its send times stay true
         // while the daemon loads both cores.
-        std::vector<std::string> sim = {binary("sim/vset-sim"), "--freed", "127.0.0.1:" + std::to_string(port),
-                                        "--latency-ms", "2", "--duration", "30"};
+        std::vector<std::string> sim = {
+            binary("sim/vset-sim"), "--freed", "127.0.0.1:" + std::to_string(port), "--latency-ms", "2",
+            "--duration",           "30"};
         if (geteuid() == 0 && access("/usr/bin/chrt", X_OK) == 0) {
             sim.insert(sim.begin(), {"/usr/bin/chrt", "-f", "10"});
         }
@@ -176,17 +178,20 @@ void set_appears_where_the_ground_truth_puts_it(const StudioRun& run) {
         const int half_v = half_u / 2 + 1;  // field rows are two frame lines apart
         for (const auto& m : markers) {
             const auto uv = tracking::project_direction(k, gt.pose.orientation, m);
-            if (!uv) continue;
+            if (!uv)
+                continue;
             const double u = uv->x;
             const double v = uv->y;
             const double row_c = (v - 0.5 - rec.parity) / 2.0;  // field row of the marker centre
             const int cu = static_cast<int>(std::lround(u - 0.5));
             const int cr = static_cast<int>(std::lround(row_c));
-            if (cu - half_u < 0 || cu + half_u >= luma.cols || cr - half_v < 0 || cr + half_v >= luma.rows) continue;
+            if (cu - half_u < 0 || cu + half_u >= luma.cols || cr - half_v < 0 || cr + half_v >= luma.rows)
+                continue;
             const cv::Rect win(cu - half_u, cr - half_v, 2 * half_u + 1, 2 * half_v + 1);
             double amax = 0;
             cv::minMaxLoc(alpha(win), nullptr, &amax);
-            if (amax > 0.0) continue;  // the talent covers part of it
+            if (amax > 0.0)
+                continue;  // the talent covers part of it
             double base = 0;
             cv::minMaxLoc(luma(win), &base, nullptr);
             double sw = 0, su = 0, sv = 0;
@@ -198,7 +203,8 @@ void set_appears_where_the_ground_truth_puts_it(const StudioRun& run) {
                     sv += w * (2.0 * r + rec.parity + 0.5);  // back to frame coordinates
                 }
             }
-            if (sw <= 0) continue;
+            if (sw <= 0)
+                continue;
             errors.push_back(std::hypot(su / sw - u, sv / sw - v));
         }
     }
@@ -227,7 +233,8 @@ void keyed_alpha_matches_the_ground_truth(const StudioRun& run) {
     std::size_t fields = 0;
     for (std::size_t i = 0; i < log.size(); ++i) {
         const FieldRecord& rec = log[i];
-        if (!rec.video) continue;  // the loop reused an older field: its truth is another instant
+        if (!rec.video)
+            continue;  // the loop reused an older field: its truth is another instant
         ++fields;
         camera.render(truth.at(MonoInstant{rec.capture_ns}), rec.parity, static_cast<std::uint64_t>(rec.field), scratch,
                       &alpha);
@@ -253,8 +260,9 @@ void keyed_alpha_matches_the_ground_truth(const StudioRun& run) {
     const double mae = sum_all / n_all;
     const double mae_edge = n_edge ? sum_edge / n_edge : 0.0;
     const double mae_solid = sum_solid / n_solid;
-    std::printf("alpha error over %zu fields: mean %.5f, fully transparent/opaque pixels %.5f, edge pixels %.4f (%.0f)\n",
-                fields, mae, mae_solid, mae_edge, n_edge);
+    std::printf(
+        "alpha error over %zu fields: mean %.5f, fully transparent/opaque pixels %.5f, edge pixels %.4f (%.0f)\n",
+        fields, mae, mae_solid, mae_edge, n_edge);
     // Bounds (measured, with margin): the screen and the solid talent key almost exactly; edges
     // carry the linear keyer's known bias for foreground colours with G < max(R, B).
     EXPECT_LT(mae, 0.01);

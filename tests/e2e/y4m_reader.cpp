@@ -23,11 +23,16 @@ Y4mFile read_y4m(const std::string& path) {
     while (hs >> tok) {
         const char k = tok[0];
         const std::string v = tok.substr(1);
-        if (k == 'W') f.width = std::stoi(v);
-        if (k == 'H') f.height = std::stoi(v);
-        if (k == 'I') f.interlace = v;
-        if (k == 'C') f.colour = v;
-        if (k == 'F') f.rate = v;
+        if (k == 'W')
+            f.width = std::stoi(v);
+        if (k == 'H')
+            f.height = std::stoi(v);
+        if (k == 'I')
+            f.interlace = v;
+        if (k == 'C')
+            f.colour = v;
+        if (k == 'F')
+            f.rate = v;
     }
     if (f.width <= 0 || f.height <= 0 || (f.colour != "422" && f.colour != "mono")) {
         throw std::runtime_error(path + ": unexpected header: " + header);
