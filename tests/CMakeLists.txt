@@ -41,3 +41,9 @@ target_link_libraries(test_e2e PRIVATE vset_daemon vset_testing nlohmann_json::n
 target_compile_definitions(test_e2e PRIVATE VSET_SOURCE_DIR="${CMAKE_SOURCE_DIR}" VSET_BINARY_DIR="${CMAKE_BINARY_DIR}")
 add_dependencies(test_e2e vsetd vset-sim)
 gtest_discover_tests(test_e2e DISCOVERY_TIMEOUT 60 PROPERTIES LABELS e2e RUN_SERIAL TRUE TIMEOUT 300)
+
+# The systemd unit, checked offline.
+add_test(NAME systemd_unit COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/check_unit.sh
+                                   ${CMAKE_SOURCE_DIR}/systemd/vsetd.service $<TARGET_FILE:vsetd>)
+set_tests_properties(systemd_unit PROPERTIES SKIP_RETURN_CODE 77 LABELS systemd)
+add_subdirectory(fuzz)

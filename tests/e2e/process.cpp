@@ -24,8 +24,8 @@ std::string binary(const std::string& relative) {
     return std::string(VSET_BINARY_DIR) + "/" + relative;
 }
 
-std::string make_temp_dir(const std::string& tag) {
-    std::string templ = "/tmp/vset-" + tag + "-XXXXXX";
+std::string make_temp_dir(const std::string& tag, const std::string& parent) {
+    std::string templ = parent + "/vset-" + tag + "-XXXXXX";
     if (!mkdtemp(templ.data())) {
         throw std::runtime_error("mkdtemp failed");
     }

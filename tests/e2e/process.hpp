@@ -7,7 +7,7 @@
 namespace vset::testing {
 
 std::string binary(const std::string& relative);  // VSET_BINARY_DIR + "/" + relative
-std::string make_temp_dir(const std::string& tag);
+std::string make_temp_dir(const std::string& tag, const std::string& parent = "/tmp");
 std::string read_file(const std::string& path);
 void write_file(const std::string& path, const std::string& text);
 // A UDP port on 127.0.0.1 that was free a moment ago.

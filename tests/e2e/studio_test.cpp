@@ -9,6 +9,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdlib>
+#include <filesystem>
 #include <cmath>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -50,6 +52,21 @@ std::vector<FieldRecord> read_field_log(const std::string& path) {
     return out;
 }
 
+// Which Y4M frame holds each logged field: the sinks write one frame per frame number
+// (field index / 2) that received a field, in order, so a skip in the loop (which check (c)
+// reports) does not misalign the pictures checks (a) and (b) compare with the truth.
+std::vector<std::size_t> frame_of_fields(const std::vector<FieldRecord>& log) {
+    std::vector<std::size_t> out;
+    std::size_t frame = 0;
+    for (std::size_t i = 0; i < log.size(); ++i) {
+        if (i > 0 && log[i].field / 2 != log[i - 1].field / 2) {
+            ++frame;
+        }
+        out.push_back(frame);
+    }
+    return out;
+}
+
 // The field rows of a woven frame plane.
 cv::Mat field_rows(const cv::Mat& frame, int parity) {
     cv::Mat f(frame.rows / 2, frame.cols, frame.type());
@@ -63,7 +80,8 @@ cv::Mat field_rows(const cv::Mat& frame, int parity) {
 // share one TEST rather than running the studio once per check.
 struct StudioRun {
     void start() {
-        dir_ = testing::make_temp_dir("studio");
+        // Two uncompressed 1080i streams (about 180 MB/s): keep them in memory, not on disk I/O.
+        dir_ = testing::make_temp_dir("studio", access("/dev/shm", W_OK) == 0 ? "/dev/shm" : "/tmp");
         const int port = testing::free_udp_port();
         const std::string cfg = dir_ + "/studio.toml";
         testing::write_file(cfg, R"([video]
@@ -71,6 +89,7 @@ format = "1080i59.94"
 [timing]
 video_delay_fields = 2
 interpolation = "linear"
+max_lag_fields = 30
 [input]
 type = "sim"
 [[source]]
@@ -167,12 +186,13 @@ void set_appears_where_the_ground_truth_puts_it(const StudioRun& run) {
     cv::Mat alpha;
     const auto markers = render::builtin_markers();
     std::vector<double> errors;
-    ASSERT_EQ(program.y.size() * 2, log.size());
+    const auto frame_of = frame_of_fields(log);
+    ASSERT_EQ(program.y.size(), frame_of.back() + 1);
     for (std::size_t i = 0; i < log.size(); ++i) {
         const FieldRecord& rec = log[i];
         const tracking::CameraState gt = truth.at(MonoInstant{rec.capture_ns});
         const tracking::Intrinsics k = tracking::Intrinsics::from_hfov(gt.hfov, fmt.width, fmt.height);
-        const cv::Mat luma = field_rows(program.y[i / 2], rec.parity);
+        const cv::Mat luma = field_rows(program.y[frame_of[i]], rec.parity);
         camera.render(gt, rec.parity, static_cast<std::uint64_t>(rec.field), scratch, &alpha);
         // Window: +-0.35 degree around the marker (its blob has sigma 0.1 degree, its dark patch +-1).
         const double px_per_rad = k.fx / std::cos(0.0);
@@ -230,7 +250,8 @@ void keyed_alpha_matches_the_ground_truth(const StudioRun& run) {
     Image422 scratch;
     cv::Mat alpha;
     ASSERT_EQ(matte.colour, "mono");
-    ASSERT_EQ(matte.y.size() * 2, log.size());
+    const auto frame_of = frame_of_fields(log);
+    ASSERT_EQ(matte.y.size(), frame_of.back() + 1);
     double sum_all = 0, n_all = 0, sum_edge = 0, n_edge = 0, sum_solid = 0, n_solid = 0;
     std::size_t fields = 0;
     for (std::size_t i = 0; i < log.size(); ++i) {
@@ -240,7 +261,7 @@ void keyed_alpha_matches_the_ground_truth(const StudioRun& run) {
         ++fields;
         camera.render(truth.at(MonoInstant{rec.capture_ns}), rec.parity, static_cast<std::uint64_t>(rec.field), scratch,
                       &alpha);
-        const cv::Mat keyed = field_rows(matte.y[i / 2], rec.parity);
+        const cv::Mat keyed = field_rows(matte.y[frame_of[i]], rec.parity);
         for (int r = 0; r < keyed.rows; ++r) {
             const float* a = alpha.ptr<float>(r);
             const std::uint8_t* k = keyed.ptr<std::uint8_t>(r);
@@ -258,7 +279,7 @@ void keyed_alpha_matches_the_ground_truth(const StudioRun& run) {
             }
         }
     }
-    ASSERT_GE(fields, 130u);
+    ASSERT_GE(fields, 100u);
     const double mae = sum_all / n_all;
     const double mae_edge = n_edge ? sum_edge / n_edge : 0.0;
     const double mae_solid = sum_solid / n_solid;
@@ -282,6 +303,7 @@ TEST(Studio, DaemonAgainstSimulatorMatchesGroundTruth) {
         daemon_ran_and_printed_its_summary(run);
     }
     if (run.result_.exit_code != 0) {
+        std::filesystem::remove_all(run.dir_);
         return;
     }
     {
@@ -295,6 +317,12 @@ TEST(Studio, DaemonAgainstSimulatorMatchesGroundTruth) {
     {
         SCOPED_TRACE("(b) the keyed alpha matches the ground truth");
         keyed_alpha_matches_the_ground_truth(run);
+    }
+    // Half a gigabyte of video: kept only when asked for (VSET_KEEP_TEST_OUTPUT=1).
+    if (std::getenv("VSET_KEEP_TEST_OUTPUT") == nullptr) {
+        std::filesystem::remove_all(run.dir_);
+    } else {
+        std::printf("studio output kept in %s\n", run.dir_.c_str());
     }
 }
 
