@@ -24,6 +24,7 @@ src=${4:-$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)}
 cxx=${CLANGXX:-clang++}
 jobs=${FUZZ_JOBS:-2}
 
+# shellcheck disable=SC2054  # the commas are the compiler's, in one -fsanitize= argument
 common=(-std=c++20 -O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer,address,undefined
         -fno-sanitize-recover=undefined -I"$src")
 # toml++ as the project links it: Debian's shared library (uninstrumented, so the fuzzer sees
@@ -32,7 +33,9 @@ common=(-std=c++20 -O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer,address,unde
 if [[ ${FUZZ_TOML:-shared} == header ]]; then
     # toml++'s internal asserts compiled out, as in the shipped library (3.3.0 asserts on "[/a]",
     # which it then reports as a proper parse error).
-    toml=(-DTOML_HEADER_ONLY=1 '-DTOML_ASSERT(expr)=static_assert(true)')
+    # -fno-sanitize=unreachable: 3.3.0 reaches TOML_UNREACHABLE for many non-ASCII characters
+    # outside strings (is_non_ascii_horizontal_whitespace; upstream marzer/tomlplusplus#295).
+    toml=(-DTOML_HEADER_ONLY=1 '-DTOML_ASSERT(expr)=static_assert(true)' -fno-sanitize=unreachable)
     toml_lib=()
 else
     toml=(-DTOML_HEADER_ONLY=0 -DTOML_SHARED_LIB=1)
@@ -68,7 +71,7 @@ if ! command -v "$cxx" >/dev/null 2>&1; then
     echo "SKIP: $cxx not found; install clang to run the fuzz tests"
     exit 77
 fi
-probe=$out/probe
+probe=$out/probe-$target  # per target: ctest -j runs both at once
 printf 'extern "C" int LLVMFuzzerTestOneInput(const unsigned char*, unsigned long) { return 0; }\n' >"$probe.cpp"
 if ! "$cxx" -fsanitize=fuzzer,address,undefined "$probe.cpp" -o "$probe" >"$probe.log" 2>&1; then
     echo "SKIP: $cxx cannot link -fsanitize=fuzzer,address,undefined (no libFuzzer/sanitizer runtime?):"
@@ -126,7 +129,7 @@ grep -E '^stat::' "$log" || true
 if (( rc != 0 )); then
     echo "FINDING in the $target fuzzer; the report:"
     grep -v -E '^#[0-9]+' "$log" | tail -n 80
-    for a in $(grep -o -E "Test unit written to [^ ]+" "$log" | awk '{print $5}'); do
+    grep -o -E "Test unit written to [^ ]+" "$log" | awk '{print $5}' | while read -r a; do
         echo "reproducer $a ($(stat -c %s "$a") bytes), hex:"
         od -An -tx1 -v "$a" | tr -s ' \n' ' '
         echo
