@@ -570,6 +570,7 @@ struct PipelineRow {
     Stats background_ns;
     Stats key_ns;
     double budget_ns = 0.0;
+    std::size_t over_budget = 0;  // fields that took longer than one field period
 };
 
 PipelineRow run_pipeline(const VideoFormat& format, const LiveSet& live, const render::RenderSettings& base,
@@ -584,6 +585,8 @@ PipelineRow run_pipeline(const VideoFormat& format, const LiveSet& live, const r
     std::vector<double> background;
     std::vector<double> key;
     constexpr int kWarmup = 20;
+    const double budget_ns = 1e9 / format.field_rate().value();
+    PipelineRow row;
     for (int i = 0; i < n_fields + kWarmup; ++i) {
         const auto j = static_cast<std::size_t>(i) % live.fields.size();
         const auto t0 = SteadyClock::now();
@@ -591,17 +594,17 @@ PipelineRow run_pipeline(const VideoFormat& format, const LiveSet& live, const r
         const auto t1 = SteadyClock::now();
         if (i >= kWarmup) {
             total.push_back(elapsed_ns(t0, t1));
+            row.over_budget += total.back() > budget_ns ? 1 : 0;
             background.push_back(static_cast<double>(comp.last_times().background_ns));
             key.push_back(static_cast<double>(comp.last_times().key_composite_ns));
         }
     }
-    PipelineRow row;
     row.format = format.name;
     row.map_step = map_step;
     row.total_ns = summarize(std::move(total));
     row.background_ns = summarize(std::move(background));
     row.key_ns = summarize(std::move(key));
-    row.budget_ns = 1e9 / format.field_rate().value();
+    row.budget_ns = budget_ns;
     return row;
 }
 
@@ -644,8 +647,8 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
        << " threads, nothing else running in the process (in the daemon the simulated camera and the sinks "
           "also take CPU). Budget: one field period.\n\n"
        << "| format | map_step | fields | median (ms) | p90 (ms) | p99 (ms) | p99.9 (ms) | max (ms) | background "
-          "median (ms) | key+composite median (ms) | median / budget | notes |\n"
-       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
+          "median (ms) | key+composite median (ms) | median / budget | fields over budget | notes |\n"
+       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
     for (const PipelineRow& r : rows) {
         std::string notes = r.format == "1080i59.94" && r.map_step == 8 ? "the daemon's default configuration" : "";
         if (r.total_ns.p99 > r.budget_ns) {
@@ -655,8 +658,8 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
            << r.total_ns.count << " | " << ms(r.total_ns.median) << " | " << ms(r.total_ns.p90) << " | "
            << ms(r.total_ns.p99) << " | " << ms(r.total_ns.p999) << " | " << ms(r.total_ns.max) << " | "
            << ms(r.background_ns.median) << " | " << ms(r.key_ns.median) << " | "
-           << fixed(100.0 * r.total_ns.median / r.budget_ns, 0) << "% of " << ms(r.budget_ns) << " ms | " << notes
-           << " |\n";
+           << fixed(100.0 * r.total_ns.median / r.budget_ns, 0) << "% of " << ms(r.budget_ns) << " ms | "
+           << r.over_budget << " | " << notes << " |\n";
     }
     md << "\n";
 
