@@ -10,6 +10,7 @@
 #include <cerrno>
 #include <cstring>
 #include <ctime>
+#include <optional>
 
 namespace vset::sinks {
 
@@ -50,6 +51,23 @@ bool cancelled(int cancel_fd) {
     return ::poll(&p, 1, 0) > 0 && (p.revents & POLLIN);
 }
 
+// What a failed write() or writev() means, from errno: nullopt when the caller should simply try
+// again (interrupted, or the output became writable again).
+std::optional<IoResult> after_failed_write(int fd, int cancel_fd) {
+    const int e = errno;
+    if (e == EINTR) {
+        return std::nullopt;
+    }
+    if (e == EAGAIN) {
+        return wait_writable(fd, cancel_fd) ? std::nullopt : std::optional<IoResult>(IoResult{IoStatus::cancelled, 0});
+    }
+    if (e == EPIPE) {
+        consume_pending_sigpipe();
+        return IoResult{IoStatus::reader_gone, EPIPE};
+    }
+    return IoResult{IoStatus::error, e};
+}
+
 }  // namespace
 
 IoResult write_all(int fd, std::span<const iovec> parts, int cancel_fd) {
@@ -71,20 +89,10 @@ IoResult write_all(int fd, std::span<const iovec> parts, int cancel_fd) {
         }
         const ssize_t w = ::writev(fd, &iov[first], static_cast<int>(count - first));
         if (w < 0) {
-            if (errno == EINTR) {
-                continue;
+            if (const auto r = after_failed_write(fd, cancel_fd)) {
+                return *r;
             }
-            if (errno == EAGAIN) {
-                if (!wait_writable(fd, cancel_fd)) {
-                    return {IoStatus::cancelled, 0};
-                }
-                continue;
-            }
-            if (errno == EPIPE) {
-                consume_pending_sigpipe();
-                return {IoStatus::reader_gone, EPIPE};
-            }
-            return {IoStatus::error, errno};
+            continue;
         }
         auto left = static_cast<std::size_t>(w);
         while (first < count && left >= iov[first].iov_len) {
@@ -105,20 +113,9 @@ IoResult write_once(int fd, const void* data, std::size_t size, int cancel_fd) {
         if (w >= 0) {
             return static_cast<std::size_t>(w) == size ? IoResult{} : IoResult{IoStatus::error, EIO};
         }
-        if (errno == EINTR) {
-            continue;
+        if (const auto r = after_failed_write(fd, cancel_fd)) {
+            return *r;
         }
-        if (errno == EAGAIN) {
-            if (!wait_writable(fd, cancel_fd)) {
-                return {IoStatus::cancelled, 0};
-            }
-            continue;
-        }
-        if (errno == EPIPE) {
-            consume_pending_sigpipe();
-            return {IoStatus::reader_gone, EPIPE};
-        }
-        return {IoStatus::error, errno};
     }
 }
 
