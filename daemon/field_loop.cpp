@@ -158,15 +158,15 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     const MonoInstant eval = capture + Duration::from_ms(studio_.timing.tracking_offset_ms);
     const tracking::PoseQuery q = poses_.evaluate(eval, studio_.timing.interpolation);
     tracking::CameraState camera = last_camera_;
+    bool starved = false;
     switch (q.status) {
         case tracking::PoseStatus::empty:
             ++stats_.tracking_empty;
             break;
         case tracking::PoseStatus::held_after_newest:
             ++stats_.tracking_held;
-            if (q.gap > Duration::from_ms(studio_.timing.starve_after_ms)) {
-                ++stats_.tracking_starved;
-            }
+            starved = q.gap > Duration::from_ms(studio_.timing.starve_after_ms);
+            stats_.tracking_starved += starved ? 1 : 0;
             camera = q.camera;
             break;
         default:
@@ -204,7 +204,7 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     }
     stats_.last_index = index;
     if (field_log_) {
-        write_field_log(out_, q, video_ok, cost, late);
+        write_field_log(out_, q, starved, video_ok, cost, late);
     }
     notifier_.ready();
     if (!late) {
@@ -212,17 +212,19 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     }
 }
 
-void FieldLoop::write_field_log(const VideoField& field, const tracking::PoseQuery& q, bool video_ok, Duration cost,
-                                bool late) {
+void FieldLoop::write_field_log(const VideoField& field, const tracking::PoseQuery& q, bool starved, bool video_ok,
+                                Duration cost, bool late) {
     const tracking::PanTiltRoll a = tracking::ptr_from_orientation(last_camera_.pose.orientation);
     const auto& p = last_camera_.pose.position;
     std::fprintf(field_log_,
                  "{\"field\":%" PRId64 ",\"parity\":%d,\"capture_ns\":%" PRId64
                  ",\"pan_deg\":%.6f,\"tilt_deg\":%.6f,\"roll_deg\":%.6f,\"x_m\":%.6f,\"y_m\":%.6f,\"z_m\":%.6f,"
-                 "\"hfov_deg\":%.6f,\"tracking\":\"%s\",\"gap_ms\":%.3f,\"video\":%s,\"cost_ms\":%.3f,\"late\":%s}\n",
+                 "\"hfov_deg\":%.6f,\"tracking\":\"%s\",\"starved\":%s,\"gap_ms\":%.3f,\"video\":%s,\"cost_ms\":%.3f,"
+                 "\"late\":%s}\n",
                  field.index, field.parity, field.capture.ns, tracking::rad_to_deg(a.pan), tracking::rad_to_deg(a.tilt),
                  tracking::rad_to_deg(a.roll), p.x, p.y, p.z, tracking::rad_to_deg(last_camera_.hfov),
-                 status_name(q.status), q.gap.ms(), video_ok ? "true" : "false", cost.ms(), late ? "true" : "false");
+                 status_name(q.status), starved ? "true" : "false", q.gap.ms(), video_ok ? "true" : "false", cost.ms(),
+                 late ? "true" : "false");
 }
 
 std::string FieldLoop::status_line() const {

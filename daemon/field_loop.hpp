@@ -49,8 +49,8 @@ public:
 
 private:
     void process_field(std::int64_t tick, MonoInstant wake);
-    void write_field_log(const VideoField& field, const tracking::PoseQuery& q, bool video_ok, Duration cost,
-                         bool late);
+    void write_field_log(const VideoField& field, const tracking::PoseQuery& q, bool starved, bool video_ok,
+                         Duration cost, bool late);
 
     Studio& studio_;
     Notifier& notifier_;
