@@ -45,6 +45,7 @@ foreach(folder core config tracking drivers render sinks sim daemon)
     add_subdirectory(${folder})
   endif()
 endforeach()
+add_subdirectory(tools)
 
 if(VSET_BUILD_TESTS)
   enable_testing()

@@ -47,3 +47,4 @@ add_test(NAME systemd_unit COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/check_uni
                                    ${CMAKE_SOURCE_DIR}/systemd/vsetd.service $<TARGET_FILE:vsetd>)
 set_tests_properties(systemd_unit PROPERTIES SKIP_RETURN_CODE 77 LABELS systemd)
 add_subdirectory(fuzz)
+add_subdirectory(decode)

@@ -1,0 +1,32 @@
+# Decoder regressions, gpsd style: vset-decode replays each checked-in capture and its output is
+# diffed against the checked-in expectation (see README.md here). One test per capture:
+#   vset_decode_test(<capture file, without .bin> <protocol> <format> [expected exit status])
+function(vset_decode_test capture protocol format)
+  set(expected_status 0)
+  if(ARGC GREATER 3)
+    set(expected_status ${ARGV3})
+  endif()
+  add_test(NAME decode_${capture}
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_decode_test.sh $<TARGET_FILE:vset-decode> ${protocol} ${format}
+                   ${CMAKE_CURRENT_SOURCE_DIR}/captures/${capture}.bin
+                   ${CMAKE_CURRENT_SOURCE_DIR}/expected/${capture}.jsonl ${expected_status})
+  set_tests_properties(decode_${capture} PROPERTIES LABELS decode TIMEOUT 30)
+endfunction()
+
+vset_decode_test(freed_datagrams freed datagrams)
+vset_decode_test(freed_stream freed stream)
+vset_decode_test(freed_datagrams_truncated freed datagrams 1)
+
+# The expectations themselves, against an independent decoder written from the protocol
+# reference in Python (not from the C++ codec).
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+  foreach(pair "freed_datagrams;datagrams" "freed_stream;stream")
+    list(GET pair 0 capture)
+    list(GET pair 1 format)
+    add_test(NAME decode_${capture}_reference
+             COMMAND sh -c "${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/reference_decoder.py ${format} \
+${CMAKE_CURRENT_SOURCE_DIR}/captures/${capture}.bin | diff -u ${CMAKE_CURRENT_SOURCE_DIR}/expected/${capture}.jsonl -")
+    set_tests_properties(decode_${capture}_reference PROPERTIES LABELS decode TIMEOUT 30)
+  endforeach()
+endif()
