@@ -6,6 +6,7 @@
 #include <thread>
 
 #include "config/reader.hpp"
+#include "drivers/freed_sample.hpp"
 #include "drivers/udp_socket.hpp"
 #include "tracking/camera.hpp"
 
@@ -158,22 +159,14 @@ void FreedUdpSource::run(std::unique_ptr<UdpReceiver> rx) {
             reject(Reason::camera_mismatch);
             continue;
         }
-        tracking::TrackingSample s;
+        bool clamped = false;
+        tracking::TrackingSample s = sample_from_d1(m, settings_.lens, &clamped);
         s.received = d.received;
         s.t = (dejitter_ ? dejitter_->stamp(d.received) : d.received) - settings_.latency;
         s.sequence = sequence_++;
-        // FreeD's studio axes (X right, Y forward, Z up) are ours; only the units change.
-        s.pose.position = glm::dvec3(m.x_mm, m.y_mm, m.z_mm) * 1e-3;
-        s.pose.orientation = tracking::orientation_from_ptr(
-            {tracking::deg_to_rad(m.pan_deg), tracking::deg_to_rad(m.tilt_deg), tracking::deg_to_rad(m.roll_deg)});
-        bool clamped = false;
-        s.hfov = settings_.lens.hfov_for_zoom(static_cast<double>(m.zoom), &clamped);
         if (clamped) {
             lens_clamped_.fetch_add(1, std::memory_order_relaxed);
         }
-        s.focus_m = 0.0;  // FreeD focus counts are vendor-specific; no focus model yet
-        s.zoom_raw = static_cast<double>(m.zoom);
-        s.focus_raw = static_cast<double>(m.focus);
         samples_accepted_.fetch_add(1, std::memory_order_relaxed);
         last_sample_ns_.store(s.received.ns, std::memory_order_relaxed);
         state_.store(State::running, std::memory_order_relaxed);

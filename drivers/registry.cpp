@@ -1,3 +1,4 @@
+#include "drivers/freed_serial.hpp"
 #include "drivers/freed_udp.hpp"
 #include "drivers/source.hpp"
 
@@ -6,6 +7,7 @@ namespace vset::drivers {
 const std::vector<DriverInfo>& drivers() {
     static const std::vector<DriverInfo> table = {
         {"freed-udp", "FreeD D1 over UDP", make_freed_udp},
+        {"freed-serial", "FreeD D1 over a serial line", make_freed_serial},
     };
     return table;
 }

@@ -147,7 +147,7 @@ TEST_F(ConfigFiles, ReferenceCommentedOutBlocksAreValidConfig) {
     const ProcessResult r = check_config(path);
     EXPECT_EQ(r.exit_code, 0) << r.err;
     // Everything the alternatives add is really there.
-    EXPECT_THAT(r.out, HasSubstr("2 tracking source(s)"));
+    EXPECT_THAT(r.out, HasSubstr("3 tracking source(s)"));  // FreeD over UDP twice, FreeD over serial
     EXPECT_THAT(r.out, HasSubstr("4 sink(s)"));
     EXPECT_THAT(r.out, HasSubstr("1 simulated device(s)"));
 }

@@ -21,7 +21,8 @@ TEST(DriverRegistry, FindsFreedUdp) {
     ASSERT_NE(d, nullptr);
     EXPECT_EQ(d->type, "freed-udp");
     EXPECT_EQ(d->description, "FreeD D1 over UDP");
-    EXPECT_EQ(find_driver("freed-serial"), nullptr);
+    EXPECT_NE(find_driver("freed-serial"), nullptr);
+    EXPECT_EQ(find_driver("freed-smoke-signals"), nullptr);
     EXPECT_EQ(find_driver(""), nullptr);
     EXPECT_FALSE(drivers().empty());
 }

@@ -50,7 +50,7 @@ case $target in
         ;;
     config)
         sources=(tests/fuzz/config_fuzz.cpp config/reader.cpp
-                 drivers/freed_udp.cpp drivers/freed.cpp drivers/udp_socket.cpp
+                 drivers/freed_udp.cpp drivers/freed_sample.cpp drivers/freed.cpp drivers/udp_socket.cpp
                  tracking/lens.cpp tracking/camera.cpp tracking/arrival_dejitter.cpp core/time.cpp)
         defines=("${toml[@]}")
         libs=("${toml_lib[@]}" -pthread)
