@@ -78,7 +78,9 @@ const char* FreedSerialSource::reason_text(Reason r) {
 }
 
 FreedSerialSource::FreedSerialSource(std::string name, FreedSerialSettings settings)
-    : name_(std::move(name)), settings_(std::move(settings)) {}
+    : name_(std::move(name)),
+      settings_(std::move(settings)),
+      publisher_(settings_.lens, settings_.latency, settings_.sample_rate) {}
 
 FreedSerialSource::~FreedSerialSource() {
     stop();
@@ -118,9 +120,7 @@ void FreedSerialSource::start() {
     }
     stop_requested_.store(false, std::memory_order_relaxed);
     opened_once_ = false;
-    if (settings_.sample_rate) {
-        dejitter_.emplace(*settings_.sample_rate);
-    }
+    publisher_.restart_timing();
     // Tried here so the state is meaningful as soon as start() returns; a tty opened with
     // O_NONBLOCK never blocks the caller.
     state_.store(State::waiting_device, std::memory_order_relaxed);
@@ -248,36 +248,18 @@ void FreedSerialSource::accept(const freed::D1& m, MonoInstant read_time) {
         reject(Reason::camera_mismatch);
         return;
     }
-    bool clamped = false;
-    tracking::TrackingSample s = sample_from_d1(m, settings_.lens, &clamped);
-    s.received = read_time;
-    s.t = (dejitter_ ? dejitter_->stamp(read_time) : read_time) - settings_.latency;
-    s.sequence = sequence_++;
-    if (clamped) {
-        lens_clamped_.fetch_add(1, std::memory_order_relaxed);
-    }
-    samples_accepted_.fetch_add(1, std::memory_order_relaxed);
-    last_sample_ns_.store(s.received.ns, std::memory_order_relaxed);
+    publisher_.publish(m, read_time);
     state_.store(State::running, std::memory_order_relaxed);
-    if (dejitter_) {
-        relocks_.store(dejitter_->counters().relocks, std::memory_order_relaxed);
-        late_arrivals_.store(dejitter_->counters().late, std::memory_order_relaxed);
-    }
-    if (!queue_.push(s)) {
-        queue_overflows_.fetch_add(1, std::memory_order_relaxed);
-    }
 }
 
 void FreedSerialSource::drain(std::vector<tracking::TrackingSample>& out) {
-    queue_.consume_all([&out](const tracking::TrackingSample& s) { out.push_back(s); });
+    publisher_.drain(out);
 }
 
 SourceHealth FreedSerialSource::health() const {
     SourceHealth h;
     h.frames_received = frames_received_.load(std::memory_order_relaxed);
-    h.samples_accepted = samples_accepted_.load(std::memory_order_relaxed);
-    h.queue_overflows = queue_overflows_.load(std::memory_order_relaxed);
-    h.last_sample = MonoInstant{last_sample_ns_.load(std::memory_order_relaxed)};
+    publisher_.fill_health(h);
     for (std::size_t i = 0; i < rejected_.size(); ++i) {
         const std::uint64_t n = rejected_[i].load(std::memory_order_relaxed);
         if (n != 0) {
@@ -285,10 +267,7 @@ SourceHealth FreedSerialSource::health() const {
         }
     }
     for (const auto& [what, counter] :
-         {std::pair<const char*, const std::atomic<std::uint64_t>*>{"lens clamped", &lens_clamped_},
-          {"timestamp relocks", &relocks_},
-          {"late arrivals", &late_arrivals_},
-          {"device lost", &device_lost_},
+         {std::pair<const char*, const std::atomic<std::uint64_t>*>{"device lost", &device_lost_},
           {"reconnects", &reconnects_},
           {"write errors", &write_errors_},
           {"read errors", &read_errors_}}) {

@@ -38,10 +38,10 @@
 #include <thread>
 #include <vector>
 
-#include <boost/lockfree/spsc_queue.hpp>
 
 #include "core/time.hpp"
 #include "drivers/freed.hpp"
+#include "drivers/freed_sample.hpp"
 #include "drivers/serial_port.hpp"
 #include "drivers/source.hpp"
 #include "tracking/arrival_dejitter.hpp"
@@ -77,7 +77,7 @@ std::array<std::uint8_t, 4> encode(std::uint8_t camera, std::uint8_t command);
 
 class FreedSerialSource final : public TrackingSource {
 public:
-    static constexpr std::size_t kQueueCapacity = 1024;
+    static constexpr std::size_t kQueueCapacity = FreedPublisher::kQueueCapacity;
     static constexpr int kPollTimeoutMs = 20;  // longest wait before looking at the stop flag
     static constexpr int kRetryMs = 500;       // re-open interval while the device is missing
 
@@ -116,7 +116,7 @@ private:
 
     std::string name_;
     FreedSerialSettings settings_;
-    boost::lockfree::spsc_queue<tracking::TrackingSample> queue_{kQueueCapacity};
+    FreedPublisher publisher_;
     std::thread thread_;
     std::unique_ptr<SerialPort> port_;  // I/O thread only once started
     std::atomic<bool> stop_requested_{false};
@@ -125,19 +125,11 @@ private:
     std::string device_error_;
     bool opened_once_ = false;  // I/O thread only
     std::atomic<std::uint64_t> frames_received_{0};
-    std::atomic<std::uint64_t> samples_accepted_{0};
-    std::atomic<std::uint64_t> queue_overflows_{0};
-    std::atomic<std::uint64_t> lens_clamped_{0};
-    std::atomic<std::uint64_t> relocks_{0};
-    std::atomic<std::uint64_t> late_arrivals_{0};
     std::atomic<std::uint64_t> device_lost_{0};
     std::atomic<std::uint64_t> reconnects_{0};
     std::atomic<std::uint64_t> write_errors_{0};
     std::atomic<std::uint64_t> read_errors_{0};
-    std::atomic<std::int64_t> last_sample_ns_{0};
     std::array<std::atomic<std::uint64_t>, static_cast<std::size_t>(Reason::count_)> rejected_{};
-    std::uint32_t sequence_ = 0;  // I/O thread only
-    std::optional<tracking::ArrivalDejitter> dejitter_;
 };
 
 // The registry's factory for type "freed-serial".

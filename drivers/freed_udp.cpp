@@ -79,7 +79,9 @@ const char* FreedUdpSource::reason_text(Reason r) {
 }
 
 FreedUdpSource::FreedUdpSource(std::string name, FreedUdpSettings settings)
-    : name_(std::move(name)), settings_(std::move(settings)) {}
+    : name_(std::move(name)),
+      settings_(std::move(settings)),
+      publisher_(settings_.lens, settings_.latency, settings_.sample_rate) {}
 
 FreedUdpSource::~FreedUdpSource() {
     stop();
@@ -99,9 +101,7 @@ void FreedUdpSource::start() {
     bound_port_.store(rx->port(), std::memory_order_release);
     stop_requested_.store(false, std::memory_order_relaxed);
     state_.store(State::waiting, std::memory_order_relaxed);
-    if (settings_.sample_rate) {
-        dejitter_.emplace(*settings_.sample_rate);
-    }
+    publisher_.restart_timing();
     thread_ = std::thread([this, r = std::move(rx)]() mutable { run(std::move(r)); });
 }
 
@@ -159,50 +159,24 @@ void FreedUdpSource::run(std::unique_ptr<UdpReceiver> rx) {
             reject(Reason::camera_mismatch);
             continue;
         }
-        bool clamped = false;
-        tracking::TrackingSample s = sample_from_d1(m, settings_.lens, &clamped);
-        s.received = d.received;
-        s.t = (dejitter_ ? dejitter_->stamp(d.received) : d.received) - settings_.latency;
-        s.sequence = sequence_++;
-        if (clamped) {
-            lens_clamped_.fetch_add(1, std::memory_order_relaxed);
-        }
-        samples_accepted_.fetch_add(1, std::memory_order_relaxed);
-        last_sample_ns_.store(s.received.ns, std::memory_order_relaxed);
+        publisher_.publish(m, d.received);
         state_.store(State::running, std::memory_order_relaxed);
-        if (dejitter_) {
-            relocks_.store(dejitter_->counters().relocks, std::memory_order_relaxed);
-            late_arrivals_.store(dejitter_->counters().late, std::memory_order_relaxed);
-        }
-        if (!queue_.push(s)) {
-            queue_overflows_.fetch_add(1, std::memory_order_relaxed);
-        }
     }
 }
 
 void FreedUdpSource::drain(std::vector<tracking::TrackingSample>& out) {
-    queue_.consume_all([&out](const tracking::TrackingSample& s) { out.push_back(s); });
+    publisher_.drain(out);
 }
 
 SourceHealth FreedUdpSource::health() const {
     SourceHealth h;
     h.frames_received = frames_received_.load(std::memory_order_relaxed);
-    h.samples_accepted = samples_accepted_.load(std::memory_order_relaxed);
-    h.queue_overflows = queue_overflows_.load(std::memory_order_relaxed);
-    h.last_sample = MonoInstant{last_sample_ns_.load(std::memory_order_relaxed)};
+    publisher_.fill_health(h);
     // Only reasons that occurred, so a healthy source reports an empty map.
     for (std::size_t i = 0; i < rejected_.size(); ++i) {
         const std::uint64_t n = rejected_[i].load(std::memory_order_relaxed);
         if (n != 0) {
             h.rejected[reason_text(static_cast<Reason>(i))] = n;
-        }
-    }
-    for (const auto& [what, counter] :
-         {std::pair<const char*, const std::atomic<std::uint64_t>*>{"lens clamped", &lens_clamped_},
-          {"timestamp relocks", &relocks_},
-          {"late arrivals", &late_arrivals_}}) {
-        if (const std::uint64_t n = counter->load(std::memory_order_relaxed); n != 0) {
-            h.events[what] = n;
         }
     }
     switch (state_.load(std::memory_order_relaxed)) {

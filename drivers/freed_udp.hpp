@@ -22,10 +22,10 @@
 #include <thread>
 #include <vector>
 
-#include <boost/lockfree/spsc_queue.hpp>
 
 #include "core/time.hpp"
 #include "drivers/freed.hpp"
+#include "drivers/freed_sample.hpp"
 #include "drivers/source.hpp"
 #include "tracking/arrival_dejitter.hpp"
 #include "tracking/lens.hpp"
@@ -58,7 +58,7 @@ FreedUdpSettings freed_udp_settings_from(config::Table& t);
 
 class FreedUdpSource final : public TrackingSource {
 public:
-    static constexpr std::size_t kQueueCapacity = 1024;
+    static constexpr std::size_t kQueueCapacity = FreedPublisher::kQueueCapacity;
     // Big enough to tell an over-long FreeD datagram ("wrong length") from a stray large one.
     static constexpr std::size_t kReceiveBuffer = 512;
     // How long the I/O thread waits in poll() before looking at the stop flag.
@@ -80,7 +80,7 @@ public:
     // The bound port once started (differs from settings().port when that is 0), else 0.
     std::uint16_t bound_port() const { return bound_port_.load(std::memory_order_acquire); }
     // Accepted samples whose zoom lay outside the lens table (their hfov is clamped).
-    std::uint64_t lens_clamped() const { return lens_clamped_.load(std::memory_order_relaxed); }
+    std::uint64_t lens_clamped() const { return publisher_.lens_clamped(); }
     const FreedUdpSettings& settings() const { return settings_; }
 
     // Rejection reasons, in the order health() reports them.
@@ -103,22 +103,14 @@ private:
 
     std::string name_;
     FreedUdpSettings settings_;
-    boost::lockfree::spsc_queue<tracking::TrackingSample> queue_{kQueueCapacity};
+    FreedPublisher publisher_;
     std::thread thread_;
     std::atomic<bool> stop_requested_{false};
     std::atomic<std::uint16_t> bound_port_{0};
     std::atomic<State> state_{State::stopped};
     std::atomic<int> last_errno_{0};
     std::atomic<std::uint64_t> frames_received_{0};
-    std::atomic<std::uint64_t> samples_accepted_{0};
-    std::atomic<std::uint64_t> queue_overflows_{0};
-    std::atomic<std::uint64_t> lens_clamped_{0};
-    std::atomic<std::uint64_t> relocks_{0};
-    std::atomic<std::uint64_t> late_arrivals_{0};
-    std::atomic<std::int64_t> last_sample_ns_{0};
     std::array<std::atomic<std::uint64_t>, static_cast<std::size_t>(Reason::count_)> rejected_{};
-    std::uint32_t sequence_ = 0;                         // I/O thread only
-    std::optional<tracking::ArrivalDejitter> dejitter_;  // I/O thread only; set when sample_rate is
 };
 
 // The registry's factory for type "freed-udp".
