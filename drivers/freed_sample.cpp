@@ -1,8 +1,27 @@
 #include "drivers/freed_sample.hpp"
 
+#include "config/reader.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::drivers {
+
+tracking::LensTable default_freed_lens() {
+    return tracking::LensTable({0.0, 65536.0}, {tracking::deg_to_rad(60.0), tracking::deg_to_rad(5.0)});
+}
+
+void read_freed_common(config::Table& t, FreedCommonSettings& s) {
+    s.camera_id = static_cast<std::uint8_t>(t.integer("camera_id", freed::kAnyCamera, 0, 255));
+    const SourceTiming timing = source_timing_from(t);
+    s.latency = timing.latency;
+    s.sample_rate = timing.sample_rate;
+    if (auto lens = t.table("lens")) {
+        s.lens = tracking::lens_table_from(*lens);
+        lens->finish();
+    } else {
+        s.lens = default_freed_lens();
+    }
+    s.mount = source_mount_from(t);
+}
 
 tracking::TrackingSample sample_from_d1(const freed::D1& m, const tracking::LensTable& lens, bool* lens_clamped) {
     tracking::TrackingSample s;
@@ -25,53 +44,22 @@ tracking::TrackingSample sample_from_d1(const freed::D1& m, const tracking::Lens
 
 namespace vset::drivers {
 
-FreedPublisher::FreedPublisher(tracking::LensTable lens, Duration latency, std::optional<Rational> sample_rate)
-    : lens_(std::move(lens)), latency_(latency), sample_rate_(sample_rate) {
-    restart_timing();
-}
-
-void FreedPublisher::restart_timing() {
-    dejitter_.reset();
-    if (sample_rate_) {
-        dejitter_.emplace(*sample_rate_);
-    }
-}
+FreedPublisher::FreedPublisher(tracking::LensTable lens, SourceTiming timing, tracking::MountTransform mount)
+    : lens_(std::move(lens)), publisher_(timing, mount) {}
 
 void FreedPublisher::publish(const freed::D1& m, MonoInstant received) {
     bool clamped = false;
-    tracking::TrackingSample s = sample_from_d1(m, lens_, &clamped);
-    s.received = received;
-    s.t = (dejitter_ ? dejitter_->stamp(received) : received) - latency_;
-    s.sequence = sequence_++;
+    const tracking::TrackingSample s = sample_from_d1(m, lens_, &clamped);
     if (clamped) {
         lens_clamped_.fetch_add(1, std::memory_order_relaxed);
     }
-    samples_accepted_.fetch_add(1, std::memory_order_relaxed);
-    last_sample_ns_.store(s.received.ns, std::memory_order_relaxed);
-    if (dejitter_) {
-        relocks_.store(dejitter_->counters().relocks, std::memory_order_relaxed);
-        late_arrivals_.store(dejitter_->counters().late, std::memory_order_relaxed);
-    }
-    if (!queue_.push(s)) {
-        queue_overflows_.fetch_add(1, std::memory_order_relaxed);
-    }
-}
-
-void FreedPublisher::drain(std::vector<tracking::TrackingSample>& out) {
-    queue_.consume_all([&out](const tracking::TrackingSample& s) { out.push_back(s); });
+    publisher_.publish(s, received);
 }
 
 void FreedPublisher::fill_health(SourceHealth& h) const {
-    h.samples_accepted = samples_accepted_.load(std::memory_order_relaxed);
-    h.queue_overflows = queue_overflows_.load(std::memory_order_relaxed);
-    h.last_sample = MonoInstant{last_sample_ns_.load(std::memory_order_relaxed)};
-    for (const auto& [what, counter] :
-         {std::pair<const char*, const std::atomic<std::uint64_t>*>{"lens clamped", &lens_clamped_},
-          {"timestamp relocks", &relocks_},
-          {"late arrivals", &late_arrivals_}}) {
-        if (const std::uint64_t n = counter->load(std::memory_order_relaxed); n != 0) {
-            h.events[what] = n;
-        }
+    publisher_.fill_health(h);
+    if (const std::uint64_t n = lens_clamped_.load(std::memory_order_relaxed); n != 0) {
+        h.events["lens clamped"] = n;
     }
 }
 

@@ -10,38 +10,32 @@
 //   mode = "stream"                       "stream": send D0 start-stream on every open (and D0
 //                                         stop on stop()); "poll": send a D0 poll every interval
 //   poll_interval_ms = 33                 1..1000, poll mode only
-//   camera_id = 255                       0..255; 255 accepts every camera (and addresses D0 to all)
-//   latency_ms = 0                        0..1000; sample.t = read time - latency
-//   sample_rate = "29.97"                 optional, as for freed-udp (tracking/arrival_dejitter.hpp)
-//   [source.lens]                         as for freed-udp; absent: default_freed_lens()
+//   camera_id, latency_ms, sample_rate, [source.lens], [source.mount]: drivers/freed_sample.hpp
+//                                         (camera_id 255 also addresses D0 commands to all)
 //
 // The byte stream is scanned for 0xD1 frames validated by their checksum; on a bad checksum the
 // scanner moves on ONE byte, so a valid frame right behind a stray 0xD1 is never lost. Rejections
 // are counted by reason: "bad checksum" (per candidate frame), "garbage bytes" (per byte skipped
-// outside any frame), "camera id mismatch". A serial port has no kernel receive timestamps: a
-// frame is stamped with CLOCK_MONOTONIC right after the read() that completed it.
+// outside any frame), "camera id mismatch". A frame is stamped with CLOCK_MONOTONIC right after
+// the read() that completed it.
 //
-// A missing or vanished device is not an error: config errors throw from the factory, but
-// start() never throws for the device. When the device cannot be opened, or goes away (EOF, EIO,
-// hang-up), the state becomes "waiting for device" and the I/O thread retries the open every
-// kRetryMs; events count "device lost" and "reconnects" (successful re-opens after the first
-// open). A studio engineer can start the daemon before plugging in the USB adapter.
+// The device may be missing or vanish and return: drivers/serial_link.hpp.
 #pragma once
 
 #include <array>
 #include <atomic>
 #include <cstdint>
 #include <memory>
-#include <mutex>
 #include <optional>
+#include <span>
 #include <string>
-#include <thread>
 #include <vector>
-
 
 #include "core/time.hpp"
 #include "drivers/freed.hpp"
 #include "drivers/freed_sample.hpp"
+#include "drivers/named_counters.hpp"
+#include "drivers/serial_link.hpp"
 #include "drivers/serial_port.hpp"
 #include "drivers/source.hpp"
 #include "tracking/arrival_dejitter.hpp"
@@ -52,14 +46,10 @@ namespace vset::drivers {
 
 enum class FreedSerialMode : std::uint8_t { stream, poll };
 
-struct FreedSerialSettings {
+struct FreedSerialSettings : FreedCommonSettings {
     SerialSettings port;  // path required; 38400 8O1 by default
     FreedSerialMode mode = FreedSerialMode::stream;
     Duration poll_interval = Duration::from_ms(33.0);
-    std::uint8_t camera_id = freed::kAnyCamera;
-    Duration latency{0};
-    tracking::LensTable lens;
-    std::optional<Rational> sample_rate;
 };
 
 // Reads the settings from a [[source]] table (and its [source.lens]) and calls finish() on both;
@@ -75,11 +65,9 @@ constexpr std::uint8_t kPoll = 0xD1;
 std::array<std::uint8_t, 4> encode(std::uint8_t camera, std::uint8_t command);
 }  // namespace freed_d0
 
-class FreedSerialSource final : public TrackingSource {
+class FreedSerialSource final : public TrackingSource, private SerialProtocol {
 public:
     static constexpr std::size_t kQueueCapacity = FreedPublisher::kQueueCapacity;
-    static constexpr int kPollTimeoutMs = 20;  // longest wait before looking at the stop flag
-    static constexpr int kRetryMs = 500;       // re-open interval while the device is missing
 
     FreedSerialSource(std::string name, FreedSerialSettings settings);
     ~FreedSerialSource() override;
@@ -95,41 +83,26 @@ public:
     SourceHealth health() const override;
 
     // Why the device is not open (the last DeviceError message), empty while it is.
-    std::string device_error() const;
+    std::string device_error() const { return link_.device_error(); }
     const FreedSerialSettings& settings() const { return settings_; }
 
-    enum class Reason : std::uint8_t { bad_checksum, garbage, camera_mismatch, count_ };
-    static const char* reason_text(Reason r);
+    enum class Reason : std::uint8_t { bad_checksum, garbage, camera_mismatch };
 
 private:
-    enum class State : std::uint8_t { stopped, waiting_device, waiting_data, running };
-
-    bool try_open();  // on success port_ is set; on failure device_error_ is
-    void run();
-    void session();  // reads until the device goes or stop is requested
-    void scan(std::vector<std::uint8_t>& pending, MonoInstant read_time);
-    void accept(const freed::D1& m, MonoInstant read_time);
-    void send_command(std::uint8_t command);
-    void reject(Reason r, std::uint64_t n = 1) {
-        rejected_[static_cast<std::size_t>(r)].fetch_add(n, std::memory_order_relaxed);
-    }
+    void on_open(SerialLink& link) override;
+    void on_bytes(std::span<const std::uint8_t> bytes, MonoInstant read_time) override;
+    std::optional<MonoInstant> on_idle(SerialLink& link, MonoInstant now) override;
+    void on_close(SerialLink& link) override;
+    void send_command(SerialLink& link, std::uint8_t command);
 
     std::string name_;
     FreedSerialSettings settings_;
     FreedPublisher publisher_;
-    std::thread thread_;
-    std::unique_ptr<SerialPort> port_;  // I/O thread only once started
-    std::atomic<bool> stop_requested_{false};
-    std::atomic<State> state_{State::stopped};
-    mutable std::mutex error_mutex_;
-    std::string device_error_;
-    bool opened_once_ = false;  // I/O thread only
+    std::vector<std::uint8_t> pending_;  // I/O thread only: bytes not yet scanned into frames
+    MonoInstant next_poll_;              // I/O thread only
     std::atomic<std::uint64_t> frames_received_{0};
-    std::atomic<std::uint64_t> device_lost_{0};
-    std::atomic<std::uint64_t> reconnects_{0};
-    std::atomic<std::uint64_t> write_errors_{0};
-    std::atomic<std::uint64_t> read_errors_{0};
-    std::array<std::atomic<std::uint64_t>, static_cast<std::size_t>(Reason::count_)> rejected_{};
+    NamedCounters rejected_{"bad checksum", "garbage bytes", "camera id mismatch"};
+    SerialLink link_;  // last: its thread calls the members above
 };
 
 // The registry's factory for type "freed-serial".

@@ -12,14 +12,9 @@
 
 namespace vset::drivers {
 
-tracking::LensTable default_freed_lens() {
-    return tracking::LensTable({0.0, 65536.0}, {tracking::deg_to_rad(60.0), tracking::deg_to_rad(5.0)});
-}
-
 FreedUdpSettings freed_udp_settings_from(config::Table& t) {
     // The caller has read these to pick the driver; reading them again marks them known to finish().
-    (void)t.string("type", "");
-    (void)t.string("name", "");
+    skip_source_identity(t);
     FreedUdpSettings s;
     s.bind = t.string("bind", s.bind);
     std::uint32_t ip = 0;
@@ -27,29 +22,13 @@ FreedUdpSettings freed_udp_settings_from(config::Table& t) {
         t.fail("bind", "expected an IPv4 address such as \"127.0.0.1\" or \"0.0.0.0\", got \"" + s.bind + "\"");
     }
     s.port = static_cast<std::uint16_t>(t.integer("port", 40000, 1, 65535));
-    s.camera_id = static_cast<std::uint8_t>(t.integer("camera_id", freed::kAnyCamera, 0, 255));
-    s.latency = Duration::from_ms(t.number("latency_ms", 0.0, 0.0, 1000.0));
-    const std::string rate = t.string("sample_rate", "");
-    if (!rate.empty()) {
-        try {
-            s.sample_rate = parse_rate(rate);
-        } catch (const std::invalid_argument& e) {
-            t.fail("sample_rate",
-                   std::string("expected the device's send rate, e.g. \"59.94\" or \"50\": ") + e.what());
-        }
-    }
     s.allowed_senders = t.strings("allowed_senders", 64);
     for (const auto& a : s.allowed_senders) {
         if (!parse_ipv4(a, ip)) {
             t.fail("allowed_senders", "expected IPv4 addresses such as \"127.0.0.1\", got \"" + a + "\"");
         }
     }
-    if (auto lens = t.table("lens")) {
-        s.lens = tracking::lens_table_from(*lens);
-        lens->finish();
-    } else {
-        s.lens = default_freed_lens();
-    }
+    read_freed_common(t, s);
     t.finish();
     return s;
 }
@@ -58,30 +37,10 @@ std::unique_ptr<TrackingSource> make_freed_udp(const std::string& name, config::
     return std::make_unique<FreedUdpSource>(name, freed_udp_settings_from(settings));
 }
 
-const char* FreedUdpSource::reason_text(Reason r) {
-    switch (r) {
-        case Reason::wrong_length:
-            return "wrong length";
-        case Reason::wrong_type:
-            return "wrong message type";
-        case Reason::bad_checksum:
-            return "bad checksum";
-        case Reason::camera_mismatch:
-            return "camera id mismatch";
-        case Reason::sender_not_allowed:
-            return "sender not allowed";
-        case Reason::too_large:
-            return "datagram too large";
-        case Reason::count_:
-            break;
-    }
-    return "unknown";
-}
-
 FreedUdpSource::FreedUdpSource(std::string name, FreedUdpSettings settings)
     : name_(std::move(name)),
       settings_(std::move(settings)),
-      publisher_(settings_.lens, settings_.latency, settings_.sample_rate) {}
+      publisher_(settings_.lens, settings_.timing(), settings_.mount) {}
 
 FreedUdpSource::~FreedUdpSource() {
     stop();
@@ -172,13 +131,7 @@ SourceHealth FreedUdpSource::health() const {
     SourceHealth h;
     h.frames_received = frames_received_.load(std::memory_order_relaxed);
     publisher_.fill_health(h);
-    // Only reasons that occurred, so a healthy source reports an empty map.
-    for (std::size_t i = 0; i < rejected_.size(); ++i) {
-        const std::uint64_t n = rejected_[i].load(std::memory_order_relaxed);
-        if (n != 0) {
-            h.rejected[reason_text(static_cast<Reason>(i))] = n;
-        }
-    }
+    rejected_.fill(h.rejected);  // only reasons that occurred: a healthy source reports none
     switch (state_.load(std::memory_order_relaxed)) {
         case State::stopped:
             h.state = "stopped";

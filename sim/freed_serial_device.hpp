@@ -6,10 +6,8 @@
 // Commands addressed to another camera than the sender's camera_id (and not to 0xFF) are ignored.
 // Every frame sent is recorded, so a test can compare what arrived with the exact ground truth.
 //
-// Fault injection: `garbage_bytes` bytes (never 0xD1) before each frame; inject() writes raw bytes
-// ahead of the next frame; unplug() closes the pty (the daemon's reads then fail with EIO and the
-// slave path disappears); replug() opens a fresh pty, whose slave path differs: point a symlink
-// at it (as udev's /dev/serial/by-id links do) to test reconnection.
+// Fault injection: `garbage_bytes` bytes (never 0xD1) before each frame, and the faults of every
+// simulated serial device (sim/pty_device.hpp: inject, unplug, replug).
 #pragma once
 
 #include <atomic>
@@ -17,11 +15,11 @@
 #include <mutex>
 #include <span>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "core/time.hpp"
 #include "sim/freed_sender.hpp"
+#include "sim/pty_device.hpp"
 
 namespace vset::sim {
 
@@ -38,24 +36,24 @@ struct FreedSerialDeviceCounters {
     std::uint64_t write_errors = 0;  // nobody reading: the pty buffer was full
 };
 
-class FreedSerialDevice {
+class FreedSerialDevice final : private PtyBehaviour {
 public:
     // Opens the pty; throws std::runtime_error naming the failing call. `sender` provides the
     // frames (its UDP side is never started) and must outlive the device.
     FreedSerialDevice(const FreedSender& sender, FreedSerialDeviceOptions options);
-    ~FreedSerialDevice();
+    ~FreedSerialDevice() override;
     FreedSerialDevice(const FreedSerialDevice&) = delete;
     FreedSerialDevice& operator=(const FreedSerialDevice&) = delete;
 
     // The path the daemon opens ("/dev/pts/N"); changes on replug().
-    std::string slave_path() const;
-    void start();  // the head thread; idempotent
-    void stop();   // idempotent
+    std::string slave_path() const { return pty_.slave_path(); }
+    void start() { pty_.start(); }  // the head thread; idempotent
+    void stop() { pty_.stop(); }    // idempotent
 
-    void inject(std::span<const std::uint8_t> bytes);  // written before the next frame
-    void unplug();
-    void replug();
-    bool plugged() const;
+    void inject(std::span<const std::uint8_t> bytes) { pty_.inject(bytes); }  // written before the next frame
+    void unplug() { pty_.unplug(); }
+    void replug() { pty_.replug(); }
+    bool plugged() const { return pty_.plugged(); }
 
     bool streaming() const { return streaming_.load(std::memory_order_relaxed); }
     FreedSerialDeviceCounters counters() const;
@@ -63,27 +61,22 @@ public:
     std::vector<std::int64_t> sent() const;
 
 private:
-    void open_pty();
-    void close_pty();
-    void run();
-    void handle_input();
-    void send_frame();
-    bool write_bytes(std::span<const std::uint8_t> bytes);
+    void on_plug() override;
+    void on_input(std::span<const std::uint8_t> bytes, PtyDevice& device) override;
+    MonoInstant on_tick(MonoInstant now, PtyDevice& device) override;
+    void send_frame(PtyDevice& device);
 
     const FreedSender& sender_;
     FreedSerialDeviceOptions options_;
-    mutable std::mutex mutex_;  // guards the fds, path, injected bytes and sent list
-    int master_ = -1;
-    int slave_hold_ = -1;  // keeps the slave side from hanging up before the daemon opens it
-    std::string slave_path_;
-    std::vector<std::uint8_t> injected_;
+    Duration period_;
+    mutable std::mutex mutex_;  // guards sent_ (the rest is the device thread's)
     std::vector<std::uint8_t> input_;
     std::vector<std::int64_t> sent_;
     std::int64_t next_k_ = 0;
-    std::thread thread_;
-    std::atomic<bool> stop_{false};
+    MonoInstant next_send_;
     std::atomic<bool> streaming_{false};
-    std::atomic<std::uint64_t> commands_{0}, bad_commands_{0}, frames_{0}, garbage_{0}, write_errors_{0};
+    std::atomic<std::uint64_t> commands_{0}, bad_commands_{0}, frames_{0}, garbage_{0};
+    PtyDevice pty_;  // last: its thread calls the members above
 };
 
 }  // namespace vset::sim
