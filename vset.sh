@@ -10,7 +10,8 @@ packages=(
   g++ cmake ninja-build pkg-config
   libopencv-dev libglm-dev libtomlplusplus-dev libboost-dev libsystemd-dev
   libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev
-  ffmpeg
+  libmodbus-dev libhidapi-dev
+  ffmpeg can-utils mbpoll
 )
 
 install_missing() {

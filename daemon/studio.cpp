@@ -5,6 +5,7 @@
 #include "config/reader.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/sim_camera_input.hpp"
+#include "sim/sim_device.hpp"
 #include "sim/synthetic_camera.hpp"
 
 namespace vset::daemon {
@@ -81,9 +82,10 @@ Studio load_studio(const config::Document& doc) {
         if (auto move = sim_table->table("move")) {
             script = sim::camera_script_from(*move);
         }
-        for (auto& dev : sim_table->tables("freed")) {
-            s.simulated_devices.push_back(
-                std::make_unique<sim::FreedSender>(script, sim::freed_sender_settings_from(dev)));
+        for (const sim::SimDeviceInfo& kind : sim::sim_devices()) {
+            for (auto& dev : sim_table->tables(kind.kind)) {
+                s.simulated_devices.push_back(kind.make(script, dev));
+            }
         }
         sim_table->finish();
     }

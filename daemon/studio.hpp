@@ -12,7 +12,7 @@
 #include "drivers/source.hpp"
 #include "drivers/video_input.hpp"
 #include "render/settings.hpp"
-#include "sim/freed_sender.hpp"
+#include "sim/sim_device.hpp"
 #include "sinks/sink.hpp"
 #include "tracking/pose_buffer.hpp"
 
@@ -54,7 +54,7 @@ struct Studio {
     std::vector<std::unique_ptr<sinks::Sink>> sinks;
     // Devices simulated inside the daemon (the embedded studio): they speak real bytes over
     // real transports to the daemon's own drivers.
-    std::vector<std::unique_ptr<sim::FreedSender>> simulated_devices;
+    std::vector<std::unique_ptr<sim::SimulatedDevice>> simulated_devices;
 };
 
 // Validates and builds; throws config::ConfigError (file:line:col: key: expectation).

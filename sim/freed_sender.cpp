@@ -266,4 +266,21 @@ FreedSenderCounters FreedSender::counters() const {
     return c;
 }
 
+std::string FreedSender::describe() const {
+    return "FreeD D1 camera " + std::to_string(settings_.camera_id) + " to " + settings_.host + ":" +
+           std::to_string(settings_.port) + " at " + std::to_string(rate().num) + "/" + std::to_string(rate().den) +
+           " per second";
+}
+
+std::string FreedSender::summary() const {
+    const FreedSenderCounters c = counters();
+    return "sent " + std::to_string(c.sent) + " datagrams (" + std::to_string(c.corrupted) + " corrupted), dropped " +
+           std::to_string(c.dropped) + ", skipped " + std::to_string(c.skipped) + ", send errors " +
+           std::to_string(c.send_errors);
+}
+
+std::unique_ptr<SimulatedDevice> make_freed_sender(const CameraScript& script, config::Table& settings) {
+    return std::make_unique<FreedSender>(script, freed_sender_settings_from(settings));
+}
+
 }  // namespace vset::sim

@@ -9,6 +9,7 @@
 #include <array>
 #include <atomic>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <thread>
 
@@ -17,6 +18,7 @@
 #include "core/time.hpp"
 #include "drivers/freed.hpp"
 #include "sim/camera_script.hpp"
+#include "sim/sim_device.hpp"
 #include "tracking/lens.hpp"
 
 namespace vset::config {
@@ -68,18 +70,20 @@ struct FreedSample {
     bool corrupt = false;
 };
 
-class FreedSender {
+class FreedSender final : public SimulatedDevice {
 public:
     // Resolves the destination; throws std::runtime_error naming host:port on failure.
     FreedSender(CameraScript script, FreedSenderSettings settings);
-    ~FreedSender();
+    ~FreedSender() override;
     FreedSender(const FreedSender&) = delete;
     FreedSender& operator=(const FreedSender&) = delete;
 
     // Starts the sending thread from the next sample whose send time is still ahead; idempotent.
-    void start();
+    void start() override;
     // Stops within one sample period; idempotent.
-    void stop();
+    void stop() override;
+    std::string describe() const override;
+    std::string summary() const override;
     FreedSenderCounters counters() const;
     const FreedSenderSettings& settings() const { return settings_; }
     Rational rate() const { return clock_.rate(); }
@@ -100,6 +104,9 @@ private:
     std::atomic<bool> stop_{false};
     std::atomic<std::uint64_t> sent_{0}, dropped_{0}, corrupted_{0}, skipped_{0}, send_errors_{0};
 };
+
+// The sim device table's factory for [[sim.freed]].
+std::unique_ptr<SimulatedDevice> make_freed_sender(const CameraScript& script, config::Table& settings);
 
 // Splits "host:port" or "[v6]:port"; throws std::invalid_argument with a clear message.
 void parse_host_port(const std::string& text, std::string& host, std::uint16_t& port);

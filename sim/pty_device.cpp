@@ -14,7 +14,8 @@
 
 namespace vset::sim {
 
-PtyDevice::PtyDevice(std::string what, PtyBehaviour& behaviour) : what_(std::move(what)), behaviour_(behaviour) {
+PtyDevice::PtyDevice(std::string what, PtyBehaviour& behaviour, std::string link)
+    : what_(std::move(what)), behaviour_(behaviour), link_(std::move(link)) {
     std::lock_guard<std::mutex> lock(mutex_);
     open_pty();
 }
@@ -61,10 +62,24 @@ void PtyDevice::open_pty() {
     master_ = m;
     slave_hold_ = s;
     slave_path_ = name;
+    if (!link_.empty()) {
+        // Replaced atomically: a reader never sees the link missing or half made.
+        const std::string tmp = link_ + ".new";
+        (void)::unlink(tmp.c_str());
+        if (::symlink(name, tmp.c_str()) != 0 || ::rename(tmp.c_str(), link_.c_str()) != 0) {
+            const int e = errno;
+            close_pty();
+            errno = e;
+            fail(("symlink " + link_).c_str());
+        }
+    }
     behaviour_.on_plug();
 }
 
 void PtyDevice::close_pty() {
+    if (!link_.empty() && master_ >= 0) {
+        (void)::unlink(link_.c_str());
+    }
     if (slave_hold_ >= 0) {
         ::close(slave_hold_);
         slave_hold_ = -1;

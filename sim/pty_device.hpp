@@ -41,8 +41,10 @@ public:
 class PtyDevice {
 public:
     // Opens the pty; throws std::runtime_error naming `what` and the failing call. `behaviour`
-    // must outlive the device.
-    PtyDevice(std::string what, PtyBehaviour& behaviour);
+    // must outlive the device. `link`, when not empty, is a symlink kept pointing at the slave
+    // while the device is plugged and removed while it is not, as udev keeps /dev/serial/by-id
+    // links: a daemon configured with device = `link` finds the device across replugs.
+    PtyDevice(std::string what, PtyBehaviour& behaviour, std::string link = "");
     ~PtyDevice();
     PtyDevice(const PtyDevice&) = delete;
     PtyDevice& operator=(const PtyDevice&) = delete;
@@ -74,6 +76,7 @@ private:
     int master_ = -1;
     int slave_hold_ = -1;  // keeps the slave side from hanging up before the daemon opens it
     std::string slave_path_;
+    std::string link_;
     std::vector<std::uint8_t> injected_;
     std::thread thread_;
     std::atomic<bool> stop_{false};
