@@ -32,10 +32,7 @@ std::unique_ptr<TrackingSource> make_freed_serial(const std::string& name, confi
 }
 
 FreedSerialSource::FreedSerialSource(std::string name, FreedSerialSettings settings)
-    : name_(std::move(name)),
-      settings_(std::move(settings)),
-      publisher_(settings_.lens, settings_.timing(), settings_.mount),
-      link_(settings_.port, *this) {
+    : name_(std::move(name)), settings_(std::move(settings)), publisher_(settings_), link_(settings_.port, *this) {
     pending_.reserve(4096);
 }
 

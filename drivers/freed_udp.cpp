@@ -38,9 +38,7 @@ std::unique_ptr<TrackingSource> make_freed_udp(const std::string& name, config::
 }
 
 FreedUdpSource::FreedUdpSource(std::string name, FreedUdpSettings settings)
-    : name_(std::move(name)),
-      settings_(std::move(settings)),
-      publisher_(settings_.lens, settings_.timing(), settings_.mount) {}
+    : name_(std::move(name)), settings_(std::move(settings)), publisher_(settings_) {}
 
 FreedUdpSource::~FreedUdpSource() {
     stop();

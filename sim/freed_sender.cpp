@@ -82,7 +82,13 @@ FreedSenderSettings freed_sender_settings_from(config::Table& t) {
     s.noise_position_mm = t.number("noise_position_mm", s.noise_position_mm, 0.0, 1000.0);
     s.seed = static_cast<std::uint64_t>(t.integer("seed", static_cast<std::int64_t>(s.seed), 0, INT64_MAX));
     s.camera_id = static_cast<std::uint8_t>(t.integer("camera_id", s.camera_id, 0, 255));
+    const std::string profile =
+        t.choice("profile", "generic", {"generic", "sony", "panasonic", "z-cam", "stype", "ncam", "signed"});
+    s.profile = drivers::freed_profile_from_name(profile).value_or(drivers::FreedProfile::generic);
+    s.lens = drivers::default_lens_for(s.profile);
     s.focus_counts = static_cast<std::uint32_t>(t.integer("focus_counts", s.focus_counts, 0, 0xFFFFFF));
+    s.sensor_width_mm = t.number("sensor_width_mm", s.sensor_width_mm, 1.0, 100.0);
+    s.iris_fstop = t.number("iris_fstop", s.iris_fstop, 0.0, 40.95);
     s.drop_probability = t.number("drop_probability", s.drop_probability, 0.0, 1.0);
     s.corrupt_probability = t.number("corrupt_probability", s.corrupt_probability, 0.0, 1.0);
     if (auto lens = t.table("lens")) {
@@ -192,10 +198,22 @@ FreedSample FreedSender::sample(std::int64_t k) const {
     m.x_mm = truth.x_m * 1000.0 + sp * n_x;
     m.y_mm = truth.y_m * 1000.0 + sp * n_y;
     m.z_mm = truth.z_m * 1000.0 + sp * n_z;
-    const double zoom = settings_.lens.zoom_for_hfov(tracking::deg_to_rad(truth.hfov_deg));
-    m.zoom = static_cast<std::uint32_t>(std::clamp(std::llround(zoom), 0LL, 0xFFFFFFLL));
-    m.focus = settings_.focus_counts;
-    m.spare = static_cast<std::uint16_t>(static_cast<std::uint64_t>(k) & 0xFFFF);
+    const double hfov = tracking::deg_to_rad(truth.hfov_deg);
+    if (settings_.profile == drivers::FreedProfile::zcam && settings_.lens.empty()) {
+        const double focal_mm = settings_.sensor_width_mm / (2.0 * std::tan(hfov / 2.0));
+        drivers::write_lens_fields(settings_.profile, focal_mm, truth.focus_m, static_cast<unsigned>(k & 0xF),
+                                   settings_.iris_fstop, m);
+    } else {
+        const double focus = settings_.profile == drivers::FreedProfile::zcam
+                                 ? truth.focus_m
+                                 : static_cast<double>(settings_.focus_counts);
+        drivers::write_lens_fields(settings_.profile, settings_.lens.zoom_for_hfov(hfov), focus,
+                                   static_cast<unsigned>(k & 0xF), settings_.iris_fstop, m);
+    }
+    if (settings_.profile == drivers::FreedProfile::generic || settings_.profile == drivers::FreedProfile::stype ||
+        settings_.profile == drivers::FreedProfile::signed_center) {
+        m.spare = static_cast<std::uint16_t>(static_cast<std::uint64_t>(k) & 0xFFFF);
+    }
     out.bytes = drivers::freed::encode_d1(m);
     if (out.corrupt) {
         out.bytes[drivers::freed::kD1Size - 1] ^= 0x5A;  // any non-zero change breaks the checksum

@@ -17,6 +17,7 @@
 
 #include "core/time.hpp"
 #include "drivers/freed.hpp"
+#include "drivers/freed_profile.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/sim_device.hpp"
 #include "tracking/lens.hpp"
@@ -36,8 +37,14 @@ struct FreedSenderSettings {
     double noise_position_mm = 0.0;  // Gaussian sigma added to x, y and z
     std::uint64_t seed = 1;
     std::uint8_t camera_id = 1;
-    tracking::LensTable lens = default_lens();  // hfov -> zoom counts (zoom_for_hfov)
-    std::uint32_t focus_counts = 0;             // sent as is: the simulated lens has no focus model
+    // The vendor's meaning of zoom, focus and spare (drivers/freed_profile.hpp). generic: spare
+    // carries k mod 65536; sony, z-cam: the 4-bit counter (k mod 16) and the iris; panasonic:
+    // the iris; z-cam sends the focal length (from hfov and sensor_width_mm) and the true focus.
+    drivers::FreedProfile profile = drivers::FreedProfile::generic;
+    tracking::LensTable lens = default_lens();  // hfov -> zoom value (zoom_for_hfov); empty for z-cam
+    std::uint32_t focus_counts = 0;             // sent as is except by z-cam: no focus model
+    double sensor_width_mm = 23.76;             // z-cam
+    double iris_fstop = 2.8;                    // sony, z-cam, panasonic
     double drop_probability = 0.0;              // sample not sent at all
     double corrupt_probability = 0.0;           // sent with a wrong checksum
 
@@ -47,8 +54,9 @@ struct FreedSenderSettings {
 };
 
 // Reads [sim.freed]: host, port, rate ("59.94", "50", "60000/1001"), latency_ms,
-// noise_angle_deg, noise_position_mm, seed, camera_id, focus_counts, drop_probability,
-// corrupt_probability, and an optional [sim.freed.lens] (zoom = [...], hfov_deg = [...]).
+// noise_angle_deg, noise_position_mm, seed, camera_id, profile, focus_counts, sensor_width_mm,
+// iris_fstop, drop_probability, corrupt_probability, and an optional [sim.freed.lens]
+// (zoom = [...], hfov_deg = [...]; absent: the profile's default lens).
 // Rejects unknown keys; throws config::ConfigError at the offending key.
 FreedSenderSettings freed_sender_settings_from(config::Table& t);
 

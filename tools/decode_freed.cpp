@@ -5,7 +5,8 @@
 #include <vector>
 
 #include "drivers/freed.hpp"
-#include "drivers/freed_udp.hpp"
+#include "drivers/freed_profile.hpp"
+#include "drivers/freed_sample.hpp"
 #include "tools/decode_common.hpp"
 #include "tools/decoders.hpp"
 #include "tracking/camera.hpp"
@@ -19,15 +20,37 @@ namespace freed = vset::drivers::freed;
 // The FreeD lines.
 class FreedPrinter {
 public:
+    explicit FreedPrinter(vset::drivers::FreedProfile profile) {
+        lens_.profile = profile;
+        lens_.lens = vset::drivers::default_lens_for(profile);
+    }
     void message(std::uint64_t offset, const freed::D1& m) {
         bool clamped = false;
-        const double hfov = vset::tracking::rad_to_deg(lens_.hfov_for_zoom(m.zoom, &clamped));
-        emit(head(offset) + ",\"camera\":" + std::to_string(m.camera) + ",\"pan_deg\":" + fixed(m.pan_deg) +
-             ",\"tilt_deg\":" + fixed(m.tilt_deg) + ",\"roll_deg\":" + fixed(m.roll_deg) +
-             ",\"x_mm\":" + fixed(m.x_mm) + ",\"y_mm\":" + fixed(m.y_mm) + ",\"z_mm\":" + fixed(m.z_mm) +
-             ",\"zoom\":" + std::to_string(m.zoom) + ",\"focus\":" + std::to_string(m.focus) +
-             ",\"spare\":" + std::to_string(m.spare) + ",\"hfov_deg\":" + fixed(hfov) +
-             ",\"hfov_clamped\":" + (clamped ? "true" : "false") + "}");
+        const auto sample = vset::drivers::sample_from_d1(m, lens_, &clamped);
+        std::string line =
+            head(offset) + ",\"camera\":" + std::to_string(m.camera) + ",\"pan_deg\":" + fixed(m.pan_deg) +
+            ",\"tilt_deg\":" + fixed(m.tilt_deg) + ",\"roll_deg\":" + fixed(m.roll_deg) + ",\"x_mm\":" + fixed(m.x_mm) +
+            ",\"y_mm\":" + fixed(m.y_mm) + ",\"z_mm\":" + fixed(m.z_mm) + ",\"zoom\":" + std::to_string(m.zoom) +
+            ",\"focus\":" + std::to_string(m.focus) + ",\"spare\":" + std::to_string(m.spare) +
+            ",\"hfov_deg\":" + fixed(vset::tracking::rad_to_deg(sample.hfov)) +
+            ",\"hfov_clamped\":" + (clamped ? "true" : "false");
+        const vset::drivers::FreedLensReading r = vset::drivers::read_lens_fields(lens_.profile, m);
+        if (r.focal_length_mm) {
+            line += ",\"focal_length_mm\":" + fixed(*r.focal_length_mm);
+        }
+        if (r.focus_m) {
+            line += ",\"focus_m\":" + fixed(*r.focus_m);
+        }
+        if (r.iris_fstop) {
+            line += ",\"iris_f\":" + fixed(*r.iris_fstop);
+        }
+        if (r.iris_raw) {
+            line += ",\"iris_raw\":" + std::to_string(*r.iris_raw);
+        }
+        if (r.counter) {
+            line += ",\"counter\":" + std::to_string(*r.counter);
+        }
+        emit(line + "}");
     }
     void reject(std::uint64_t offset, freed::Reject why, std::span<const std::uint8_t> bytes) {
         emit(head(offset) + ",\"reject\":\"" + std::string(freed::reject_reason(why)) +
@@ -42,7 +65,7 @@ private:
         return "{\"n\":" + std::to_string(n_++) + ",\"offset\":" + std::to_string(offset);
     }
 
-    vset::tracking::LensTable lens_ = vset::drivers::default_freed_lens();
+    vset::drivers::FreedCommonSettings lens_;
     std::uint64_t n_ = 0;
 };
 
@@ -120,7 +143,13 @@ int run_freed(const Options& options, Reader& in) {
     if (format != "datagrams" && format != "stream") {
         throw UsageError("unknown format \"" + format + "\" for freed (known: datagrams, stream)");
     }
-    FreedPrinter out;
+    const std::string name = options.profile.empty() ? "generic" : options.profile;
+    const auto profile = vset::drivers::freed_profile_from_name(name);
+    if (!profile) {
+        throw UsageError("unknown profile \"" + name + "\" for freed (known: " + vset::drivers::kFreedProfileNames +
+                         ")");
+    }
+    FreedPrinter out(*profile);
     if (format == "datagrams") {
         decode_freed_datagrams(in, out);
     } else {
@@ -131,8 +160,12 @@ int run_freed(const Options& options, Reader& in) {
 
 }  // namespace
 
-const Protocol kFreedProtocol = {"freed", "FreeD D1 (UDP datagrams or a serial stream)",
-                                 R"(  --format FORMAT      how the capture is framed (default: datagrams):
+const Protocol kFreedProtocol = {
+    "freed", "FreeD D1 (UDP datagrams or a serial stream)",
+    R"(  --profile PROFILE    the vendor's meaning of zoom, focus and spare (default: generic):
+                       generic, sony, panasonic, z-cam, stype (or ncam), signed
+                       (drivers/freed_profile.hpp has the table)
+  --format FORMAT      how the capture is framed (default: datagrams):
                          datagrams  a sequence of records, each a 2-byte big-endian length N
                                     followed by N bytes: one datagram (for FreeD over UDP, one
                                     D1 message of 29 bytes). Nothing else: no file header.
@@ -149,8 +182,11 @@ datagrams (datagrams format) or the messages found (stream format), from 0):
    "hfov_clamped":true}                                            (one line in the output)
       a decoded message; offset is that of its first byte (0xD1). Angles in degrees, positions in
       millimetres, both with at most 6 decimals (trailing zeros dropped, at least one kept);
-      zoom, focus and spare are the raw counts; hfov_deg is the zoom read through the default
-      FreeD lens (0..0x10000 -> 60..5 degrees, linear), hfov_clamped when zoom lies outside it.
+      zoom, focus and spare are the raw counts; hfov_deg is the zoom read through the profile's
+      default lens (generic: 0..0x10000 -> 60..5 degrees, linear; z-cam: the focal length on a
+      23.76 mm wide sensor), hfov_clamped when zoom lies outside it. Profiles other than generic
+      add what they read from the vendor fields: focal_length_mm and focus_m (z-cam), iris_f
+      (sony, z-cam: the F-number), iris_raw (panasonic), counter (sony, z-cam: 0..15).
   {"n":3,"offset":95,"reject":"bad checksum","length":29,"bytes":"d1 01 ..."}
       a datagram that is not a valid D1 message: "wrong length", "wrong message type" or
       "bad checksum"; bytes in hex (the first 64, then "...").
@@ -158,6 +194,6 @@ datagrams (datagrams format) or the messages found (stream format), from 0):
       stream format: a run of bytes between messages that is not a valid message.
 
 )",
-                                 run_freed};
+    run_freed};
 
 }  // namespace vset::decode

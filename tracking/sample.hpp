@@ -16,6 +16,7 @@ struct TrackingSample {
     Pose pose;                   // camera pose in the studio world (mount transform applied)
     double hfov = 0.0;           // horizontal field of view (radians) from the lens model; 0: not reported
     double focus_m = 0.0;        // focus distance (metres); 0: not reported
+    double iris_fstop = 0.0;     // iris F-number; 0: not reported
     double zoom_raw = 0.0;       // raw lens encoder counts, kept for diagnostics and lens calibration
     double focus_raw = 0.0;
 };

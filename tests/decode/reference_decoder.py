@@ -10,19 +10,34 @@ def s24(b):
     v = b[0] << 16 | b[1] << 8 | b[2]
     return v - 0x1000000 if v & 0x800000 else v
 def u24(b): return b[0] << 16 | b[1] << 8 | b[2]
+import math
+# The vendor profiles of protocols.md: (zoom range for the default 60..5 degree lens, extra fields).
+PROFILE = sys.argv[3] if len(sys.argv) > 3 else 'generic'
 def hfov(z):
-    c = z < 0 or z > 65536
-    zz = min(max(z, 0), 65536)
-    return 60.0 + (5.0 - 60.0) * zz / 65536.0, c
+    if PROFILE == 'z-cam':  # focal length in mm x100 on a 23.76 mm wide sensor
+        f = z / 100.0
+        return (math.degrees(2 * math.atan(23.76 / (2 * f))) if f >= 1.0 else 0.0), False
+    lo, hi = {'generic': (0, 65536), 'sony': (0, 0x7AC0)}[PROFILE]
+    c = z < lo or z > hi
+    zz = min(max(z, lo), hi)
+    return 60.0 + (5.0 - 60.0) * (zz - lo) / (hi - lo), c
+def extra(b):
+    zoom, focus, spare = u24(b[20:23]), u24(b[23:26]), b[26] << 8 | b[27]
+    if PROFILE == 'sony':
+        return ',"iris_f":%s,"counter":%d' % (fx((spare & 0xFFF) / 100), spare >> 12)
+    if PROFILE == 'z-cam':
+        return ',"focal_length_mm":%s,"focus_m":%s,"iris_f":%s,"counter":%d' % (
+            fx(zoom / 100), fx(focus / 10 / 1000), fx((spare & 0xFFF) / 100), spare >> 12)
+    return ''
 def line_msg(n, off, b):
     h, c = hfov(u24(b[20:23]))
     return ('{"n":%d,"offset":%d,"camera":%d,"pan_deg":%s,"tilt_deg":%s,"roll_deg":%s,"x_mm":%s,"y_mm":%s,"z_mm":%s,'
-            '"zoom":%d,"focus":%d,"spare":%d,"hfov_deg":%s,"hfov_clamped":%s}') % (
+            '"zoom":%d,"focus":%d,"spare":%d,"hfov_deg":%s,"hfov_clamped":%s') % (
         n, off, b[1], fx(s24(b[2:5]) / 32768), fx(s24(b[5:8]) / 32768), fx(s24(b[8:11]) / 32768),
         fx(s24(b[11:14]) / 64), fx(s24(b[14:17]) / 64), fx(s24(b[17:20]) / 64), u24(b[20:23]), u24(b[23:26]),
-        b[26] << 8 | b[27], fx(h), 'true' if c else 'false')
+        b[26] << 8 | b[27], fx(h), 'true' if c else 'false') + extra(b) + '}'
 def valid(b): return len(b) == 29 and sum(b) % 256 == 0x40
-fmt, path = sys.argv[1], sys.argv[2]
+fmt, path = sys.argv[1], sys.argv[2]  # [profile]
 data = open(path, 'rb').read()
 out = []
 if fmt == 'datagrams':

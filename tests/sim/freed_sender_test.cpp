@@ -13,6 +13,10 @@
 
 #include "config/reader.hpp"
 #include "drivers/freed.hpp"
+#include "drivers/freed_profile.hpp"
+#include "drivers/freed_sample.hpp"
+#include "sim/camera_script.hpp"
+#include "tracking/camera.hpp"
 
 namespace vset::sim {
 namespace {
@@ -271,6 +275,40 @@ hfov_deg = [50, 10]
     expect_error("[sim.freed]\nlatency = 3\n", "sim.freed.latency", 2);
     expect_error("[sim.freed]\n[sim.freed.lens]\nzoom = [0, 1]\nhfov_deg = [50, 10]\nextra = 1\n",
                  "sim.freed.lens.extra", 5);
+}
+
+// Every vendor profile: what the daemon reads back through the same profile is the ground truth,
+// within the wire's quantisation of each field.
+TEST(FreedSender, EveryProfileCarriesTheTrueFieldOfView) {
+    for (const auto p :
+         {drivers::FreedProfile::generic, drivers::FreedProfile::sony, drivers::FreedProfile::panasonic,
+          drivers::FreedProfile::zcam, drivers::FreedProfile::stype, drivers::FreedProfile::signed_center}) {
+        FreedSenderSettings s = to(9);  // never started: sample() is pure
+        s.profile = p;
+        s.lens = drivers::default_lens_for(p);
+        FreedSender sender(CameraScript::default_move(), s);
+        drivers::FreedCommonSettings rx;
+        rx.profile = p;
+        rx.lens = drivers::default_lens_for(p);
+        const char* name = drivers::freed_profile_name(p);
+        for (std::int64_t k = 0; k < 18 * 60; k += 37) {
+            const FreedSample fs = sender.sample(k);
+            const freed::DecodeResult d = freed::decode_d1(fs.bytes);
+            ASSERT_TRUE(d.ok()) << name;
+            const tracking::TrackingSample got = drivers::sample_from_d1(d.message, rx, nullptr);
+            const Keyframe truth = CameraScript::default_move().sample_at(fs.t);
+            // One zoom count is 55 degrees over the range; Panasonic's 2730 counts are the
+            // coarsest (0.02 degrees); Z-CAM's 0.01 mm of focal length is finer still.
+            EXPECT_NEAR(tracking::rad_to_deg(got.hfov), truth.hfov_deg, 0.011) << name << " k=" << k;
+            if (p == drivers::FreedProfile::zcam) {
+                EXPECT_NEAR(got.focus_m, truth.focus_m, 0.5e-4) << "k=" << k;  // 0.1 mm
+                EXPECT_DOUBLE_EQ(got.iris_fstop, 2.8);
+            }
+            if (p == drivers::FreedProfile::sony || p == drivers::FreedProfile::zcam) {
+                EXPECT_EQ(*drivers::read_lens_fields(p, d.message).counter, static_cast<unsigned>(k & 0xF));
+            }
+        }
+    }
 }
 
 }  // namespace
