@@ -12,48 +12,9 @@
 
 #include "config/reader.hpp"
 #include "drivers/freed_udp.hpp"
+#include "sim/sample_random.hpp"
 
 namespace vset::sim {
-
-namespace {
-
-std::uint64_t splitmix64(std::uint64_t x) {
-    x += 0x9e3779b97f4a7c15ULL;
-    x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-    return x ^ (x >> 31);
-}
-
-// A tiny counter-based generator: the random numbers of sample k depend on (seed, k) only.
-class SampleRandom {
-public:
-    SampleRandom(std::uint64_t seed, std::int64_t k)
-        : state_(splitmix64(seed ^ splitmix64(static_cast<std::uint64_t>(k)))) {}
-    double uniform() {  // in (0, 1)
-        state_ = splitmix64(state_);
-        return (static_cast<double>(state_ >> 11) + 0.5) * (1.0 / 9007199254740992.0);
-    }
-    double gaussian() {  // Box-Muller
-        const double u1 = uniform();
-        const double u2 = uniform();
-        return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586 * u2);
-    }
-
-private:
-    std::uint64_t state_;
-};
-
-double wrap_degrees(double a) {
-    a = std::fmod(a, 360.0);
-    if (a > 180.0) {
-        a -= 360.0;
-    } else if (a <= -180.0) {
-        a += 360.0;
-    }
-    return a;
-}
-
-}  // namespace
 
 tracking::LensTable FreedSenderSettings::default_lens() {
     return drivers::default_freed_lens();

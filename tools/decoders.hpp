@@ -7,5 +7,6 @@
 namespace vset::decode {
 
 extern const Protocol kFreedProtocol;
+extern const Protocol kHidProtocol;
 
 }  // namespace vset::decode

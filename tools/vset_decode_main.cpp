@@ -22,6 +22,7 @@ constexpr int kExitUsage = 2;
 const std::vector<const Protocol*>& protocols() {
     static const std::vector<const Protocol*> table = {
         &kFreedProtocol,
+        &kHidProtocol,
     };
     return table;
 }

@@ -55,3 +55,12 @@ ${CMAKE_CURRENT_SOURCE_DIR}/captures/freed_datagrams.bin ${profile} | diff -u ${
     set_tests_properties(decode_freed_datagrams_${tag}_reference PROPERTIES LABELS decode TIMEOUT 30)
   endforeach()
 endif()
+
+# USB HID reports through a report layout (captures/hid_layout.toml).
+vset_decode_test(hid_reports hid datagrams 0 --config ${CMAKE_CURRENT_SOURCE_DIR}/captures/hid_layout.toml)
+if(Python3_Interpreter_FOUND)
+  add_test(NAME decode_hid_reports_reference
+           COMMAND sh -c "${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/reference_decoder.py hid \
+${CMAKE_CURRENT_SOURCE_DIR}/captures/hid_reports.bin | diff -u ${CMAKE_CURRENT_SOURCE_DIR}/expected/hid_reports.jsonl -")
+  set_tests_properties(decode_hid_reports_reference PROPERTIES LABELS decode TIMEOUT 30)
+endif()

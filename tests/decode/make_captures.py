@@ -41,3 +41,17 @@ stream = [b'\x00\xff\x7e', SPEC, neg,                  # leading garbage, two ba
           b'\xd1\xd1\x55\xd1', SPEC,                  # several
           SPEC[:15]]                                  # cut off at the end
 open(D + 'freed_stream.bin', 'wb').write(b''.join(stream))
+
+# USB HID reports for the layout in captures/hid_layout.toml (report id 1; pan int32 x 0.0001 deg
+# at 0, tilt int16 x 0.01 deg at 4, x float32 m at 6, zoom uint16 at 10; offsets after the id).
+def hid(rid, pan, tilt, x, zoom):
+    return bytes([rid]) + struct.pack('<ihfH', pan, tilt, x, zoom)
+hid_reports = [
+    hid(1, 900000, -3000, 1.5, 0x1234),          # 0: pan 90, tilt -30, x 1.5 m, zoom 4660
+    hid(1, -1800000, 9000, -0.25, 0),            # 1: the extremes of pan and tilt
+    hid(2, 0, 0, 0.0, 0),                         # 2: another report id
+    hid(1, 1, 1, 0.0, 65535)[:8],                 # 3: short
+    hid(1, 0, 0, float('nan'), 0),                # 4: not a number
+    hid(1, 2147483647, -32768, 3.0e-7, 7) + b'\0' * 19,  # 5: padded to 32 bytes, int32 maximum
+]
+open(D + 'hid_reports.bin', 'wb').write(b''.join(rec(r) for r in hid_reports))

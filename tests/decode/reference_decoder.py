@@ -40,7 +40,23 @@ def valid(b): return len(b) == 29 and sum(b) % 256 == 0x40
 fmt, path = sys.argv[1], sys.argv[2]  # [profile]
 data = open(path, 'rb').read()
 out = []
-if fmt == 'datagrams':
+if fmt == 'hid':  # the layout of captures/hid_layout.toml, written out here by hand
+    i = n = 0
+    while i + 2 <= len(data):
+        L = data[i] << 8 | data[i + 1]
+        b = data[i + 2:i + 2 + L]
+        hx = ' '.join('%02x' % x for x in b[:64]) + (' ...' if len(b) > 64 else '')
+        head = '{"n":%d,"offset":%d' % (n, i + 2)
+        if len(b) >= 1 and b[0] != 1: out.append(head + ',"reject":"wrong report id","length":%d,"bytes":"%s"}' % (len(b), hx))
+        elif len(b) < 13: out.append(head + ',"reject":"short report","length":%d,"bytes":"%s"}' % (len(b), hx))
+        else:
+            pan, tilt, x, zoom = struct.unpack('<ihfH', b[1:13])
+            if x != x or x in (float('inf'), float('-inf')):
+                out.append(head + ',"reject":"not a finite number","length":%d,"bytes":"%s"}' % (len(b), hx))
+            else:
+                out.append(head + ',"x_m":%s,"pan_deg":%s,"tilt_deg":%s,"zoom":%s}' % (fx(x), fx(pan * 0.0001), fx(tilt * 0.01), fx(zoom)))
+        n += 1; i += 2 + L
+elif fmt == 'datagrams':
     i = n = 0
     while i + 2 <= len(data):
         L = data[i] << 8 | data[i + 1]

@@ -51,10 +51,18 @@ case $target in
     config)
         sources=(tests/fuzz/config_fuzz.cpp config/reader.cpp
                  drivers/freed_udp.cpp drivers/freed_sample.cpp drivers/freed.cpp drivers/udp_socket.cpp
-                 tracking/lens.cpp tracking/camera.cpp tracking/arrival_dejitter.cpp core/time.cpp)
+                 drivers/freed_profile.cpp drivers/sample_publisher.cpp drivers/source_settings.cpp
+                 drivers/named_counters.cpp drivers/serial_port.cpp
+                 tracking/lens.cpp tracking/camera.cpp tracking/arrival_dejitter.cpp tracking/mount.cpp core/time.cpp)
         defines=("${toml[@]}")
         libs=("${toml_lib[@]}" -pthread)
         run_flags=(-max_len=4096 -dict="$src/tests/fuzz/config.dict")
+        ;;
+    hid)
+        sources=(tests/fuzz/hid_fuzz.cpp drivers/hid_report.cpp config/reader.cpp core/time.cpp)
+        defines=("${toml[@]}")
+        libs=("${toml_lib[@]}")
+        run_flags=(-max_len=64)
         ;;
     *)
         echo "run_fuzz.sh: unknown target '$target' (expected freed or config)" >&2
