@@ -8,6 +8,7 @@
 #include "core/log.hpp"
 #include "daemon/field_loop.hpp"
 #include "daemon/notify.hpp"
+#include "daemon/source_monitor.hpp"
 #include "sinks/y4m.hpp"
 
 namespace vset::daemon {
@@ -124,6 +125,9 @@ int run_daemon(const Options& options) {
     } catch (const config::ConfigError& e) {
         log::error(e.what());
         return kExitConfig;
+    } catch (const std::exception& e) {  // a simulated device whose transport cannot be made
+        log::error(e.what());
+        return kExitDevice;
     }
 
     install_signal_handlers();
@@ -160,8 +164,11 @@ int run_daemon(const Options& options) {
 
     int code = 0;
     const MonoInstant started = now_monotonic();
+    SourceMonitor monitor(studio.sources, studio.run.health_log_s);
+    monitor.start();
     try {
         loop->run(g_stop, g_reload_requested);
+        monitor.stop();
         notifier.stopping();
         notifier.status("stopping: " + loop->status_line());
         const Duration elapsed = now_monotonic() - started;

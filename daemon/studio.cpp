@@ -61,6 +61,7 @@ RunSettings read_run(config::Table& root) {
     r.duration_s = rt->number("duration_s", r.duration_s, 0.0, 1e9);
     r.field_log = rt->string("field_log", "");
     r.status_interval_s = rt->number("status_interval_s", r.status_interval_s, 0.1, 3600.0);
+    r.health_log_s = rt->number("health_log_s", r.health_log_s, 0.0, 86400.0);
     rt->finish();
     return r;
 }

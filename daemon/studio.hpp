@@ -41,6 +41,7 @@ struct RunSettings {
     double duration_s = 0.0;         // 0: run until stopped
     std::string field_log;           // per-field JSON lines (diagnostics); empty: off
     double status_interval_s = 1.0;  // STATUS= and journal status cadence
+    double health_log_s = 10.0;      // one health line per source this often; 0: state changes only
 };
 
 struct Studio {

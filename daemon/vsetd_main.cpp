@@ -9,12 +9,15 @@
 #include "config/reader.hpp"
 #include "core/log.hpp"
 #include "daemon/daemon.hpp"
+#include "drivers/source.hpp"
+#include "sim/sim_device.hpp"
 
 namespace {
 
 // sysexits.h EX_CONFIG; the unit's RestartPreventExitStatus keeps systemd from looping on it.
 constexpr int kExitConfig = 78;
 constexpr int kExitUsage = 64;
+constexpr int kExitDevice = 69;  // EX_UNAVAILABLE, as run_daemon for a device that cannot open
 
 void usage(std::FILE* to) {
     std::fputs(
@@ -25,6 +28,8 @@ void usage(std::FILE* to) {
         "  --output FILE.y4m      also write the program to a Y4M file ('-' for stdout)\n"
         "  --field-log FILE       write one JSON line per field (overrides run.field_log)\n"
         "  --print-default-config print the built-in config and exit\n"
+        "  --list-drivers         print the tracking drivers ([[source]] type) and simulated devices\n"
+        "                         ([[sim.<kind>]]) of this build and exit\n"
         "  --help                 this text\n",
         to);
 }
@@ -64,6 +69,16 @@ int main(int argc, char** argv) {
             std::fwrite(vset::daemon::embedded_default_config().data(), 1,
                         vset::daemon::embedded_default_config().size(), stdout);
             return 0;
+        } else if (a == "--list-drivers") {
+            std::printf("tracking sources ([[source]] type):\n");
+            for (const auto& d : vset::drivers::drivers()) {
+                std::printf("  %-18s %s\n", d.type.c_str(), d.description.c_str());
+            }
+            std::printf("simulated devices ([[sim.<kind>]]):\n");
+            for (const auto& d : vset::sim::sim_devices()) {
+                std::printf("  %-18s %s\n", d.kind.c_str(), d.description.c_str());
+            }
+            return 0;
         } else if (a == "--help" || a == "-h") {
             usage(stdout);
             return 0;
@@ -82,6 +97,9 @@ int main(int argc, char** argv) {
         } catch (const vset::config::ConfigError& e) {
             std::fprintf(stderr, "vsetd: error: %s\n", e.what());
             return kExitConfig;
+        } catch (const std::exception& e) {  // a simulated device that cannot be made
+            std::fprintf(stderr, "vsetd: error: %s\n", e.what());
+            return kExitDevice;
         }
     }
     return vset::daemon::run_daemon(opt);

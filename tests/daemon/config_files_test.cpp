@@ -147,9 +147,10 @@ TEST_F(ConfigFiles, ReferenceCommentedOutBlocksAreValidConfig) {
     const ProcessResult r = check_config(path);
     EXPECT_EQ(r.exit_code, 0) << r.err;
     // Everything the alternatives add is really there.
-    EXPECT_THAT(r.out, HasSubstr("3 tracking source(s)"));  // FreeD over UDP twice, FreeD over serial
+    // FreeD over UDP twice, FreeD over serial, HID
+    EXPECT_THAT(r.out, HasSubstr("4 tracking source(s)"));
     EXPECT_THAT(r.out, HasSubstr("4 sink(s)"));
-    EXPECT_THAT(r.out, HasSubstr("1 simulated device(s)"));
+    EXPECT_THAT(r.out, HasSubstr("2 simulated device(s)"));  // FreeD, HID
 }
 
 // The reference documents every key the daemon reads, as "key =" on an active or a
@@ -157,10 +158,11 @@ TEST_F(ConfigFiles, ReferenceCommentedOutBlocksAreValidConfig) {
 TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
     const std::string text = read_file(kSourceDir + "/config/vsetd.toml");
     const std::vector<std::string> headers = {
-        "[video]",        "[timing]",        "[run]",         "[input]",
-        "[input.scene]",  "[[source]]",      "[source.lens]", "[render.background]",
-        "[render.keyer]", "[[sink]]",        "[sim.move]",    "[[sim.move.key]]",
-        "[[sim.freed]]",  "[sim.freed.lens]"};
+        "[video]",        "[timing]",         "[run]",          "[input]",
+        "[input.scene]",  "[[source]]",       "[source.lens]",  "[render.background]",
+        "[render.keyer]", "[[sink]]",         "[sim.move]",     "[[sim.move.key]]",
+        "[[sim.freed]]",  "[sim.freed.lens]", "[source.mount]", "[source.fields]",
+        "[[sim.hid]]",    "[sim.hid.fields]", "[sim.hid.lens]"};
     for (const auto& h : headers) {
         const std::string escaped = std::regex_replace(h, std::regex(R"([\[\].])"), R"(\$&)");
         const std::regex line("^#?" + escaped + "$", std::regex::multiline);
@@ -181,7 +183,10 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
         // [sim.move], [[sim.move.key]], [[sim.freed]]
         "period_s", "epoch_ns", "t_s", "pan_deg", "tilt_deg", "roll_deg", "x_m", "y_m", "z_m", "focus_m", "host",
         "rate", "noise_angle_deg", "noise_position_mm", "seed", "focus_counts", "drop_probability",
-        "corrupt_probability"};
+        "corrupt_probability",
+        // [run] health, FreeD profiles, [source.mount], hid, [[sim.hid]]
+        "health_log_s", "profile", "sensor_width_mm", "iris_fstop", "position", "rotation_deg", "camera_position",
+        "camera_rotation_deg", "vendor_id", "product_id", "serial", "report_id"};
     for (const auto& k : keys) {
         const std::regex line("^#?" + k + " = ", std::regex::multiline);
         EXPECT_TRUE(std::regex_search(text, line)) << "config/vsetd.toml has no line setting '" << k << "'";
