@@ -20,6 +20,7 @@
 #include "config/reader.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/freed_sender.hpp"
+#include "sim/sim_device.hpp"
 
 namespace {
 
@@ -35,7 +36,9 @@ constexpr const char* kUsage =
     "is sent `latency` later; the spare field carries k mod 65536.\n"
     "\n"
     "  --config FILE      read [sim.move] and [sim.freed] (or the daemon's [[sim.freed]] devices, all\n"
-    "                     run; the options below then apply to each) from a TOML file\n"
+    "                     run; the options below then apply to each) from a TOML file, and run\n"
+    "                     every other simulated device it has ([[sim.flock]], [[sim.modbus]], ...;\n"
+    "                     vsetd --list-drivers names them)\n"
     "  --freed HOST:PORT  destination (default 127.0.0.1:40000; IPv6 as [ADDR]:PORT)\n"
     "  --rate R           samples per second: 50, 59.94, 60000/1001 ... (default 60000/1001)\n"
     "  --latency-ms L     send each sample L ms after its instant (default 0)\n"
@@ -137,7 +140,11 @@ Options parse_args(int argc, char** argv) {
 
 // Reads [sim.move] and [sim.freed] (one table, or the daemon's [[sim.freed]] array of devices);
 // other sections belong to the daemon and are left alone.
-void read_config(const std::string& path, sim::CameraScript& script, std::vector<sim::FreedSenderSettings>& freed) {
+// Reads [sim.move], the FreeD devices (a single [sim.freed] table or the daemon's array), and
+// every other [[sim.<kind>]] device of the table in sim/sim_devices.cpp. A config with devices
+// of other kinds but no FreeD one runs only those.
+void read_config(const std::string& path, sim::CameraScript& script, std::vector<sim::FreedSenderSettings>& freed,
+                 std::vector<std::unique_ptr<sim::SimulatedDevice>>& others) {
     auto doc = config::Document::parse_file(path);
     config::Table root = doc->root();
     auto sim_table = root.table("sim");
@@ -147,7 +154,18 @@ void read_config(const std::string& path, sim::CameraScript& script, std::vector
     if (auto move = sim_table->table("move")) {
         script = sim::camera_script_from(*move);
     }
+    for (const sim::SimDeviceInfo& kind : sim::sim_devices()) {
+        if (kind.kind == "freed") {
+            continue;
+        }
+        for (auto& t : sim_table->tables(kind.kind)) {
+            others.push_back(kind.make(script, t));
+        }
+    }
     if (!sim_table->has("freed")) {
+        if (!others.empty()) {
+            freed.clear();
+        }
         return;
     }
     std::optional<config::Table> single;
@@ -209,8 +227,9 @@ void apply_overrides(const Options& o, sim::FreedSenderSettings& fs) {
     }
 }
 
-int run_senders(const Options& o, const sim::CameraScript& script, std::vector<sim::FreedSenderSettings> devices) {
-    if (devices.empty()) {
+int run_senders(const Options& o, const sim::CameraScript& script, std::vector<sim::FreedSenderSettings> devices,
+                std::vector<std::unique_ptr<sim::SimulatedDevice>> others) {
+    if (devices.empty() && others.empty()) {
         throw Usage("the config's [[sim.freed]] array is empty: no device to run");
     }
     for (auto& fs : devices) {
@@ -235,6 +254,10 @@ int run_senders(const Options& o, const sim::CameraScript& script, std::vector<s
         std::fprintf(stderr, "vset-sim: sending FreeD to %s:%u at %s Hz, latency %.3f ms, camera %u\n", fs.host.c_str(),
                      static_cast<unsigned>(fs.port), fs.rate.str().c_str(), fs.latency_ms,
                      static_cast<unsigned>(fs.camera_id));
+    }
+    for (auto& d : others) {
+        d->start();
+        std::fprintf(stderr, "vset-sim: running %s\n", d->describe().c_str());
     }
     const char* why = "duration reached";
     for (;;) {
@@ -261,6 +284,10 @@ int run_senders(const Options& o, const sim::CameraScript& script, std::vector<s
         c.sent += d.sent, c.corrupted += d.corrupted, c.dropped += d.dropped, c.skipped += d.skipped;
         c.send_errors += d.send_errors;
     }
+    for (auto& d : others) {
+        d->stop();
+        std::printf("vset-sim: %s: %s\n", d->describe().c_str(), d->summary().c_str());
+    }
     std::printf(
         "vset-sim: %s after %.3f s: %zu device(s) sent %llu datagrams (%llu corrupted), dropped %llu, skipped %llu, "
         "send errors %llu\n",
@@ -277,14 +304,15 @@ int main(int argc, char** argv) {
         const Options o = parse_args(argc, argv);
         sim::CameraScript script = sim::CameraScript::default_move();
         std::vector<sim::FreedSenderSettings> devices(1);
+        std::vector<std::unique_ptr<sim::SimulatedDevice>> others;
         if (o.config) {
-            read_config(*o.config, script, devices);
+            read_config(*o.config, script, devices, others);
         }
         if (o.truth) {
             print_truth(script, *o.at_ns);
             return 0;
         }
-        return run_senders(o, script, std::move(devices));
+        return run_senders(o, script, std::move(devices), std::move(others));
     } catch (const Usage& e) {
         std::fprintf(stderr, "vset-sim: %s\n(see vset-sim --help)\n", e.what());
         return 2;
