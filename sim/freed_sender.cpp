@@ -52,6 +52,13 @@ FreedSenderSettings freed_sender_settings_from(config::Table& t) {
     s.iris_fstop = t.number("iris_fstop", s.iris_fstop, 0.0, 40.95);
     s.drop_probability = t.number("drop_probability", s.drop_probability, 0.0, 1.0);
     s.corrupt_probability = t.number("corrupt_probability", s.corrupt_probability, 0.0, 1.0);
+    s.truncate_probability = t.number("truncate_probability", s.truncate_probability, 0.0, 1.0);
+    s.silence_every_s = t.number("silence_every_s", s.silence_every_s, 0.0, 86400.0);
+    s.silence_s = t.number("silence_s", s.silence_s, 0.0, 86400.0);
+    if (s.silence_s > 0.0 && s.silence_s >= s.silence_every_s) {
+        t.fail("silence_s", "expected a silence shorter than silence_every_s");
+    }
+    s.burst_length = static_cast<int>(t.integer("burst_length", s.burst_length, 0, 1000));
     if (auto lens = t.table("lens")) {
         s.lens = tracking::lens_table_from(*lens);
         lens->finish();
@@ -148,6 +155,12 @@ FreedSample FreedSender::sample(std::int64_t k) const {
     const double n_x = rnd.gaussian(), n_y = rnd.gaussian(), n_z = rnd.gaussian();
     out.drop = rnd.uniform() < settings_.drop_probability;
     out.corrupt = rnd.uniform() < settings_.corrupt_probability;
+    out.truncate = rnd.uniform() < settings_.truncate_probability;
+    if (settings_.silence_every_s > 0.0 && settings_.silence_s > 0.0) {
+        const auto every = static_cast<std::int64_t>(settings_.silence_every_s * 1e9);
+        const std::int64_t phase = ((out.t.ns % every) + every) % every;
+        out.silent = static_cast<double>(phase) < settings_.silence_s * 1e9;
+    }
 
     drivers::freed::D1& m = out.message;
     const double sa = settings_.noise_angle_deg;
@@ -202,6 +215,7 @@ void FreedSender::stop() {
 void FreedSender::run(std::int64_t k) {
     const Duration latency = Duration::from_ms(settings_.latency_ms);
     const Duration period = clock_.nominal_period();
+    std::vector<FreedSample> held;  // a burst being held back
     while (!stop_.load(std::memory_order_relaxed)) {
         const MonoInstant send_at = MonoInstant{clock_.instant_ns(k)} + latency;
         const MonoInstant now = now_monotonic();
@@ -218,20 +232,38 @@ void FreedSender::run(std::int64_t k) {
         }
         const FreedSample s = sample(k);
         ++k;
+        if (s.silent) {
+            silenced_.fetch_add(1, std::memory_order_relaxed);
+            continue;
+        }
         if (s.drop) {
             dropped_.fetch_add(1, std::memory_order_relaxed);
             continue;
         }
-        const auto* to = reinterpret_cast<const sockaddr*>(&dest_);
-        if (::sendto(fd_, s.bytes.data(), s.bytes.size(), MSG_NOSIGNAL, to, dest_len_) ==
-            static_cast<ssize_t>(s.bytes.size())) {
-            sent_.fetch_add(1, std::memory_order_relaxed);
-            if (s.corrupt) {
-                corrupted_.fetch_add(1, std::memory_order_relaxed);
-            }
-        } else {
-            send_errors_.fetch_add(1, std::memory_order_relaxed);
+        held.push_back(s);
+        if (settings_.burst_length > 1 && k % settings_.burst_length != 0) {
+            continue;  // held back: the burst goes out with its last sample
         }
+        for (const FreedSample& h : held) {
+            send(h);
+        }
+        held.clear();
+    }
+}
+
+void FreedSender::send(const FreedSample& s) {
+    const std::size_t size = s.truncate ? kTruncatedSize : s.bytes.size();
+    const auto* to = reinterpret_cast<const sockaddr*>(&dest_);
+    if (::sendto(fd_, s.bytes.data(), size, MSG_NOSIGNAL, to, dest_len_) == static_cast<ssize_t>(size)) {
+        sent_.fetch_add(1, std::memory_order_relaxed);
+        if (s.corrupt) {
+            corrupted_.fetch_add(1, std::memory_order_relaxed);
+        }
+        if (s.truncate) {
+            truncated_.fetch_add(1, std::memory_order_relaxed);
+        }
+    } else {
+        send_errors_.fetch_add(1, std::memory_order_relaxed);
     }
 }
 
@@ -242,6 +274,8 @@ FreedSenderCounters FreedSender::counters() const {
     c.corrupted = corrupted_.load();
     c.skipped = skipped_.load();
     c.send_errors = send_errors_.load();
+    c.truncated = truncated_.load();
+    c.silenced = silenced_.load();
     return c;
 }
 
@@ -253,8 +287,9 @@ std::string FreedSender::describe() const {
 
 std::string FreedSender::summary() const {
     const FreedSenderCounters c = counters();
-    return "sent " + std::to_string(c.sent) + " datagrams (" + std::to_string(c.corrupted) + " corrupted), dropped " +
-           std::to_string(c.dropped) + ", skipped " + std::to_string(c.skipped) + ", send errors " +
+    return "sent " + std::to_string(c.sent) + " datagrams (" + std::to_string(c.corrupted) + " corrupted, " +
+           std::to_string(c.truncated) + " truncated), dropped " + std::to_string(c.dropped) + ", silenced " +
+           std::to_string(c.silenced) + ", skipped " + std::to_string(c.skipped) + ", send errors " +
            std::to_string(c.send_errors);
 }
 

@@ -12,6 +12,7 @@
 #include <memory>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <sys/socket.h>
 
@@ -47,6 +48,14 @@ struct FreedSenderSettings {
     double iris_fstop = 2.8;                    // sony, z-cam, panasonic
     double drop_probability = 0.0;              // sample not sent at all
     double corrupt_probability = 0.0;           // sent with a wrong checksum
+    double truncate_probability = 0.0;          // sent cut short (kTruncatedSize bytes)
+    // Silence: every silence_every_s seconds of the move's clock, send nothing for silence_s
+    // (a cable pulled and put back, a tracker losing its markers). 0: never.
+    double silence_every_s = 0.0;
+    double silence_s = 0.0;
+    // Bursts: hold samples back and send burst_length of them at once, back to back (a congested
+    // switch, a device that batches). 0 or 1: every sample on time.
+    int burst_length = 0;
 
     // The daemon's default FreeD lens (drivers::default_freed_lens), so an uncalibrated daemon
     // reads the simulator's zoom correctly.
@@ -55,7 +64,8 @@ struct FreedSenderSettings {
 
 // Reads [sim.freed]: host, port, rate ("59.94", "50", "60000/1001"), latency_ms,
 // noise_angle_deg, noise_position_mm, seed, camera_id, profile, focus_counts, sensor_width_mm,
-// iris_fstop, drop_probability, corrupt_probability, and an optional [sim.freed.lens]
+// iris_fstop, drop_probability, corrupt_probability, truncate_probability, silence_every_s,
+// silence_s, burst_length, and an optional [sim.freed.lens]
 // (zoom = [...], hfov_deg = [...]; absent: the profile's default lens).
 // Rejects unknown keys; throws config::ConfigError at the offending key.
 FreedSenderSettings freed_sender_settings_from(config::Table& t);
@@ -65,6 +75,8 @@ struct FreedSenderCounters {
     std::uint64_t dropped = 0;    // samples deliberately not sent
     std::uint64_t corrupted = 0;  // datagrams sent with a bad checksum
     std::uint64_t skipped = 0;    // samples whose send time had passed (the thread fell behind)
+    std::uint64_t truncated = 0;  // datagrams sent cut short
+    std::uint64_t silenced = 0;   // samples inside a silence
     std::uint64_t send_errors = 0;
 };
 
@@ -76,7 +88,11 @@ struct FreedSample {
     std::array<std::uint8_t, drivers::freed::kD1Size> bytes{};  // as sent (corrupted if so)
     bool drop = false;
     bool corrupt = false;
+    bool truncate = false;  // send only the first kTruncatedSize bytes
+    bool silent = false;    // inside a silence: not sent
 };
+
+constexpr std::size_t kTruncatedSize = 20;
 
 class FreedSender final : public SimulatedDevice {
 public:
@@ -101,6 +117,7 @@ public:
 
 private:
     void run(std::int64_t first_k);
+    void send(const FreedSample& s);
 
     CameraScript script_;
     FreedSenderSettings settings_;
@@ -110,7 +127,8 @@ private:
     unsigned dest_len_ = 0;
     std::thread thread_;
     std::atomic<bool> stop_{false};
-    std::atomic<std::uint64_t> sent_{0}, dropped_{0}, corrupted_{0}, skipped_{0}, send_errors_{0};
+    std::atomic<std::uint64_t> sent_{0}, dropped_{0}, corrupted_{0}, skipped_{0}, send_errors_{0}, truncated_{0},
+        silenced_{0};
 };
 
 // The sim device table's factory for [[sim.freed]].

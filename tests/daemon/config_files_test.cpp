@@ -186,7 +186,8 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
         "corrupt_probability",
         // [run] health, FreeD profiles, [source.mount], hid, [[sim.hid]]
         "health_log_s", "profile", "sensor_width_mm", "iris_fstop", "position", "rotation_deg", "camera_position",
-        "camera_rotation_deg", "vendor_id", "product_id", "serial", "report_id"};
+        "camera_rotation_deg", "vendor_id", "product_id", "serial", "report_id", "truncate_probability",
+        "silence_every_s", "silence_s", "burst_length"};
     for (const auto& k : keys) {
         const std::regex line("^#?" + k + " = ", std::regex::multiline);
         EXPECT_TRUE(std::regex_search(text, line)) << "config/vsetd.toml has no line setting '" << k << "'";

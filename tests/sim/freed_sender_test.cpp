@@ -8,13 +8,16 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
+#include <thread>
 #include <vector>
 
 #include "config/reader.hpp"
 #include "drivers/freed.hpp"
 #include "drivers/freed_profile.hpp"
 #include "drivers/freed_sample.hpp"
+#include "drivers/freed_udp.hpp"
 #include "sim/camera_script.hpp"
 #include "tracking/camera.hpp"
 
@@ -309,6 +312,71 @@ TEST(FreedSender, EveryProfileCarriesTheTrueFieldOfView) {
             }
         }
     }
+}
+
+TEST(FreedSender, SilencesFollowTheMovesClock) {
+    FreedSenderSettings s = to(9);
+    s.rate = Rational{100, 1};
+    s.silence_every_s = 2.0;
+    s.silence_s = 0.5;
+    FreedSender sender(CameraScript::default_move(), s);
+    // Samples at k / 100 s: silent for the first half second of every two.
+    EXPECT_TRUE(sender.sample(0).silent);
+    EXPECT_TRUE(sender.sample(49).silent);
+    EXPECT_FALSE(sender.sample(50).silent);
+    EXPECT_FALSE(sender.sample(199).silent);
+    EXPECT_TRUE(sender.sample(200).silent);
+}
+
+// The wire's faults against the real UDP source: bursts lose nothing, truncated datagrams are
+// rejected by reason, and after a silence samples come back.
+TEST(FreedSender, BurstsTruncationAndSilenceAgainstTheDriver) {
+    drivers::FreedUdpSettings rx;
+    rx.port = 0;
+    rx.lens = drivers::default_freed_lens();
+    drivers::FreedUdpSource src("faults", rx);
+    src.start();
+    FreedSenderSettings s = to(src.bound_port());
+    s.rate = Rational{200, 1};
+    s.burst_length = 8;
+    s.truncate_probability = 0.1;
+    s.silence_every_s = 1.0;
+    s.silence_s = 0.3;
+    FreedSender sender(CameraScript::default_move(), s);
+    sender.start();
+    std::vector<tracking::TrackingSample> got;
+    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(10.0);
+    // Run through at least two silences.
+    while (now_monotonic() < deadline && (sender.counters().silenced < 120 || got.size() < 200)) {
+        src.drain(got);
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    sender.stop();
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    src.drain(got);
+    const FreedSenderCounters c = sender.counters();
+    const drivers::SourceHealth h = src.health();
+    ASSERT_GT(c.silenced, 0u);
+    ASSERT_GT(c.truncated, 0u);
+    // Every datagram the sender handed the kernel is accounted for: accepted or rejected.
+    EXPECT_EQ(h.frames_received, c.sent);
+    EXPECT_EQ(h.rejected.at("wrong length"), c.truncated);
+    EXPECT_EQ(h.samples_accepted, c.sent - c.truncated);
+    EXPECT_EQ(got.size(), h.samples_accepted);
+    // A silence shows as a gap of about 0.3 s between samples, and samples follow it: the source
+    // recovered by itself.
+    std::size_t after_gap = 0;
+    bool gap = false;
+    for (std::size_t i = 1; i < got.size(); ++i) {
+        if ((got[i].received - got[i - 1].received).seconds() > 0.25) {
+            gap = true;
+            after_gap = 0;
+        } else if (gap) {
+            ++after_gap;
+        }
+    }
+    EXPECT_TRUE(gap);
+    EXPECT_GE(after_gap, 10u);
 }
 
 }  // namespace
