@@ -1,6 +1,7 @@
 #include "drivers/udp_socket.hpp"
 
 #include <arpa/inet.h>
+#include <net/if.h>
 #include <netinet/in.h>
 #include <poll.h>
 #include <sys/socket.h>
@@ -52,6 +53,13 @@ constexpr std::int64_t kMaxFutureNs = 1'000'000;
 
 }  // namespace
 
+unsigned interface_index(const std::string& name) {
+    if (name.empty() || name.size() >= IF_NAMESIZE) {
+        return 0;
+    }
+    return ::if_nametoindex(name.c_str());
+}
+
 bool parse_ipv4(const std::string& text, std::uint32_t& out) {
     in_addr a{};
     if (inet_pton(AF_INET, text.c_str(), &a) != 1) {
@@ -84,6 +92,28 @@ UdpReceiver::UdpReceiver(const UdpReceiverOptions& options)
         }
         allowed_.push_back(ip);
     }
+    std::uint32_t group = 0;
+    unsigned ifindex = 0;
+    const std::string& group_text = options.multicast_group;
+    const std::string on = options.interface_name.empty() ? "" : " on " + options.interface_name;
+    if (!group_text.empty()) {
+        if (!parse_ipv4(group_text, group) || !is_ipv4_multicast(group)) {
+            throw DeviceError(who + ": multicast group '" + group_text +
+                              "' is not an IPv4 multicast address (224.0.0.0 to 239.255.255.255)");
+        }
+        if (bind_ip != 0 && bind_ip != group) {
+            throw DeviceError(who + ": to receive multicast group " + group_text +
+                              " bind to 0.0.0.0 or to the group itself, not " + options.bind_address);
+        }
+        if (!options.interface_name.empty()) {
+            ifindex = interface_index(options.interface_name);
+            if (ifindex == 0) {
+                throw DeviceError(who + ": no network interface '" + options.interface_name + "'");
+            }
+        }
+    } else if (!options.interface_name.empty()) {
+        throw DeviceError(who + ": interface '" + options.interface_name + "' given without a multicast group");
+    }
     fd_ = ::socket(AF_INET, SOCK_DGRAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
     if (fd_ < 0) {
         throw DeviceError(who + ": cannot create socket: " + errno_text(errno));
@@ -114,6 +144,19 @@ UdpReceiver::UdpReceiver(const UdpReceiverOptions& options)
     }
     port_ = ntohs(bound.sin_port);
     endpoint_ = options.bind_address + ":" + std::to_string(port_);
+    if (!group_text.empty()) {
+        ip_mreqn m{};
+        m.imr_multiaddr.s_addr = htonl(group);
+        m.imr_address.s_addr = htonl(INADDR_ANY);
+        m.imr_ifindex = static_cast<int>(ifindex);
+        if (::setsockopt(fd_, IPPROTO_IP, IP_ADD_MEMBERSHIP, &m, sizeof m) != 0) {
+            fail("cannot join multicast group " + group_text + on);
+        }
+        // Only the joined group: by default Linux delivers every group any socket on the host
+        // joined to every socket bound to 0.0.0.0 on the port. Best effort (Linux only).
+        const int zero = 0;
+        (void)::setsockopt(fd_, IPPROTO_IP, IP_MULTICAST_ALL, &zero, sizeof zero);
+    }
 }
 
 UdpReceiver::~UdpReceiver() {
@@ -200,7 +243,18 @@ ReceiveStatus UdpReceiver::receive(Datagram& out, int timeout_ms) {
 }
 
 UdpSender::UdpSender(const std::string& address, std::uint16_t port, const std::string& local_address)
-    : endpoint_(address + ":" + std::to_string(port)) {
+    : UdpSender([&] {
+          UdpSenderOptions o;
+          o.address = address;
+          o.port = port;
+          o.local_address = local_address;
+          return o;
+      }()) {}
+
+UdpSender::UdpSender(const UdpSenderOptions& options)
+    : endpoint_(options.address + ":" + std::to_string(options.port)), connected_(options.connect) {
+    const std::string& address = options.address;
+    const std::string& local_address = options.local_address;
     const std::string who = "udp sender to " + endpoint_;
     std::uint32_t ip = 0;
     if (!parse_ipv4(address, ip)) {
@@ -210,6 +264,21 @@ UdpSender::UdpSender(const std::string& address, std::uint16_t port, const std::
     if (!local_address.empty() && !parse_ipv4(local_address, local_ip)) {
         throw DeviceError(who + ": local address '" + local_address + "' is not an IPv4 address");
     }
+    const bool multicast = is_ipv4_multicast(ip);
+    unsigned ifindex = 0;
+    if (multicast) {
+        if (options.multicast_ttl < 0 || options.multicast_ttl > 255) {
+            throw DeviceError(who + ": multicast TTL " + std::to_string(options.multicast_ttl) + " is not 0..255");
+        }
+        if (!options.interface_name.empty()) {
+            ifindex = interface_index(options.interface_name);
+            if (ifindex == 0) {
+                throw DeviceError(who + ": no network interface '" + options.interface_name + "'");
+            }
+        }
+    }
+    dest_ip_ = ip;
+    dest_port_ = options.port;
     fd_ = ::socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
     if (fd_ < 0) {
         throw DeviceError(who + ": cannot create socket: " + errno_text(errno));
@@ -226,9 +295,28 @@ UdpSender::UdpSender(const std::string& address, std::uint16_t port, const std::
             fail("cannot bind to local address " + local_address);
         }
     }
-    const sockaddr_in dest = make_addr(ip, port);
-    if (::connect(fd_, as_sockaddr(&dest), sizeof dest) != 0) {
-        fail("cannot connect");
+    if (multicast) {
+        const int ttl = options.multicast_ttl;
+        const int loop = options.multicast_loopback ? 1 : 0;
+        if (::setsockopt(fd_, IPPROTO_IP, IP_MULTICAST_TTL, &ttl, sizeof ttl) != 0) {
+            fail("cannot set the multicast TTL");
+        }
+        if (::setsockopt(fd_, IPPROTO_IP, IP_MULTICAST_LOOP, &loop, sizeof loop) != 0) {
+            fail("cannot set multicast loopback");
+        }
+        if (ifindex != 0) {
+            ip_mreqn m{};
+            m.imr_ifindex = static_cast<int>(ifindex);
+            if (::setsockopt(fd_, IPPROTO_IP, IP_MULTICAST_IF, &m, sizeof m) != 0) {
+                fail("cannot send multicast on " + options.interface_name);
+            }
+        }
+    }
+    if (connected_) {
+        const sockaddr_in dest = make_addr(ip, options.port);
+        if (::connect(fd_, as_sockaddr(&dest), sizeof dest) != 0) {
+            fail("cannot connect");
+        }
     }
 }
 
@@ -239,7 +327,13 @@ UdpSender::~UdpSender() {
 }
 
 bool UdpSender::send(std::span<const std::uint8_t> bytes) {
-    const ssize_t n = ::send(fd_, bytes.data(), bytes.size(), 0);
+    ssize_t n = 0;
+    if (connected_) {
+        n = ::send(fd_, bytes.data(), bytes.size(), MSG_NOSIGNAL);
+    } else {
+        const sockaddr_in dest = make_addr(dest_ip_, dest_port_);
+        n = ::sendto(fd_, bytes.data(), bytes.size(), MSG_NOSIGNAL, as_sockaddr(&dest), sizeof dest);
+    }
     if (n < 0 || static_cast<std::size_t>(n) != bytes.size()) {
         last_errno_ = n < 0 ? errno : EMSGSIZE;
         ++errors_;

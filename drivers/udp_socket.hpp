@@ -21,6 +21,13 @@ struct UdpReceiverOptions {
     std::vector<std::string> allowed_senders;
     std::size_t buffer_size = 2048;  // larger datagrams are reported as truncated
     int receive_buffer_bytes = 0;    // SO_RCVBUF; 0 keeps the system default
+    // IPv4 multicast: when set (224.0.0.0/4), the socket joins this group (IP_ADD_MEMBERSHIP with
+    // an ip_mreqn) and is told to deliver only the groups it joined (IP_MULTICAST_ALL off);
+    // bind_address must then be "0.0.0.0" or the group itself.
+    std::string multicast_group;
+    // The interface to join the group on, by name ("eth0", "lo"; if_nametoindex); empty: the one
+    // the kernel routes the group to. Only with multicast_group.
+    std::string interface_name;
 };
 
 enum class ReceiveStatus : std::uint8_t {
@@ -76,12 +83,27 @@ private:
     int last_errno_ = 0;
 };
 
-// A connected UDP socket, for the simulator and tests.
+struct UdpSenderOptions {
+    std::string address;  // IPv4 destination, unicast or multicast
+    std::uint16_t port = 0;
+    std::string local_address;  // optional: bind the sending side first, e.g. to send from 127.0.0.2
+    // Connected (the default): send() uses send(); a receiver that is not listening yet shows up as
+    // ECONNREFUSED on a later send. Unconnected: every send() is a sendto(), and such ICMP errors
+    // are ignored, as a device sending into the network would.
+    bool connect = true;
+    // Multicast destinations only:
+    int multicast_ttl = 1;           // IP_MULTICAST_TTL 0..255 (1: stay on the local network)
+    bool multicast_loopback = true;  // IP_MULTICAST_LOOP: deliver to receivers on this host too
+    std::string interface_name;      // IP_MULTICAST_IF by index (if_nametoindex); empty: routing
+};
+
+// A UDP socket, for the simulator and tests.
 class UdpSender {
 public:
     // `local_address` (optional) binds the sending side first, e.g. to send from 127.0.0.2.
     // Throws DeviceError naming the addresses on failure.
     UdpSender(const std::string& address, std::uint16_t port, const std::string& local_address = "");
+    explicit UdpSender(const UdpSenderOptions& options);
     ~UdpSender();
     UdpSender(const UdpSender&) = delete;
     UdpSender& operator=(const UdpSender&) = delete;
@@ -97,12 +119,21 @@ public:
 private:
     int fd_ = -1;
     std::string endpoint_;
+    bool connected_ = true;
+    std::uint32_t dest_ip_ = 0;  // host order, for sendto()
+    std::uint16_t dest_port_ = 0;
     int last_errno_ = 0;
     std::uint64_t errors_ = 0;
 };
 
 // "a.b.c.d" -> host-order IPv4; false when `text` is not a dotted quad.
 bool parse_ipv4(const std::string& text, std::uint32_t& out);
+// 224.0.0.0/4 (host order).
+constexpr bool is_ipv4_multicast(std::uint32_t host_order) {
+    return (host_order & 0xF0000000u) == 0xE0000000u;
+}
+// The index of a network interface by name (if_nametoindex); 0 when there is none.
+unsigned interface_index(const std::string& name);
 std::string format_ipv4(std::uint32_t host_order);
 
 }  // namespace vset::drivers
