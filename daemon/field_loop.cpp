@@ -173,6 +173,14 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
             camera = q.camera;
             break;
     }
+    // A source without a lens (a magnetic tracker, a HID tracker without [source.lens]) reports
+    // no field of view (0) and no focus: keep what the camera had, never render a 0-degree view.
+    if (!(camera.hfov > 0.0)) {
+        camera.hfov = last_camera_.hfov;
+    }
+    if (!(camera.focus_m > 0.0)) {
+        camera.focus_m = last_camera_.focus_m;
+    }
     last_camera_ = camera;
 
     // Live video: the field captured at `capture`; when it is missing, the last one is reused.

@@ -1,5 +1,10 @@
+#include "drivers/can_encoder_source.hpp"
+#include "drivers/flock_source.hpp"
 #include "drivers/freed_serial.hpp"
 #include "drivers/freed_udp.hpp"
+#include "drivers/hid_source.hpp"
+#include "drivers/modbus_source.hpp"
+#include "drivers/opentrackio_source.hpp"
 #include "drivers/source.hpp"
 
 namespace vset::drivers {
@@ -8,6 +13,13 @@ const std::vector<DriverInfo>& drivers() {
     static const std::vector<DriverInfo> table = {
         {"freed-udp", "FreeD D1 over UDP", make_freed_udp},
         {"freed-serial", "FreeD D1 over a serial line", make_freed_serial},
+        {"canopen-slcan", "CANopen CiA 406 encoders through an slcan (Lawicel) serial CAN adapter", make_canopen_slcan},
+        {"canopen-socketcan", "CANopen CiA 406 encoders on a SocketCAN interface", make_canopen_socketcan},
+        {"hid", "USB HID tracker through hidapi (report layout from the config)", make_hid_source},
+        {"modbus-tcp", "Modbus TCP encoder head (polled holding/input registers)", make_modbus_tcp},
+        {"modbus-rtu", "Modbus RTU encoder head on a serial line (polled holding/input registers)", make_modbus_rtu},
+        {"flock-of-birds", "Ascension Flock of Birds magnetic tracker over RS-232", make_flock_of_birds},
+        {"opentrackio", "OpenTrackIO (SMPTE RIS OSVP) over UDP, unicast or multicast", make_opentrackio},
     };
     return table;
 }

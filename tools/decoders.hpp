@@ -6,7 +6,12 @@
 
 namespace vset::decode {
 
+extern const Protocol kFlockProtocol;
 extern const Protocol kFreedProtocol;
+extern const Protocol kSlcanProtocol;  // and kCandumpProtocol: tools/decode_slcan.cpp
+extern const Protocol kCandumpProtocol;
 extern const Protocol kHidProtocol;
+extern const Protocol kModbusProtocol;
+extern const Protocol kOpenTrackioProtocol;
 
 }  // namespace vset::decode

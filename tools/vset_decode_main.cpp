@@ -21,8 +21,8 @@ constexpr int kExitUsage = 2;
 
 const std::vector<const Protocol*>& protocols() {
     static const std::vector<const Protocol*> table = {
-        &kFreedProtocol,
-        &kHidProtocol,
+        &kFreedProtocol, &kSlcanProtocol,  &kCandumpProtocol,     &kFlockProtocol,
+        &kHidProtocol,   &kModbusProtocol, &kOpenTrackioProtocol,
     };
     return table;
 }

@@ -147,22 +147,48 @@ TEST_F(ConfigFiles, ReferenceCommentedOutBlocksAreValidConfig) {
     const ProcessResult r = check_config(path);
     EXPECT_EQ(r.exit_code, 0) << r.err;
     // Everything the alternatives add is really there.
-    // FreeD over UDP twice, FreeD over serial, HID
-    EXPECT_THAT(r.out, HasSubstr("4 tracking source(s)"));
+    // FreeD over UDP twice, FreeD over serial, HID, Modbus TCP, Flock of Birds, CANopen over slcan
+    // and SocketCAN, OpenTrackIO
+    EXPECT_THAT(r.out, HasSubstr("9 tracking source(s)"));
     EXPECT_THAT(r.out, HasSubstr("4 sink(s)"));
-    EXPECT_THAT(r.out, HasSubstr("2 simulated device(s)"));  // FreeD, HID
+    EXPECT_THAT(r.out, HasSubstr("6 simulated device(s)"));  // FreeD, HID, Modbus, Flock, CANopen, OpenTrackIO
 }
 
 // The reference documents every key the daemon reads, as "key =" on an active or a
 // commented-out line. Keep this list in step with the parsers.
 TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
     const std::string text = read_file(kSourceDir + "/config/vsetd.toml");
-    const std::vector<std::string> headers = {
-        "[video]",        "[timing]",         "[run]",          "[input]",
-        "[input.scene]",  "[[source]]",       "[source.lens]",  "[render.background]",
-        "[render.keyer]", "[[sink]]",         "[sim.move]",     "[[sim.move.key]]",
-        "[[sim.freed]]",  "[sim.freed.lens]", "[source.mount]", "[source.fields]",
-        "[[sim.hid]]",    "[sim.hid.fields]", "[sim.hid.lens]"};
+    const std::vector<std::string> headers = {"[video]",
+                                              "[timing]",
+                                              "[run]",
+                                              "[input]",
+                                              "[input.scene]",
+                                              "[[source]]",
+                                              "[source.lens]",
+                                              "[render.background]",
+                                              "[render.keyer]",
+                                              "[[sink]]",
+                                              "[sim.move]",
+                                              "[[sim.move.key]]",
+                                              "[[sim.freed]]",
+                                              "[sim.freed.lens]",
+                                              "[source.mount]",
+                                              "[source.fields]",
+                                              "[[sim.hid]]",
+                                              "[sim.hid.fields]",
+                                              "[sim.hid.lens]",
+                                              "[source.pan]",
+                                              "[source.tilt]",
+                                              "[source.zoom]",
+                                              "[source.height]",
+                                              "[[sim.modbus]]",
+                                              "[sim.modbus.pan]",
+                                              "[[sim.flock]]",
+                                              "[sim.flock.mount]",
+                                              "[[source.node]]",
+                                              "[[sim.canopen]]",
+                                              "[[sim.canopen.node]]",
+                                              "[[sim.opentrackio]]"};
     for (const auto& h : headers) {
         const std::string escaped = std::regex_replace(h, std::regex(R"([\[\].])"), R"(\$&)");
         const std::regex line("^#?" + escaped + "$", std::regex::multiline);
@@ -187,7 +213,23 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
         // [run] health, FreeD profiles, [source.mount], hid, [[sim.hid]]
         "health_log_s", "profile", "sensor_width_mm", "iris_fstop", "position", "rotation_deg", "camera_position",
         "camera_rotation_deg", "vendor_id", "product_id", "serial", "report_id", "truncate_probability",
-        "silence_every_s", "silence_s", "burst_length"};
+        "silence_every_s", "silence_s", "burst_length",
+        // modbus-tcp, [[sim.modbus]]
+        "unit_id", "poll_rate_hz", "response_timeout_ms", "max_gap_registers", "address", "function", "bits",
+        "word_order", "signed", "counts_per_rev", "counts_per_metre", "wrap", "direction", "transport",
+        "update_rate_hz",
+        // flock-of-birds, [[sim.flock]]
+        "mode", "poll_interval_ms", "record", "quaternion_sense", "scaling", "birds", "reconfigure_after_ms", "link",
+        "drift_position_mm", "drift_angle_deg", "drift_period_s", "metal_point", "metal_error_mm", "metal_error_deg",
+        "metal_min_distance_m", "garbage_bytes",
+        // canopen-slcan, canopen-socketcan, [[sim.canopen]]
+        "bitrate", "timestamps", "listen_only", "status_poll_ms", "nmt_start", "cyclic_timer_ms", "read_scaling",
+        "sync", "send_sync_ms", "restart_after_ms", "axis", "id", "total_range", "cob_id", "position_offset",
+        "position_bytes", "interface", "bus_bitrate", "garbage_probability",
+        // opentrackio, [[sim.opentrackio]]
+        "source_number", "multicast_group", "checksum", "local_address", "multicast_ttl", "multicast_loopback",
+        "encoding", "transforms", "static_interval_s", "sensor_height_mm", "f_stop", "max_segment_bytes",
+        "duplicate_probability", "segment_drop_probability", "reorder_probability"};
     for (const auto& k : keys) {
         const std::regex line("^#?" + k + " = ", std::regex::multiline);
         EXPECT_TRUE(std::regex_search(text, line)) << "config/vsetd.toml has no line setting '" << k << "'";

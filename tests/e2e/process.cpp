@@ -44,8 +44,9 @@ void write_file(const std::string& path, const std::string& text) {
     out << text;
 }
 
-int free_udp_port() {
-    const int fd = socket(AF_INET, SOCK_DGRAM, 0);
+namespace {
+int free_port(int type) {
+    const int fd = socket(AF_INET, type, 0);
     sockaddr_in a{};
     a.sin_family = AF_INET;
     a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
@@ -55,6 +56,15 @@ int free_udp_port() {
     getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
     close(fd);
     return ntohs(a.sin_port);
+}
+}  // namespace
+
+int free_udp_port() {
+    return free_port(SOCK_DGRAM);
+}
+
+int free_tcp_port() {
+    return free_port(SOCK_STREAM);
 }
 
 Process::Process(std::vector<std::string> argv, std::vector<std::string> env) {

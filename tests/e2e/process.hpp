@@ -12,6 +12,8 @@ std::string read_file(const std::string& path);
 void write_file(const std::string& path, const std::string& text);
 // A UDP port on 127.0.0.1 that was free a moment ago.
 int free_udp_port();
+// A TCP port on 127.0.0.1 that was free a moment ago.
+int free_tcp_port();
 
 struct ProcessResult {
     int exit_code = -1;  // -1: killed by a signal (see signal)

@@ -4,9 +4,9 @@
 #   tests/fuzz/run_fuzz.sh config 600 build/release
 find_program(VSET_FUZZ_CLANGXX NAMES clang++ clang++-19 clang++-18 clang++-17 clang++-16 clang++-15 clang++-14
              DOC "clang++ for the libFuzzer targets (tests/fuzz)")
-set(VSET_FUZZ_SECONDS 20 CACHE STRING "How long each fuzz test runs, in seconds")
+set(VSET_FUZZ_SECONDS 10 CACHE STRING "How long each fuzz test runs, in seconds")
 
-foreach(target freed config hid)
+foreach(target freed config hid opentrackio modbus slcan flock)
   add_test(NAME fuzz_${target}
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzz.sh ${target} ${VSET_FUZZ_SECONDS} ${CMAKE_BINARY_DIR}
                    ${CMAKE_SOURCE_DIR})

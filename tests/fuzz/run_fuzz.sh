@@ -3,7 +3,7 @@
 #
 #   tests/fuzz/run_fuzz.sh TARGET SECONDS BUILD_DIR [SOURCE_DIR]
 #
-# TARGET is freed or config (tests/fuzz/<TARGET>_fuzz.cpp). The binary, the growing corpus and any
+# TARGET is one of the cases below (tests/fuzz/<TARGET>_fuzz.cpp). The binary, the growing corpus and any
 # crash artifacts go under BUILD_DIR/fuzz/; the checked-in seeds in tests/fuzz/corpus/<TARGET>/
 # are read, never written. SOURCE_DIR defaults to the repository holding this script.
 # Environment: CLANGXX (default clang++), FUZZ_JOBS (parallel compiles, default 2), FUZZ_TOML
@@ -64,8 +64,35 @@ case $target in
         libs=("${toml_lib[@]}")
         run_flags=(-max_len=64)
         ;;
+    opentrackio)
+        # nlohmann-json is header-only (/usr/include/nlohmann): compiled in, instrumented.
+        sources=(tests/fuzz/opentrackio_fuzz.cpp drivers/opentrackio.cpp tracking/camera.cpp)
+        defines=()
+        libs=()
+        run_flags=(-max_len=4096)
+        ;;
+    modbus)
+        # The RTU scanner, TCP ADU parser and register decoder (the map's config reader needs toml++).
+        sources=(tests/fuzz/modbus_fuzz.cpp drivers/modbus_map.cpp config/reader.cpp)
+        defines=("${toml[@]}")
+        libs=("${toml_lib[@]}")
+        run_flags=(-max_len=600)
+        ;;
+    slcan)
+        # The slcan / candump line codecs and the CANopen (CiA 406) frame codec.
+        sources=(tests/fuzz/slcan_fuzz.cpp drivers/slcan.cpp drivers/cia406.cpp)
+        defines=()
+        libs=()
+        run_flags=(-max_len=256)
+        ;;
+    flock)
+        sources=(tests/fuzz/flock_fuzz.cpp drivers/flock_of_birds.cpp)
+        defines=()
+        libs=()
+        run_flags=(-max_len=512)
+        ;;
     *)
-        echo "run_fuzz.sh: unknown target '$target' (expected freed or config)" >&2
+        echo "run_fuzz.sh: unknown target '$target' (see the cases above)" >&2
         exit 2
         ;;
 esac
