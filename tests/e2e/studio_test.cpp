@@ -78,13 +78,47 @@ cv::Mat field_rows(const cv::Mat& frame, int parity) {
 
 // One run of the studio; gtest_discover_tests starts each TEST in its own process, so the checks
 // share one TEST rather than running the studio once per check.
+// The phase of the move the run should cover: the camera move loops every 18 s on
+// CLOCK_MONOTONIC, and in some stretches of it no calibration marker is in view (or the talent
+// covers them), which would leave the marker check nothing to judge. So the run's [sim.move]
+// epoch is chosen to start it where the ground truth shows the most markers over the run.
+std::int64_t epoch_for_a_run_starting_at(std::int64_t start_ns, double run_s) {
+    const VideoFormat fmt = *find_format("1080i59.94");
+    const auto markers = render::builtin_markers();
+    const sim::CameraScript move = sim::CameraScript::default_move();
+    std::int64_t best_phase_ns = 0;
+    std::size_t best = 0;
+    for (std::int64_t phase_ns = 0; phase_ns < move.period_ns(); phase_ns += 250'000'000) {
+        std::size_t seen = 0;
+        for (double t = 0.0; t < run_s; t += 0.05) {
+            const tracking::CameraState gt = move.at(MonoInstant{phase_ns + static_cast<std::int64_t>(t * 1e9)});
+            const tracking::Intrinsics k = tracking::Intrinsics::from_hfov(gt.hfov, fmt.width, fmt.height);
+            for (const auto& m : markers) {
+                const auto uv = tracking::project_direction(k, gt.pose.orientation, m);
+                // In frame and away from the middle third, where the talent stands.
+                if (uv && uv->x > 60 && uv->x < fmt.width - 60 && uv->y > 60 && uv->y < fmt.height - 60 &&
+                    std::abs(uv->x - fmt.width / 2.0) > fmt.width / 6.0) {
+                    ++seen;
+                }
+            }
+        }
+        if (seen > best) {
+            best = seen;
+            best_phase_ns = phase_ns;
+        }
+    }
+    return start_ns - best_phase_ns;
+}
+
 struct StudioRun {
     void start() {
         // Two uncompressed 1080i streams (about 180 MB/s): keep them in memory, not on disk I/O.
         dir_ = testing::make_temp_dir("studio", access("/dev/shm", W_OK) == 0 ? "/dev/shm" : "/tmp");
         const int port = testing::free_udp_port();
         const std::string cfg = dir_ + "/studio.toml";
-        testing::write_file(cfg, R"([video]
+        // The daemon's first field comes about a second after it starts (warm-up, the video delay).
+        epoch_ns_ = epoch_for_a_run_starting_at((now_monotonic() + Duration::from_seconds(1.0)).ns, 2.5);
+        testing::write_file(cfg, "[sim.move]\nepoch_ns = " + std::to_string(epoch_ns_) + "\n" + R"([video]
 format = "1080i59.94"
 [timing]
 video_delay_fields = 2
@@ -120,8 +154,8 @@ field_log = ")" + dir_ + R"(/fields.jsonl"
         // priority such a device's own processor would have, so its send times stay true
         // while the daemon loads both cores.
         std::vector<std::string> sim = {
-            binary("sim/vset-sim"), "--freed", "127.0.0.1:" + std::to_string(port), "--latency-ms", "2",
-            "--duration",           "30"};
+            binary("sim/vset-sim"), "--config", cfg,          "--freed", "127.0.0.1:" + std::to_string(port),
+            "--latency-ms",         "2",        "--duration", "30"};
         if (geteuid() == 0 && access("/usr/bin/chrt", X_OK) == 0) {
             sim.insert(sim.begin(), {"/usr/bin/chrt", "-f", "10"});
         }
@@ -133,6 +167,7 @@ field_log = ")" + dir_ + R"(/fields.jsonl"
     }
 
     std::string dir_;
+    std::int64_t epoch_ns_ = 0;  // the move's epoch for this run: the truth to compare with
     testing::Process* sender_ = nullptr;
     testing::ProcessResult result_;
     testing::ProcessResult sender_result_;
@@ -180,7 +215,7 @@ void set_appears_where_the_ground_truth_puts_it(const StudioRun& run) {
     const auto log = read_field_log(dir_ + "/fields.jsonl");
     const auto program = testing::read_y4m(dir_ + "/program.y4m");
     const VideoFormat fmt = *find_format("1080i59.94");
-    const sim::CameraScript truth = sim::CameraScript::default_move();
+    const sim::CameraScript truth = sim::CameraScript::default_move(run.epoch_ns_);
     sim::SyntheticCamera camera(fmt);
     Image422 scratch;
     cv::Mat alpha;
@@ -245,7 +280,7 @@ void keyed_alpha_matches_the_ground_truth(const StudioRun& run) {
     const auto log = read_field_log(dir_ + "/fields.jsonl");
     const auto matte = testing::read_y4m(dir_ + "/matte.y4m");
     const VideoFormat fmt = *find_format("1080i59.94");
-    const sim::CameraScript truth = sim::CameraScript::default_move();
+    const sim::CameraScript truth = sim::CameraScript::default_move(run.epoch_ns_);
     sim::SyntheticCamera camera(fmt);
     Image422 scratch;
     cv::Mat alpha;
