@@ -13,6 +13,7 @@
 #include "drivers/slcan.hpp"
 #include "drivers/socketcan.hpp"
 #include "drivers/source.hpp"
+#include "sim/sample_random.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::sim {
@@ -25,35 +26,7 @@ namespace {
 
 constexpr std::size_t kNotTpdo = SIZE_MAX;
 
-std::uint64_t splitmix64(std::uint64_t x) {
-    x += 0x9e3779b97f4a7c15ULL;
-    x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-    return x ^ (x >> 31);
-}
-
-// Counter-based: the numbers for (seed, k, stream) depend on nothing else.
-class Random {
-public:
-    Random(std::uint64_t seed, std::int64_t k, std::uint64_t stream)
-        : state_(splitmix64(seed ^ splitmix64(static_cast<std::uint64_t>(k) ^ splitmix64(stream)))) {}
-    double uniform() {  // in (0, 1)
-        state_ = splitmix64(state_);
-        return (static_cast<double>(state_ >> 11) + 0.5) * (1.0 / 9007199254740992.0);
-    }
-    double gaussian() {
-        const double u1 = uniform();
-        const double u2 = uniform();
-        return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586 * u2);
-    }
-    std::uint64_t bits() {
-        state_ = splitmix64(state_);
-        return state_;
-    }
-
-private:
-    std::uint64_t state_;
-};
+using Random = SampleRandom;
 
 constexpr std::uint64_t kStreamNoise = 0x4E;
 constexpr std::uint64_t kStreamCorrupt = 0xC0;

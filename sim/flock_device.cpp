@@ -7,6 +7,7 @@
 
 #include "config/reader.hpp"
 #include "drivers/source_settings.hpp"
+#include "sim/sample_random.hpp"
 
 namespace vset::sim {
 
@@ -17,31 +18,7 @@ namespace {
 constexpr double kMetresPerInch = 0.0254;
 constexpr double kTwoPi = 6.283185307179586;
 
-std::uint64_t splitmix64(std::uint64_t x) {
-    x += 0x9e3779b97f4a7c15ULL;
-    x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-    return x ^ (x >> 31);
-}
-
-// Counter-based: the numbers of (seed, k, address) depend on those only.
-class RecordRandom {
-public:
-    RecordRandom(std::uint64_t seed, std::int64_t k, std::uint64_t stream)
-        : state_(splitmix64(seed ^ splitmix64(static_cast<std::uint64_t>(k) ^ splitmix64(stream + 0x51ed)))) {}
-    double uniform() {  // in (0, 1)
-        state_ = splitmix64(state_);
-        return (static_cast<double>(state_ >> 11) + 0.5) * (1.0 / 9007199254740992.0);
-    }
-    double gaussian() {  // Box-Muller
-        const double u1 = uniform();
-        const double u2 = uniform();
-        return std::sqrt(-2.0 * std::log(u1)) * std::cos(kTwoPi * u2);
-    }
-
-private:
-    std::uint64_t state_;
-};
+using RecordRandom = SampleRandom;
 
 Rational rate_from(config::Table& t, const Rational& fallback) {
     if (!t.has("rate")) {

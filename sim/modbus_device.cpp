@@ -16,6 +16,7 @@
 
 #include "config/reader.hpp"
 #include "drivers/freed_sample.hpp"
+#include "sim/sample_random.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::sim {
@@ -24,35 +25,7 @@ namespace mb = drivers::modbus;
 
 namespace {
 
-std::uint64_t splitmix64(std::uint64_t x) {
-    x += 0x9e3779b97f4a7c15ULL;
-    x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-    return x ^ (x >> 31);
-}
-
-// Counter-based: the numbers of index k depend on (seed, stream, k) only.
-class Random {
-public:
-    Random(std::uint64_t seed, std::uint64_t stream, std::int64_t k)
-        : state_(splitmix64(seed ^ splitmix64(stream ^ splitmix64(static_cast<std::uint64_t>(k))))) {}
-    double uniform() {  // in (0, 1)
-        state_ = splitmix64(state_);
-        return (static_cast<double>(state_ >> 11) + 0.5) * (1.0 / 9007199254740992.0);
-    }
-    double gaussian() {
-        const double u1 = uniform();
-        const double u2 = uniform();
-        return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586 * u2);
-    }
-    std::uint8_t byte() {
-        state_ = splitmix64(state_);
-        return static_cast<std::uint8_t>(state_ >> 56);
-    }
-
-private:
-    std::uint64_t state_;
-};
+using Random = SampleRandom;
 
 constexpr std::uint64_t kNoiseStream = 1;
 constexpr std::uint64_t kFaultStream = 2;
@@ -65,7 +38,7 @@ struct Faults {
     bool truncate = false;
     bool garbage = false;
     Random rng;
-    Faults(const ModbusDeviceSettings& s, std::int64_t n) : rng(s.seed, kFaultStream, n) {
+    Faults(const ModbusDeviceSettings& s, std::int64_t n) : rng(s.seed, n, kFaultStream) {
         drop = rng.uniform() < s.drop_probability;
         exception = rng.uniform() < s.exception_probability;
         corrupt = rng.uniform() < s.corrupt_probability;
@@ -379,7 +352,7 @@ ModbusDevice::Reading ModbusDevice::reading(MonoInstant answered, std::int64_t n
         r.described = visible;
     }
     const Keyframe truth = script_.sample_at(r.described);
-    Random rnd(settings_.seed, kNoiseStream, k);
+    Random rnd(settings_.seed, k, kNoiseStream);
     // Drawn in a fixed order, so that turning one noise on does not change the others.
     const double n_pan = rnd.gaussian(), n_tilt = rnd.gaussian(), n_roll = rnd.gaussian();
     const double n_x = rnd.gaussian(), n_y = rnd.gaussian(), n_z = rnd.gaussian();

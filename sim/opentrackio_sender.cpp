@@ -13,6 +13,7 @@
 #include "drivers/opentrackio_source.hpp"
 #include "drivers/source.hpp"
 #include "drivers/udp_socket.hpp"
+#include "sim/sample_random.hpp"
 #include "tracking/camera.hpp"
 #include "tracking/mount.hpp"
 
@@ -21,43 +22,6 @@ namespace vset::sim {
 namespace otio = drivers::opentrackio;
 
 namespace {
-
-std::uint64_t splitmix64(std::uint64_t x) {
-    x += 0x9e3779b97f4a7c15ULL;
-    x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-    return x ^ (x >> 31);
-}
-
-// The random numbers of sample k depend on (seed, k) only.
-class SampleRandom {
-public:
-    SampleRandom(std::uint64_t seed, std::int64_t k)
-        : state_(splitmix64(seed ^ splitmix64(static_cast<std::uint64_t>(k) ^ 0x07e4'0000'0000ULL))) {}
-    double uniform() {  // in (0, 1)
-        state_ = splitmix64(state_);
-        return (static_cast<double>(state_ >> 11) + 0.5) * (1.0 / 9007199254740992.0);
-    }
-    double gaussian() {  // Box-Muller
-        const double u1 = uniform();
-        const double u2 = uniform();
-        return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586 * u2);
-    }
-    std::uint64_t bits() { return state_ = splitmix64(state_); }
-
-private:
-    std::uint64_t state_;
-};
-
-double wrap_degrees(double a) {
-    a = std::fmod(a, 360.0);
-    if (a > 180.0) {
-        a -= 360.0;
-    } else if (a <= -180.0) {
-        a += 360.0;
-    }
-    return a;
-}
 
 double probability(config::Table& t, const char* key, double fallback) {
     return t.number(key, fallback, 0.0, 1.0);
@@ -196,7 +160,7 @@ OpenTrackioSimSample OpenTrackioSender::sample(std::int64_t k, bool with_static,
     out.t = MonoInstant{clock_.instant_ns(k)};
     out.with_static = with_static;
     const Keyframe truth = script_.sample_at(out.t);
-    SampleRandom rnd(settings_.seed, k);
+    SampleRandom rnd(settings_.seed, k, 0x07e4'0000'0000ULL);
     // Drawn in a fixed order, so that turning one fault on does not change the others.
     const double n_pan = rnd.gaussian(), n_tilt = rnd.gaussian(), n_roll = rnd.gaussian();
     const double n_x = rnd.gaussian(), n_y = rnd.gaussian(), n_z = rnd.gaussian();

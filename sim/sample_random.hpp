@@ -14,11 +14,16 @@ inline std::uint64_t splitmix64(std::uint64_t x) {
     return x ^ (x >> 31);
 }
 
-// A tiny counter-based generator: the random numbers of sample k depend on (seed, k) only.
+// A tiny counter-based generator: the random numbers of sample k depend on (seed, k) only, or on
+// (seed, k, stream) where one sample needs several independent draws (noise, faults, per node).
 class SampleRandom {
 public:
     SampleRandom(std::uint64_t seed, std::int64_t k)
         : state_(splitmix64(seed ^ splitmix64(static_cast<std::uint64_t>(k)))) {}
+    SampleRandom(std::uint64_t seed, std::int64_t k, std::uint64_t stream)
+        : state_(splitmix64(seed ^ splitmix64(static_cast<std::uint64_t>(k) ^ splitmix64(stream)))) {}
+    std::uint64_t bits() { return state_ = splitmix64(state_); }
+    std::uint8_t byte() { return static_cast<std::uint8_t>(bits() >> 56); }
     double uniform() {  // in (0, 1)
         state_ = splitmix64(state_);
         return (static_cast<double>(state_ >> 11) + 0.5) * (1.0 / 9007199254740992.0);

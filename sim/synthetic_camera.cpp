@@ -1,5 +1,7 @@
 #include "sim/synthetic_camera.hpp"
 
+#include "sim/sample_random.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -16,13 +18,6 @@ namespace {
 constexpr std::size_t kNoiseBankSize = std::size_t{1} << 20;
 constexpr int kStripes = 16;   // rows are split into this many stripes, each with its own scratch
 constexpr float kFar = 1e30f;  // "no part here" distance, and the s of rays that miss the plane
-
-std::uint64_t splitmix64(std::uint64_t x) {
-    x += 0x9e3779b97f4a7c15ULL;
-    x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    x = (x ^ (x >> 27)) * 0x94d049bb133111ebULL;
-    return x ^ (x >> 31);
-}
 
 // Uneven lighting of the backing over unit world directions: brighter towards the upper right,
 // falling off to the left and towards the floor, as with a few soft lights on a cyclorama. The

@@ -24,6 +24,7 @@
 #include "drivers/slcan.hpp"
 #include "drivers/socketcan.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::drivers {
@@ -31,17 +32,7 @@ namespace {
 
 using tracking::TrackingSample;
 
-template <typename F>
-bool wait_until(F done, double seconds = 5.0) {
-    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(seconds);
-    while (now_monotonic() < deadline) {
-        if (done()) {
-            return true;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-    }
-    return done();
-}
+using test_support::wait_until;
 
 std::uint64_t rejected(const SourceHealth& h, const std::string& reason) {
     const auto it = h.rejected.find(reason);

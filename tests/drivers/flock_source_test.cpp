@@ -21,6 +21,7 @@
 #include "core/time.hpp"
 #include "drivers/flock_of_birds.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::drivers {
@@ -28,17 +29,7 @@ namespace {
 
 using tracking::TrackingSample;
 
-template <typename F>
-bool wait_until(F done, double seconds = 5.0) {
-    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(seconds);
-    while (now_monotonic() < deadline) {
-        if (done()) {
-            return true;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-    }
-    return done();
-}
+using test_support::wait_until;
 
 // A pty pair: the source opens slave(), the test writes the Flock's bytes to the master.
 class Pty {

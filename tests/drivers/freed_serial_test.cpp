@@ -20,6 +20,7 @@
 #include "drivers/freed.hpp"
 #include "drivers/freed_udp.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::drivers {
@@ -27,17 +28,7 @@ namespace {
 
 using tracking::TrackingSample;
 
-template <typename F>
-bool wait_until(F done, double seconds = 3.0) {
-    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(seconds);
-    while (now_monotonic() < deadline) {
-        if (done()) {
-            return true;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-    }
-    return done();
-}
+using test_support::wait_until;
 
 // A pty pair: the source opens slave(), the test writes the head's bytes to the master.
 class Pty {

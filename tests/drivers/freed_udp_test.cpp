@@ -12,6 +12,7 @@
 #include "core/time.hpp"
 #include "drivers/freed.hpp"
 #include "drivers/udp_socket.hpp"
+#include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::drivers {
@@ -19,19 +20,7 @@ namespace {
 
 using tracking::TrackingSample;
 
-// Polls `done` until it holds or ~2 s pass; returns whether it held. Keeps tests free of fixed
-// sleeps: a slow machine only makes them wait longer, never fail.
-template <typename F>
-bool wait_until(F done) {
-    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(2.0);
-    while (now_monotonic() < deadline) {
-        if (done()) {
-            return true;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-    }
-    return done();
-}
+using test_support::wait_until;
 
 freed::D1 message(std::uint8_t camera, double pan) {
     freed::D1 m;

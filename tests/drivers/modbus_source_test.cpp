@@ -29,6 +29,7 @@
 #include "core/time.hpp"
 #include "drivers/modbus_map.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::drivers {
@@ -37,17 +38,7 @@ namespace {
 using tracking::TrackingSample;
 namespace mb = modbus;
 
-template <typename F>
-bool wait_until(F done, double seconds = 5.0) {
-    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(seconds);
-    while (now_monotonic() < deadline) {
-        if (done()) {
-            return true;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-    }
-    return done();
-}
+using test_support::wait_until;
 
 std::uint64_t count_of(const std::map<std::string, std::uint64_t>& m, const std::string& k) {
     const auto it = m.find(k);

@@ -23,6 +23,7 @@
 #include "core/time.hpp"
 #include "drivers/opentrackio.hpp"
 #include "drivers/udp_socket.hpp"
+#include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::drivers {
@@ -32,18 +33,7 @@ namespace otio = opentrackio;
 using Bytes = std::vector<std::uint8_t>;
 using tracking::TrackingSample;
 
-// Polls `done` until it holds or 5 s pass.
-template <typename F>
-bool wait_until(F done) {
-    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(5.0);
-    while (now_monotonic() < deadline) {
-        if (done()) {
-            return true;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-    }
-    return done();
-}
+using test_support::wait_until;
 
 std::uint64_t count(const std::map<std::string, std::uint64_t>& m, const std::string& key) {
     const auto it = m.find(key);

@@ -21,6 +21,7 @@
 #include "drivers/flock_source.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/sim_device.hpp"
+#include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 #include "tracking/mount.hpp"
 
@@ -32,17 +33,7 @@ using drivers::FlockSettings;
 using drivers::FlockSource;
 using tracking::TrackingSample;
 
-template <typename F>
-bool wait_until(F done, double seconds = 5.0) {
-    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(seconds);
-    while (now_monotonic() < deadline) {
-        if (done()) {
-            return true;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-    }
-    return done();
-}
+using test_support::wait_until;
 
 std::uint64_t rejected(const drivers::SourceHealth& h, const std::string& reason) {
     const auto it = h.rejected.find(reason);

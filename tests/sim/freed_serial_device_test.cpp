@@ -12,6 +12,7 @@
 #include "drivers/freed_udp.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/freed_sender.hpp"
+#include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::sim {
@@ -20,17 +21,7 @@ namespace {
 using drivers::FreedSerialSource;
 using tracking::TrackingSample;
 
-template <typename F>
-bool wait_until(F done, double seconds = 5.0) {
-    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(seconds);
-    while (now_monotonic() < deadline) {
-        if (done()) {
-            return true;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(1));
-    }
-    return done();
-}
+using test_support::wait_until;
 
 drivers::FreedSerialSettings source_on(const std::string& path) {
     drivers::FreedSerialSettings s;

@@ -24,6 +24,7 @@
 #include "drivers/opentrackio_source.hpp"
 #include "drivers/udp_socket.hpp"
 #include "sim/sim_device.hpp"
+#include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::sim {
@@ -33,17 +34,7 @@ namespace otio = drivers::opentrackio;
 using Bytes = std::vector<std::uint8_t>;
 using tracking::TrackingSample;
 
-template <typename F>
-bool wait_until(F done) {
-    const MonoInstant deadline = now_monotonic() + Duration::from_seconds(5.0);
-    while (now_monotonic() < deadline) {
-        if (done()) {
-            return true;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(2));
-    }
-    return done();
-}
+using test_support::wait_until;
 
 std::uint64_t count(const std::map<std::string, std::uint64_t>& m, const std::string& key) {
     const auto it = m.find(key);
