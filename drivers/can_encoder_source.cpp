@@ -949,14 +949,8 @@ SocketCanEncoderSource::~SocketCanEncoderSource() {
     stop();
 }
 
-void SocketCanEncoderSource::set_error(std::string e) {
-    std::lock_guard<std::mutex> lock(error_mutex_);
-    device_error_ = std::move(e);
-}
-
 std::string SocketCanEncoderSource::device_error() const {
-    std::lock_guard<std::mutex> lock(error_mutex_);
-    return device_error_;
+    return status_.error();
 }
 
 bool SocketCanEncoderSource::try_open() {
@@ -967,15 +961,15 @@ bool SocketCanEncoderSource::try_open() {
         o.error_frames = true;
         socket_ = std::make_unique<SocketCan>(o);
     } catch (const DeviceError& e) {
-        set_error(e.what());
+        status_.set_error(e.what());
         return false;
     }
-    set_error("");
+    status_.set_error("");
     if (opened_once_) {
         events_.add(Event::reconnects);
     }
     opened_once_ = true;
-    state_.store(State::waiting_data, std::memory_order_relaxed);
+    status_.set(DeviceStatus::State::waiting_data);
     master_.on_open(now_monotonic());
     return true;
 }
@@ -987,7 +981,7 @@ void SocketCanEncoderSource::start() {
     publisher_.restart_timing();
     stop_requested_.store(false, std::memory_order_relaxed);
     opened_once_ = false;
-    state_.store(State::waiting_device, std::memory_order_relaxed);
+    status_.set(DeviceStatus::State::waiting_device);
     (void)try_open();
     thread_ = std::thread([this] { run(); });
 }
@@ -999,7 +993,7 @@ void SocketCanEncoderSource::stop() {
     stop_requested_.store(true, std::memory_order_relaxed);
     thread_.join();
     socket_.reset();
-    state_.store(State::stopped, std::memory_order_relaxed);
+    status_.set(DeviceStatus::State::stopped);
 }
 
 void SocketCanEncoderSource::run() {
@@ -1030,7 +1024,7 @@ void SocketCanEncoderSource::run() {
                 break;
             case CanReadStatus::frame:
                 frames_received_.fetch_add(1, std::memory_order_relaxed);
-                state_.store(State::running, std::memory_order_relaxed);
+                status_.set(DeviceStatus::State::running);
                 master_.on_frame(r.frame, r.received);
                 break;
             case CanReadStatus::error_frame:
@@ -1049,9 +1043,9 @@ void SocketCanEncoderSource::run() {
                 break;
             case CanReadStatus::closed:
                 events_.add(Event::device_lost);
-                set_error("CAN interface " + settings_.interface + ": went down or away (" +
-                          std::error_code(socket_->last_error(), std::system_category()).message() + ")");
-                state_.store(State::waiting_device, std::memory_order_relaxed);
+                status_.set_error("CAN interface " + settings_.interface + ": went down or away (" +
+                                  std::error_code(socket_->last_error(), std::system_category()).message() + ")");
+                status_.set(DeviceStatus::State::waiting_device);
                 socket_.reset();
                 break;
             case CanReadStatus::error:
@@ -1072,20 +1066,7 @@ SourceHealth SocketCanEncoderSource::health() const {
     publisher_.fill_health(h);
     master_.fill_health(h);
     events_.fill(h.events);
-    switch (state_.load(std::memory_order_relaxed)) {
-        case State::stopped:
-            h.state = "stopped";
-            break;
-        case State::waiting_device:
-            h.state = "waiting for device";
-            break;
-        case State::waiting_data:
-            h.state = "waiting for data";
-            break;
-        case State::running:
-            h.state = "running";
-            break;
-    }
+    h.state = status_.state_text();
     return h;
 }
 

@@ -98,6 +98,7 @@
 #include "core/time.hpp"
 #include "drivers/can_frame.hpp"
 #include "drivers/cia406.hpp"
+#include "drivers/device_status.hpp"
 #include "drivers/named_counters.hpp"
 #include "drivers/sample_publisher.hpp"
 #include "drivers/serial_link.hpp"
@@ -353,10 +354,8 @@ public:
     };
 
 private:
-    enum class State : std::uint8_t { stopped, waiting_device, waiting_data, running };
     bool try_open();
     void run();
-    void set_error(std::string e);
 
     std::string name_;
     SocketCanEncoderSettings settings_;
@@ -365,10 +364,8 @@ private:
     std::unique_ptr<SocketCan> socket_;  // I/O thread only once started
     std::thread thread_;
     std::atomic<bool> stop_requested_{false};
-    std::atomic<State> state_{State::stopped};
+    DeviceStatus status_;
     bool opened_once_ = false;
-    mutable std::mutex error_mutex_;
-    std::string device_error_;
     std::atomic<std::uint64_t> frames_received_{0};
     NamedCounters events_{"device lost", "reconnects",        "read errors", "write errors",
                           "bus off",     "controller errors", "bus errors",  "timestamp fallbacks"};

@@ -88,14 +88,8 @@ HidSource::~HidSource() {
     stop();
 }
 
-void HidSource::set_error(std::string e) {
-    std::lock_guard<std::mutex> lock(error_mutex_);
-    device_error_ = std::move(e);
-}
-
 std::string HidSource::device_error() const {
-    std::lock_guard<std::mutex> lock(error_mutex_);
-    return device_error_;
+    return status_.error();
 }
 
 void HidSource::start() {
@@ -104,7 +98,7 @@ void HidSource::start() {
     }
     publisher_.restart_timing();
     stop_requested_.store(false, std::memory_order_relaxed);
-    state_.store(State::waiting_device, std::memory_order_relaxed);
+    status_.set(DeviceStatus::State::waiting_device);
     thread_ = std::thread([this] { run(); });
 }
 
@@ -114,7 +108,7 @@ void HidSource::stop() {
     }
     stop_requested_.store(true, std::memory_order_relaxed);
     thread_.join();
-    state_.store(State::stopped, std::memory_order_relaxed);
+    status_.set(DeviceStatus::State::stopped);
 }
 
 void HidSource::handle_report(std::span<const std::uint8_t> report, MonoInstant read_time) {
@@ -126,7 +120,7 @@ void HidSource::handle_report(std::span<const std::uint8_t> report, MonoInstant 
         return;
     }
     publisher_.publish(sample_from_hid(v, settings_.lens), read_time);
-    state_.store(State::running, std::memory_order_relaxed);
+    status_.set(DeviceStatus::State::running);
 }
 
 void HidSource::run() {
@@ -135,7 +129,7 @@ void HidSource::run() {
     while (!stop_requested_.load(std::memory_order_relaxed)) {
         HidHandle dev(nullptr, &hid_close);
         if (!hidapi_ready()) {
-            set_error("hidapi: hid_init failed");
+            status_.set_error("hidapi: hid_init failed");
         } else if (!settings_.device.empty()) {
             dev.reset(hid_open_path(settings_.device.c_str()));
         } else {
@@ -149,27 +143,27 @@ void HidSource::run() {
                                              ? settings_.device
                                              : "vendor " + std::to_string(settings_.vendor_id) + " product " +
                                                    std::to_string(settings_.product_id);
-                set_error("HID device " + what + ": cannot open: " + narrow(hid_error(nullptr)));
+                status_.set_error("HID device " + what + ": cannot open: " + narrow(hid_error(nullptr)));
             }
-            state_.store(State::waiting_device, std::memory_order_relaxed);
+            status_.set(DeviceStatus::State::waiting_device);
             const MonoInstant retry_at = now_monotonic() + Duration::from_ms(kRetryMs);
             while (!stop_requested_.load(std::memory_order_relaxed) && now_monotonic() < retry_at) {
                 std::this_thread::sleep_for(std::chrono::milliseconds(kReadTimeoutMs));
             }
             continue;
         }
-        set_error("");
+        status_.set_error("");
         if (opened_once) {
             events_.add(Event::reconnects);
         }
         opened_once = true;
-        state_.store(State::waiting_data, std::memory_order_relaxed);
+        status_.set(DeviceStatus::State::waiting_data);
         while (!stop_requested_.load(std::memory_order_relaxed)) {
             const int n = hid_read_timeout(dev.get(), buffer.data(), buffer.size(), kReadTimeoutMs);
             if (n < 0) {
                 events_.add(Event::device_lost);
-                set_error("HID device: read failed: " + narrow(hid_error(dev.get())));
-                state_.store(State::waiting_device, std::memory_order_relaxed);
+                status_.set_error("HID device: read failed: " + narrow(hid_error(dev.get())));
+                status_.set(DeviceStatus::State::waiting_device);
                 break;
             }
             if (n > 0) {
@@ -186,20 +180,7 @@ SourceHealth HidSource::health() const {
     publisher_.fill_health(h);
     rejected_.fill(h.rejected);
     events_.fill(h.events);
-    switch (state_.load(std::memory_order_relaxed)) {
-        case State::stopped:
-            h.state = "stopped";
-            break;
-        case State::waiting_device:
-            h.state = "waiting for device";
-            break;
-        case State::waiting_data:
-            h.state = "waiting for data";
-            break;
-        case State::running:
-            h.state = "running";
-            break;
-    }
+    h.state = status_.state_text();
     return h;
 }
 

@@ -25,6 +25,7 @@
 #include <thread>
 #include <vector>
 
+#include "drivers/device_status.hpp"
 #include "drivers/hid_report.hpp"
 #include "drivers/named_counters.hpp"
 #include "drivers/sample_publisher.hpp"
@@ -71,20 +72,16 @@ public:
     void handle_report(std::span<const std::uint8_t> report, MonoInstant read_time);
 
 private:
-    enum class State : std::uint8_t { stopped, waiting_device, waiting_data, running };
     enum class Event : std::uint8_t { device_lost, reconnects };
 
     void run();
-    void set_error(std::string e);
 
     std::string name_;
     HidSourceSettings settings_;
     SamplePublisher publisher_;
     std::thread thread_;
     std::atomic<bool> stop_requested_{false};
-    std::atomic<State> state_{State::stopped};
-    mutable std::mutex error_mutex_;
-    std::string device_error_;
+    DeviceStatus status_;
     std::atomic<std::uint64_t> frames_received_{0};
     NamedCounters rejected_{"wrong report id", "short report", "not a finite number"};
     NamedCounters events_{"device lost", "reconnects"};

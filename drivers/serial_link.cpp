@@ -14,29 +14,23 @@ SerialLink::~SerialLink() {
     stop();
 }
 
-void SerialLink::set_error(std::string e) {
-    std::lock_guard<std::mutex> lock(error_mutex_);
-    device_error_ = std::move(e);
-}
-
 std::string SerialLink::device_error() const {
-    std::lock_guard<std::mutex> lock(error_mutex_);
-    return device_error_;
+    return status_.error();
 }
 
 bool SerialLink::try_open() {
     try {
         port_ = std::make_unique<SerialPort>(settings_);
     } catch (const DeviceError& e) {
-        set_error(e.what());
+        status_.set_error(e.what());
         return false;
     }
-    set_error("");
+    status_.set_error("");
     if (opened_once_) {
         events_.add(Event::reconnects);
     }
     opened_once_ = true;
-    state_.store(State::waiting_data, std::memory_order_relaxed);
+    status_.set(DeviceStatus::State::waiting_data);
     protocol_.on_open(*this);
     return true;
 }
@@ -49,7 +43,7 @@ void SerialLink::start() {
     opened_once_ = false;
     // Tried here so the state is meaningful as soon as start() returns; a tty opened with
     // O_NONBLOCK never blocks the caller.
-    state_.store(State::waiting_device, std::memory_order_relaxed);
+    status_.set(DeviceStatus::State::waiting_device);
     (void)try_open();
     thread_ = std::thread([this] { run(); });
 }
@@ -61,7 +55,7 @@ void SerialLink::stop() {
     stop_requested_.store(true, std::memory_order_relaxed);
     thread_.join();
     port_.reset();
-    state_.store(State::stopped, std::memory_order_relaxed);
+    status_.set(DeviceStatus::State::stopped);
 }
 
 bool SerialLink::write(std::span<const std::uint8_t> bytes) {
@@ -113,8 +107,8 @@ void SerialLink::session() {
                 continue;
             case SerialRead::closed:
                 events_.add(Event::device_lost);
-                set_error("serial device " + port_->path() + ": device went away");
-                state_.store(State::waiting_device, std::memory_order_relaxed);
+                status_.set_error("serial device " + port_->path() + ": device went away");
+                status_.set(DeviceStatus::State::waiting_device);
                 port_.reset();
                 return;
             case SerialRead::data:
@@ -127,20 +121,7 @@ void SerialLink::session() {
 
 void SerialLink::fill_health(SourceHealth& h) const {
     events_.fill(h.events);
-    switch (state_.load(std::memory_order_relaxed)) {
-        case State::stopped:
-            h.state = "stopped";
-            break;
-        case State::waiting_device:
-            h.state = "waiting for device";
-            break;
-        case State::waiting_data:
-            h.state = "waiting for data";
-            break;
-        case State::running:
-            h.state = "running";
-            break;
-    }
+    h.state = status_.state_text();
 }
 
 }  // namespace vset::drivers

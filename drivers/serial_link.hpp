@@ -22,6 +22,7 @@
 #include <thread>
 
 #include "core/time.hpp"
+#include "drivers/device_status.hpp"
 #include "drivers/named_counters.hpp"
 #include "drivers/serial_port.hpp"
 #include "drivers/source.hpp"
@@ -67,7 +68,7 @@ public:
     // From protocol callbacks: writes a short command; false (and counted) on failure.
     bool write(std::span<const std::uint8_t> bytes);
     // From protocol callbacks: a valid frame arrived, the device is "running".
-    void mark_data() { state_.store(State::running, std::memory_order_relaxed); }
+    void mark_data() { status_.set(DeviceStatus::State::running); }
 
     // state ("stopped", "waiting for device", "waiting for data", "running") and the events above.
     void fill_health(SourceHealth& h) const;
@@ -76,22 +77,18 @@ public:
     const SerialSettings& settings() const { return settings_; }
 
 private:
-    enum class State : std::uint8_t { stopped, waiting_device, waiting_data, running };
     enum class Event : std::uint8_t { device_lost, reconnects, read_errors, write_errors };
 
     bool try_open();
     void run();
     void session();
-    void set_error(std::string e);
 
     SerialSettings settings_;
     SerialProtocol& protocol_;
     std::thread thread_;
     std::unique_ptr<SerialPort> port_;  // I/O thread only once started
     std::atomic<bool> stop_requested_{false};
-    std::atomic<State> state_{State::stopped};
-    mutable std::mutex error_mutex_;
-    std::string device_error_;
+    DeviceStatus status_;
     bool opened_once_ = false;  // I/O thread only
     NamedCounters events_{"device lost", "reconnects", "read errors", "write errors"};
 };
