@@ -140,11 +140,4 @@ tracking::LensTable default_lens_for(FreedProfile p) {
     return tracking::LensTable({r.lo, r.hi}, {tracking::deg_to_rad(60.0), tracking::deg_to_rad(5.0)});
 }
 
-double hfov_from_focal_length(double focal_length_mm, double sensor_width_mm) {
-    if (!(focal_length_mm >= 1.0) || !(sensor_width_mm > 0.0)) {
-        return 0.0;
-    }
-    return 2.0 * std::atan(sensor_width_mm / (2.0 * focal_length_mm));
-}
-
 }  // namespace vset::drivers

@@ -59,7 +59,4 @@ void write_lens_fields(FreedProfile p, double zoom, double focus, unsigned count
 // gives the field of view).
 tracking::LensTable default_lens_for(FreedProfile p);
 
-// 2 atan(w / 2f); 0 ("not reported") when f is below 1 mm.
-double hfov_from_focal_length(double focal_length_mm, double sensor_width_mm);
-
 }  // namespace vset::drivers

@@ -38,7 +38,7 @@ tracking::TrackingSample sample_from_d1(const freed::D1& m, const FreedCommonSet
     if (!settings.lens.empty()) {
         s.hfov = settings.lens.hfov_for_zoom(r.zoom, &clamped);
     } else if (r.focal_length_mm) {
-        s.hfov = hfov_from_focal_length(*r.focal_length_mm, settings.sensor_width_mm);
+        s.hfov = tracking::hfov_from_focal_length(*r.focal_length_mm, settings.sensor_width_mm);
     }
     if (lens_clamped != nullptr) {
         *lens_clamped = clamped;

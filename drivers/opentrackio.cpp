@@ -1166,11 +1166,4 @@ tracking::Pose camera_pose(const std::vector<Transform>& transforms) {
     return p;
 }
 
-double hfov_from_focal_length(double focal_mm, double sensor_width_mm) {
-    if (!(focal_mm > 0.0) || !(sensor_width_mm > 0.0) || !std::isfinite(focal_mm) || !std::isfinite(sensor_width_mm)) {
-        return 0.0;
-    }
-    return 2.0 * std::atan(sensor_width_mm / (2.0 * focal_mm));
-}
-
 }  // namespace vset::drivers::opentrackio

@@ -24,7 +24,7 @@
 // The payload (JSON or CBOR, same structure) is read into a Sample in the units of the wire:
 // translations in metres, rotations in degrees (pan, tilt, roll; intrinsic Z-X-Y, exactly
 // tracking/camera.hpp's convention), focal length and sensor size in millimetres, focus distance
-// in metres. camera_pose() composes the transforms, hfov_from_focal_length() turns a pinhole focal
+// in metres. camera_pose() composes the transforms, tracking::hfov_from_focal_length() turns a pinhole focal
 // length and the sensor width of the static block into a field of view.
 #pragma once
 
@@ -271,8 +271,5 @@ std::vector<std::uint8_t> encode_payload(const Sample& s, Encoding e);
 // camera's pose in the stage frame. Empty: the identity.
 tracking::Pose camera_pose(const std::vector<Transform>& transforms);
 tracking::Pose transform_pose(const Transform& t);
-// Horizontal field of view (radians) of a pinhole of focal length f across a sensor of width w:
-// 2 atan(w / 2f). 0 when either is not positive.
-double hfov_from_focal_length(double focal_mm, double sensor_width_mm);
 
 }  // namespace vset::drivers::opentrackio

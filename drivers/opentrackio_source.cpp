@@ -9,6 +9,7 @@
 
 #include "config/reader.hpp"
 #include "drivers/udp_socket.hpp"
+#include "tracking/camera.hpp"
 
 namespace vset::drivers {
 
@@ -260,7 +261,7 @@ void OpenTrackioSource::handle_sample(const otio::Sample& m, MonoInstant receive
         const otio::Lens& l = *m.lens;
         if (l.pinhole_focal_length_mm) {
             const double width = static_sensor_width_mm_ > 0.0 ? static_sensor_width_mm_ : settings_.sensor_width_mm;
-            s.hfov = otio::hfov_from_focal_length(*l.pinhole_focal_length_mm, width);
+            s.hfov = tracking::hfov_from_focal_length(*l.pinhole_focal_length_mm, width);
             if (s.hfov == 0.0) {
                 events_.add(Event::hfov_unknown);
             }

@@ -139,7 +139,7 @@ private:
                 ",\"fstop\":" + opt_fixed(fstop) + ",\"zoom\":" + opt_fixed(zoom);
         line += ",\"static\":" + std::string(m.static_data ? "true" : "false");
         line += ",\"sensor_width_mm\":" + (sensor_width_mm_ > 0.0 ? fixed(sensor_width_mm_) : std::string("null"));
-        const double hfov = focal ? otio::hfov_from_focal_length(*focal, sensor_width_mm_) : 0.0;
+        const double hfov = focal ? tracking::hfov_from_focal_length(*focal, sensor_width_mm_) : 0.0;
         line += ",\"hfov_deg\":" + (hfov > 0.0 ? fixed(tracking::rad_to_deg(hfov)) : std::string("null")) + "}";
         emit(line);
     }

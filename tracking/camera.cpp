@@ -73,4 +73,12 @@ glm::dvec3 ray_direction(const Intrinsics& k, const glm::dquat& orientation, dou
     return glm::normalize(orientation * c);
 }
 
+double hfov_from_focal_length(double focal_length_mm, double sensor_width_mm) {
+    if (!(focal_length_mm >= 1.0) || !(sensor_width_mm > 0.0) || !std::isfinite(focal_length_mm) ||
+        !std::isfinite(sensor_width_mm)) {
+        return 0.0;
+    }
+    return 2.0 * std::atan(sensor_width_mm / (2.0 * focal_length_mm));
+}
+
 }  // namespace vset::tracking

@@ -66,6 +66,11 @@ std::optional<glm::dvec2> project_point(const Intrinsics& k, const Pose& pose, c
 // The unit world direction of the ray through frame coordinates (u, v).
 glm::dvec3 ray_direction(const Intrinsics& k, const glm::dquat& orientation, double u, double v);
 
+// Horizontal field of view (radians) of a pinhole of focal length f across a sensor of width w:
+// 2 atan(w / 2f). 0 ("not reported") when f is below 1 mm (no broadcast lens; a zero or garbage
+// focal field) or w is not positive, or either is not finite.
+double hfov_from_focal_length(double focal_length_mm, double sensor_width_mm);
+
 constexpr double deg_to_rad(double d) {
     return d * 0.017453292519943295769;
 }

@@ -571,9 +571,9 @@ TEST(OpenTrackioPayload, ReadsEveryFieldOfAHandWrittenJsonSample) {
     EXPECT_EQ(s.static_data->model, "Model20");
 
     // 18 mm on a 36 mm wide sensor: 2 atan(1) = 90 degrees.
-    EXPECT_NEAR(
-        tracking::rad_to_deg(hfov_from_focal_length(*s.lens->pinhole_focal_length_mm, *s.static_data->sensor_width_mm)),
-        90.0, 1e-12);
+    EXPECT_NEAR(tracking::rad_to_deg(tracking::hfov_from_focal_length(*s.lens->pinhole_focal_length_mm,
+                                                                      *s.static_data->sensor_width_mm)),
+                90.0, 1e-12);
 }
 
 TEST(OpenTrackioPayload, TransformsComposeInOrder) {
@@ -841,12 +841,12 @@ TEST(OpenTrackioPayload, CborWriterOutputIsTheExpectedBytes) {
 }
 
 TEST(OpenTrackioPayload, HfovFromFocalLength) {
-    EXPECT_NEAR(hfov_from_focal_length(18.0, 36.0), tracking::deg_to_rad(90.0), 1e-15);
+    EXPECT_NEAR(tracking::hfov_from_focal_length(18.0, 36.0), tracking::deg_to_rad(90.0), 1e-15);
     // 9.59 mm wide at 13.2 mm: 2 atan(9.59 / 26.4).
-    EXPECT_NEAR(hfov_from_focal_length(13.2, 9.59), 2.0 * std::atan(9.59 / 26.4), 1e-15);
-    EXPECT_EQ(hfov_from_focal_length(0.0, 36.0), 0.0);
-    EXPECT_EQ(hfov_from_focal_length(18.0, 0.0), 0.0);
-    EXPECT_EQ(hfov_from_focal_length(-1.0, 36.0), 0.0);
+    EXPECT_NEAR(tracking::hfov_from_focal_length(13.2, 9.59), 2.0 * std::atan(9.59 / 26.4), 1e-15);
+    EXPECT_EQ(tracking::hfov_from_focal_length(0.0, 36.0), 0.0);
+    EXPECT_EQ(tracking::hfov_from_focal_length(18.0, 0.0), 0.0);
+    EXPECT_EQ(tracking::hfov_from_focal_length(-1.0, 36.0), 0.0);
 }
 
 }  // namespace

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "drivers/opentrackio.hpp"
+#include "tracking/camera.hpp"
 
 namespace otio = vset::drivers::opentrackio;
 
@@ -192,7 +193,7 @@ void check_payload(const std::uint8_t* data, std::size_t size) {
         const vset::tracking::Pose p = otio::camera_pose(r.sample.transforms);
         (void)p;
         if (r.sample.lens && r.sample.lens->pinhole_focal_length_mm) {
-            const double h = otio::hfov_from_focal_length(*r.sample.lens->pinhole_focal_length_mm, 36.0);
+            const double h = vset::tracking::hfov_from_focal_length(*r.sample.lens->pinhole_focal_length_mm, 36.0);
             check(h >= 0.0 && h < 3.1415926536);
         }
     }
