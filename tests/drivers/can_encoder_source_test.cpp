@@ -24,6 +24,7 @@
 #include "drivers/slcan.hpp"
 #include "drivers/socketcan.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/test_pty.hpp"
 #include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
@@ -569,37 +570,13 @@ TEST(SlcanFrameTimes, SpacesFramesOfOneRead) {
 // ---------------------------------------------------------------------------------------------
 // canopen-slcan against a pty the test drives
 
-class Pty {
+// The test plays the slcan adapter on the master side.
+class Pty : public test_support::TestPty {
 public:
-    Pty() {
-        master_ = ::posix_openpt(O_RDWR | O_NOCTTY | O_CLOEXEC);
-        EXPECT_GE(master_, 0);
-        EXPECT_EQ(::grantpt(master_), 0);
-        EXPECT_EQ(::unlockpt(master_), 0);
-        char name[128] = {};
-        EXPECT_EQ(::ptsname_r(master_, name, sizeof name), 0);
-        slave_ = name;
-        hold_ = ::open(name, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
-        EXPECT_GE(hold_, 0);
-        termios tio{};
-        EXPECT_EQ(::tcgetattr(hold_, &tio), 0);
-        ::cfmakeraw(&tio);
-        EXPECT_EQ(::tcsetattr(hold_, TCSANOW, &tio), 0);
-        ::fcntl(master_, F_SETFL, ::fcntl(master_, F_GETFL) | O_NONBLOCK);
-    }
-    ~Pty() { close(); }
-    Pty(const Pty&) = delete;
-    Pty& operator=(const Pty&) = delete;
-
-    const std::string& slave() const { return slave_; }
-    void write(std::string_view s) { ASSERT_EQ(::write(master_, s.data(), s.size()), static_cast<ssize_t>(s.size())); }
     // What the source wrote, accumulated.
     std::string& input() {
-        char buf[512];
-        ssize_t n = 0;
-        while ((n = ::read(master_, buf, sizeof buf)) > 0) {
-            in_.append(buf, static_cast<std::size_t>(n));
-        }
+        const std::vector<std::uint8_t> got = read_all();
+        in_.append(got.begin(), got.end());
         return in_;
     }
     // Waits until the source wrote `text` (after what was consumed); consumes through it.
@@ -610,21 +587,8 @@ public:
         }
         return ok;
     }
-    void close() {
-        if (hold_ >= 0) {
-            ::close(hold_);
-            hold_ = -1;
-        }
-        if (master_ >= 0) {
-            ::close(master_);
-            master_ = -1;
-        }
-    }
 
 private:
-    int master_ = -1;
-    int hold_ = -1;
-    std::string slave_;
     std::string in_;
 };
 

@@ -20,6 +20,7 @@
 #include "drivers/freed.hpp"
 #include "drivers/freed_udp.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/test_pty.hpp"
 #include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
@@ -31,58 +32,7 @@ using tracking::TrackingSample;
 using test_support::wait_until;
 
 // A pty pair: the source opens slave(), the test writes the head's bytes to the master.
-class Pty {
-public:
-    Pty() {
-        master_ = ::posix_openpt(O_RDWR | O_NOCTTY | O_CLOEXEC);
-        EXPECT_GE(master_, 0);
-        EXPECT_EQ(::grantpt(master_), 0);
-        EXPECT_EQ(::unlockpt(master_), 0);
-        char name[128] = {};
-        EXPECT_EQ(::ptsname_r(master_, name, sizeof name), 0);
-        slave_ = name;
-        hold_ = ::open(name, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
-        EXPECT_GE(hold_, 0);
-        termios tio{};
-        EXPECT_EQ(::tcgetattr(hold_, &tio), 0);
-        ::cfmakeraw(&tio);
-        EXPECT_EQ(::tcsetattr(hold_, TCSANOW, &tio), 0);
-        ::fcntl(master_, F_SETFL, ::fcntl(master_, F_GETFL) | O_NONBLOCK);
-    }
-    ~Pty() { close(); }
-    Pty(const Pty&) = delete;
-    Pty& operator=(const Pty&) = delete;
-
-    const std::string& slave() const { return slave_; }
-    void write(std::span<const std::uint8_t> b) {
-        ASSERT_EQ(::write(master_, b.data(), b.size()), static_cast<ssize_t>(b.size()));
-    }
-    // Everything the source wrote so far (non-blocking).
-    std::vector<std::uint8_t> read_all() {
-        std::vector<std::uint8_t> out;
-        std::uint8_t buf[256];
-        ssize_t n = 0;
-        while ((n = ::read(master_, buf, sizeof buf)) > 0) {
-            out.insert(out.end(), buf, buf + n);
-        }
-        return out;
-    }
-    void close() {
-        if (hold_ >= 0) {
-            ::close(hold_);
-            hold_ = -1;
-        }
-        if (master_ >= 0) {
-            ::close(master_);
-            master_ = -1;
-        }
-    }
-
-private:
-    int master_ = -1;
-    int hold_ = -1;
-    std::string slave_;
-};
+using Pty = test_support::TestPty;
 
 freed::D1 message(std::uint8_t camera, double pan) {
     freed::D1 m;

@@ -29,6 +29,7 @@
 #include "core/time.hpp"
 #include "drivers/modbus_map.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/test_pty.hpp"
 #include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
@@ -405,37 +406,15 @@ TEST(ModbusSource, TcpWaitsForADeviceThatIsNotThereYet) {
 // ------------------------------------------------------------------------------------------------
 // RTU on a pseudo-terminal: the test is the slave.
 
-class Pty {
+// The test plays the RTU slave on the master side.
+class Pty : public test_support::TestPty {
 public:
-    Pty() {
-        master_ = ::posix_openpt(O_RDWR | O_NOCTTY | O_CLOEXEC);
-        EXPECT_GE(master_, 0);
-        EXPECT_EQ(::grantpt(master_), 0);
-        EXPECT_EQ(::unlockpt(master_), 0);
-        char name[128] = {};
-        EXPECT_EQ(::ptsname_r(master_, name, sizeof name), 0);
-        slave_ = name;
-        hold_ = ::open(name, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
-        termios tio{};
-        ::tcgetattr(hold_, &tio);
-        ::cfmakeraw(&tio);
-        ::tcsetattr(hold_, TCSANOW, &tio);
-        ::fcntl(master_, F_SETFL, ::fcntl(master_, F_GETFL) | O_NONBLOCK);
-    }
-    ~Pty() { close(); }
-    Pty(const Pty&) = delete;
-    Pty& operator=(const Pty&) = delete;
-    const std::string& slave() const { return slave_; }
-    void write(std::span<const std::uint8_t> b) { (void)!::write(master_, b.data(), b.size()); }
     // The next complete 8-byte request, or empty after `seconds`.
     std::vector<std::uint8_t> next_request(double seconds = 5.0) {
         (void)wait_until(
             [&] {
-                std::uint8_t buf[64];
-                const ssize_t n = ::read(master_, buf, sizeof buf);
-                if (n > 0) {
-                    in_.insert(in_.end(), buf, buf + n);
-                }
+                const std::vector<std::uint8_t> got = read_all();
+                in_.insert(in_.end(), got.begin(), got.end());
                 return in_.size() >= 8;
             },
             seconds);
@@ -446,21 +425,8 @@ public:
         in_.erase(in_.begin(), in_.begin() + 8);
         return r;
     }
-    void close() {
-        if (hold_ >= 0) {
-            ::close(hold_);
-            hold_ = -1;
-        }
-        if (master_ >= 0) {
-            ::close(master_);
-            master_ = -1;
-        }
-    }
 
 private:
-    int master_ = -1;
-    int hold_ = -1;
-    std::string slave_;
     std::vector<std::uint8_t> in_;
 };
 
