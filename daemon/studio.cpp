@@ -3,6 +3,9 @@
 #include <set>
 
 #include "config/reader.hpp"
+#include "core/log.hpp"
+#include "drivers/grid_source.hpp"
+#include "render/keyer.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/sim_camera_input.hpp"
 #include "sim/sim_device.hpp"
@@ -91,6 +94,12 @@ Studio load_studio(const config::Document& doc) {
         sim_table->finish();
     }
 
+    // The tracking grid on the backing: the grid source measures it, the simulated camera shows it.
+    std::shared_ptr<const tracking::GridBoard> board;
+    if (auto g = root.table("grid")) {
+        board = std::make_shared<const tracking::GridBoard>(tracking::grid_board_settings_from(*g));
+    }
+
     std::set<std::string> names;
     auto source_tables = root.tables("source");
     for (std::size_t i = 0; i < source_tables.size(); ++i) {
@@ -117,6 +126,7 @@ Studio load_studio(const config::Document& doc) {
         if (auto sc = input->table("scene")) {
             scene = sim::scene_settings_from(*sc);
         }
+        scene.grid = board;
         input->finish();
         if (type == "sim") {
             s.input = std::make_unique<sim::SimCameraInput>("sim-camera", script, scene);
@@ -127,6 +137,26 @@ Studio load_studio(const config::Document& doc) {
         s.render = render::render_settings_from(*render);
     } else {
         s.render = render::default_render_settings();
+    }
+
+    // Grid sources watch the live video and mask the talent with the keyer's matte.
+    for (std::size_t i = 0; i < s.sources.size(); ++i) {
+        auto* grid = dynamic_cast<drivers::GridSource*>(s.sources[i].get());
+        if (!grid) {
+            continue;
+        }
+        if (!board) {
+            source_tables[i].fail("type", "a grid source needs the board: add a [grid] table");
+        }
+        if (!s.input) {
+            // Like a device that is not plugged in: the config is fine, the source reports it.
+            log::warning(
+                "source \"" + grid->name() +
+                "\": a grid source measures the live video, and [input] has none: it stays \"no video input\"");
+        }
+        grid->attach(
+            s.input.get(), s.format, board,
+            render::matte_function(std::make_shared<const render::LinearKeyer>(s.render.keyer, s.format.matrix)));
     }
 
     std::set<std::string> sink_names;

@@ -1,4 +1,6 @@
 // vsetd: the virtual-set daemon. See README.md and config/vsetd.toml.
+#include <malloc.h>
+
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -38,6 +40,11 @@ void usage(std::FILE* to) {
 
 int main(int argc, char** argv) {
     vset::log::set_program_name("vsetd");
+    // OpenCV allocates and frees its per-call buffers (the grid tracker's marker detection makes
+    // several MB of them per field); with glibc's defaults those are fresh mmaps that page-fault
+    // on every field. Keeping them on the heap, untrimmed, makes the steady state fault-free.
+    mallopt(M_MMAP_THRESHOLD, 64 << 20);
+    mallopt(M_TRIM_THRESHOLD, 256 << 20);
     vset::daemon::Options opt;
     std::string check_file;
     for (int i = 1; i < argc; ++i) {

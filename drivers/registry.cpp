@@ -2,6 +2,7 @@
 #include "drivers/flock_source.hpp"
 #include "drivers/freed_serial.hpp"
 #include "drivers/freed_udp.hpp"
+#include "drivers/grid_source.hpp"
 #include "drivers/hid_source.hpp"
 #include "drivers/modbus_source.hpp"
 #include "drivers/opentrackio_source.hpp"
@@ -20,6 +21,8 @@ const std::vector<DriverInfo>& drivers() {
         {"modbus-rtu", "Modbus RTU encoder head on a serial line (polled holding/input registers)", make_modbus_rtu},
         {"flock-of-birds", "Ascension Flock of Birds magnetic tracker over RS-232", make_flock_of_birds},
         {"opentrackio", "OpenTrackIO (SMPTE RIS OSVP) over UDP, unicast or multicast", make_opentrackio},
+        {"grid", "pattern-grid tracking: the camera from the two-tone grid on the backing in the live video",
+         make_grid_source},
     };
     return table;
 }

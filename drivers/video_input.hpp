@@ -25,6 +25,8 @@ public:
     // Copies the field with absolute field-clock index `index` into `out` if it has been
     // captured; returns false when it is not (yet, or any more) available. Never blocks.
     virtual bool take_field(std::int64_t index, VideoField& out) = 0;
+    // Index of the newest captured field; -1 before the first. Never blocks.
+    virtual std::int64_t latest_index() const = 0;
     virtual VideoInputHealth health() const = 0;
 };
 

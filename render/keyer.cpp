@@ -71,4 +71,22 @@ void LinearKeyer::key_row(const float* rgb, int width, float* fg_premult, float*
     }
 }
 
+void LinearKeyer::alpha_planar(const float* r, const float* g, const float* b, int width, float* alpha) const {
+    int i = 0;
+    for (; i + 4 <= width; i += 4) {
+        cv::v_float32x4 fr, fg, fb;
+        cv::v_store(alpha + i, key(cv::v_load(r + i), cv::v_load(g + i), cv::v_load(b + i), fr, fg, fb));
+    }
+    for (; i < width; ++i) {
+        float fr, fg, fb;
+        alpha[i] = key(r[i], g[i], b[i], fr, fg, fb);
+    }
+}
+
+tracking::MatteFunction matte_function(std::shared_ptr<const LinearKeyer> keyer) {
+    return [keyer = std::move(keyer)](const float* r, const float* g, const float* b, int n, float* alpha) {
+        keyer->alpha_planar(r, g, b, n, alpha);
+    };
+}
+
 }  // namespace vset::render

@@ -15,12 +15,14 @@
 #pragma once
 
 #include <algorithm>
+#include <memory>
 
 #include <opencv2/core/hal/intrin.hpp>
 
 #include "config/reader.hpp"
 #include "core/colour.hpp"
 #include "core/video_format.hpp"
+#include "tracking/grid_tracker.hpp"
 
 namespace vset::render {
 
@@ -57,6 +59,9 @@ public:
     // A row of `width` interleaved linear RGB pixels -> premultiplied foreground (interleaved)
     // and alpha.
     void key_row(const float* rgb, int width, float* fg_premult, float* alpha) const;
+    // Alpha only, from planar linear R, G, B (RowCodec::decode's layout): the matte the grid
+    // tracker uses to drop points on the talent.
+    void alpha_planar(const float* r, const float* g, const float* b, int width, float* alpha) const;
 
     const KeyerSettings& settings() const { return settings_; }
     float screen_level() const { return screen_level_; }
@@ -107,5 +112,9 @@ private:
     float kg_;
     float kb_;
 };
+
+// The keyer as the grid tracker's matte (alpha_planar), sharing the keyer: the tracker masks
+// points on the talent with exactly the matte the compositor keys with.
+tracking::MatteFunction matte_function(std::shared_ptr<const LinearKeyer> keyer);
 
 }  // namespace vset::render

@@ -2,7 +2,8 @@ vset_library(vset_sim sim)
 # The simulator needs FreeD encoding and the lens model (drivers -> tracking -> config -> core), not render.
 target_link_libraries(vset_sim PUBLIC vset_drivers)
 add_executable(vset-sim vset_sim_main.cpp)
-target_link_libraries(vset-sim PRIVATE vset_sim vset_warnings)
+find_package(OpenCV REQUIRED COMPONENTS imgcodecs)
+target_link_libraries(vset-sim PRIVATE vset_sim opencv_imgcodecs vset_warnings)
 # The renderer's per-row loops are written to vectorise; sqrt never sees a negative argument there,
 # so errno handling only blocks vectorisation; nothing enables FP traps, and assuming none lets GCC
 # if-convert the min/max selects. Neither option changes a result.

@@ -47,7 +47,7 @@ public:
     // longer than a field period on a loaded machine); the camera then resumes at the newest field.
     std::uint64_t fields_skipped() const { return skipped_.load(); }
     // Index of the newest field in the ring; -1 before the first.
-    std::int64_t latest_index() const { return latest_.load(); }
+    std::int64_t latest_index() const override { return latest_.load(); }
 
 private:
     struct Slot {

@@ -11,10 +11,25 @@
 // premultiplied fg + (1 - alpha) * backing), then the row is encoded to Y'CbCr 4:2:2 by RowCodec and sensor noise is
 // added in code values.
 //
+// The tracking grid (SceneSettings::grid, a tracking::GridBoard on the wall behind the talent):
+// rays that meet the board see its ink or paper, lit by the same uneven illumination as the plain
+// backing; rays that miss it see the plain backing. The pattern is box-filtered over each pixel
+// (the edge profile a sensor with full fill factor records): a pixel inside one cell of the
+// pattern's lattice (the lines where the print may change tone) is uniform; one that a line
+// across and/or a line down crosses (an edge, a chessboard corner) gets the exact area of each
+// of its cells (an analytic box filter); only pixels that several parallel lines cross (distant
+// views) or that reach the plane's horizon are supersampled, with grid_samples rays.
+// Effects, each computed only when the scene asks for it: radial lens distortion (every ray),
+// defocus (a Gaussian blur of the board's pattern, before the talent is composited over it) and
+// motion blur (render_field: the pattern averaged over the camera at several instants of the
+// open shutter; the talent stays sharp).
+//
 // Rendering is deterministic: the same camera, parity and noise key give the same bytes.
 #pragma once
 
 #include <cstdint>
+#include <memory>
+#include <span>
 #include <vector>
 
 #include <glm/vec3.hpp>
@@ -25,6 +40,7 @@
 #include "core/row_codec.hpp"
 #include "core/video_format.hpp"
 #include "tracking/camera.hpp"
+#include "tracking/grid_board.hpp"
 
 namespace vset::config {
 class Table;
@@ -58,11 +74,28 @@ struct SceneSettings {
     // colour-difference keyer's known hard case: mixed with the screen it reads too opaque.
     Rgb veil_colour = TalentColours::chiffon;
     std::uint64_t noise_seed = 0x5eed;
+
+    // The tracking grid on the backing (null: the plain backing). Not read from the scene table:
+    // the daemon passes the studio's [grid] board. The board hangs on the wall behind the talent.
+    std::shared_ptr<const tracking::GridBoard> grid;
+    // Rays per pixel (a square number) where the analytic filter does not apply: several parallel
+    // pattern lines across one pixel (a distant view), or the board plane's horizon.
+    int grid_samples = 16;
+    // Radial lens distortion, OpenCV's model on normalised camera coordinates: the pixel at
+    // distorted (xd, yd) sees the ray of undistorted (x, y) with xd = x (1 + k1 r^2 + k2 r^4).
+    double distortion_k1 = 0.0;
+    double distortion_k2 = 0.0;
+    double defocus_px = 0.0;  // Gaussian sigma of the grid's blur, frame pixels (0: sharp)
+    // Motion blur of the grid (render_field only): the shutter is open for this fraction of the
+    // field period, centred on the capture instant, sampled at shutter_samples instants.
+    double shutter = 0.0;
+    int shutter_samples = 8;
 };
 
 // Reads a scene table (the daemon's [input.scene]): backing = [r, g, b] (linear), unevenness, noise_sigma, spill,
-// spill_depth_m, talent_position = [x, y, z], talent_height_m, edge_softness_m, veil_alpha, noise_seed; all optional.
-// Rejects unknown keys.
+// spill_depth_m, talent_position = [x, y, z], talent_height_m, edge_softness_m, veil_alpha, veil_colour, noise_seed,
+// grid_samples, distortion = [k1, k2], defocus_px, shutter, shutter_samples; all optional. Rejects unknown keys.
+// The grid itself is not a scene key (see SceneSettings::grid).
 SceneSettings scene_settings_from(config::Table& t);
 
 // The talent at one point of its plane: coverage and premultiplied linear colour, before spill.
@@ -94,7 +127,9 @@ public:
                 cv::Mat* alpha = nullptr, cv::Mat* foreground = nullptr);
 
     // Renders field `index` of the field clock, captured at `capture`, with the ground truth of
-    // `script`; fills the VideoField's index, parity, interlaced flag and capture instant.
+    // `script`; fills the VideoField's index, parity, interlaced flag and capture instant. With a
+    // grid and shutter > 0 the grid is motion-blurred over the open shutter; the talent, alpha and
+    // foreground are those of the camera at `capture`.
     void render_field(const CameraScript& script, std::int64_t index, MonoInstant capture, VideoField& out,
                       cv::Mat* alpha = nullptr, cv::Mat* foreground = nullptr);
 
@@ -110,8 +145,23 @@ public:
 
     struct Part;  // public so the row kernels in the .cpp can name it; defined there
     struct Scratch;
+    struct GridView;
 
 private:
+    // `camera` for the talent and the backing, the grid seen from each of `grid_views` (averaged).
+    void render_views(const tracking::CameraState& camera, std::span<const tracking::CameraState> grid_views,
+                      int parity, std::uint64_t noise_key, Image422& out, cv::Mat* alpha, cv::Mat* foreground);
+    // Adds the grid's coverage (share of the pixel on the board) and paper (share on paper) seen
+    // by `view` for the frame row with top edge `v_top`, columns [u_begin, u_begin + count).
+    void grid_row(const GridView& view, double v_top, int u_begin, int count, Scratch& w, float* cover,
+                  float* paper) const;
+    void grid_corner_row(const GridView& view, double v, int u_begin, int n, float* bx, float* by, int* kx, int* ky,
+                         Scratch& w) const;
+    void grid_supersample(const GridView& view, double u, double v, float& cover, float& paper) const;
+    void grid_cell(int kx, int ky, float& cover, float& paper) const;
+    // Undistorted normalised camera coordinates of distorted ones (the identity without distortion).
+    void undistort(float xd, float yd, float& x, float& y) const;
+
     VideoFormat format_;
     SceneSettings scene_;
     RowCodec codec_;
@@ -120,6 +170,25 @@ private:
     double scale_ = 1.0;                   // talent_height_m / 1.8
     std::vector<Scratch> scratch_;         // per stripe of rows: preallocated row buffers
     bool parallel_ = true;
+
+    // Grid lattice (lines where the printed pattern may change), per axis within one square.
+    float grid_square_ = 0.f, grid_margin_ = 0.f, grid_marker_ = 0.f, grid_cell_ = 0.f;
+    int grid_bits_ = 0, grid_per_square_ = 0;  // marker bits; lattice cells per square
+    std::vector<float> grid_offsets_;          // per lattice class within a square: its lower edge, metres
+    std::vector<float> grid_paper_;  // per lattice cell of the board, row-major: 1 paper, 0 ink; then 0 (off it)
+    std::vector<float> subsample_;   // grid_samples (x, y) offsets within a pixel, n-rooks
+    // Distortion: r_u / r_d over q = r_d^2 on a uniform grid (empty without distortion).
+    std::vector<float> undistort_scale_;
+    float undistort_inv_step_ = 0.f;
+    double undistort_fold_q_ = 0.0;    // r_d^2 beyond which no ray has that distortion (clamped)
+    double undistort_fold_ru2_ = 0.0;  // r_u^2 there
+    int defocus_margin_ = 0;           // frame pixels rendered beyond each edge before the blur
+    cv::Mat defocus_cover_, defocus_paper_, blurred_cover_, blurred_paper_;  // frame-sized scratch
+    // Per-render scratch, kept so that a warm render allocates nothing of its own.
+    std::vector<GridView> grid_views_;
+    std::vector<tracking::CameraState> shutter_views_;
+    std::vector<cv::Point3d> box_points_;
+    std::vector<cv::Point2d> box_image_;
 };
 
 }  // namespace vset::sim

@@ -3,8 +3,10 @@
 //   vset-sim [--config FILE] [--freed HOST:PORT] [--rate R] [--latency-ms L] [--noise-deg S]
 //            [--duration SECONDS] [--camera-id N]
 //   vset-sim truth --at-ns T [--config FILE]
+//   vset-sim frame --at-ns T --png OUT.png [--config FILE]
 #include <signal.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -17,10 +19,17 @@
 #include <string>
 #include <vector>
 
+#include <opencv2/imgcodecs.hpp>
+
 #include "config/reader.hpp"
+#include "core/colour.hpp"
+#include "core/row_codec.hpp"
+#include "core/video_format.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/freed_sender.hpp"
 #include "sim/sim_device.hpp"
+#include "sim/synthetic_camera.hpp"
+#include "tracking/grid_board.hpp"
 
 namespace {
 
@@ -30,6 +39,7 @@ constexpr const char* kUsage =
     "usage: vset-sim [--config FILE] [--freed HOST:PORT] [--rate R] [--latency-ms L] [--noise-deg S]\n"
     "                [--duration SECONDS] [--camera-id N]\n"
     "       vset-sim truth --at-ns T [--config FILE]\n"
+    "       vset-sim frame --at-ns T --png OUT.png [--config FILE]\n"
     "\n"
     "Sends the ground-truth camera move as FreeD D1 over UDP until SIGINT/SIGTERM or the duration,\n"
     "then prints a summary. Sample k describes the camera at k / rate seconds of CLOCK_MONOTONIC and\n"
@@ -45,7 +55,11 @@ constexpr const char* kUsage =
     "  --noise-deg S      Gaussian noise sigma on pan, tilt and roll, degrees (default 0)\n"
     "  --duration SECONDS stop after this long (default: run until a signal)\n"
     "  --camera-id N      FreeD camera id 0..255 (default 1)\n"
-    "  truth --at-ns T    print the ground-truth camera at CLOCK_MONOTONIC instant T as one JSON line\n";
+    "  truth --at-ns T    print the ground-truth camera at CLOCK_MONOTONIC instant T as one JSON line\n"
+    "  frame --at-ns T --png OUT.png\n"
+    "                     write the simulated camera's picture at T (the config's [video] format,\n"
+    "                     [input.scene] and [grid] board; both fields of an interlaced frame with the\n"
+    "                     camera at T) as an 8-bit BT.709 PNG, and print the ground truth as for truth\n";
 
 struct Usage : std::runtime_error {
     using std::runtime_error::runtime_error;
@@ -83,6 +97,8 @@ long long parse_int(const std::string& opt, const std::string& v, long long lo, 
 
 struct Options {
     bool truth = false;
+    bool frame = false;
+    std::optional<std::string> png;
     std::optional<std::int64_t> at_ns;
     std::optional<std::string> config;
     std::optional<std::string> freed;
@@ -100,6 +116,9 @@ Options parse_args(int argc, char** argv) {
     if (!args.empty() && args[0] == "truth") {
         o.truth = true;
         i = 1;
+    } else if (!args.empty() && args[0] == "frame") {
+        o.truth = o.frame = true;  // frame takes truth's options, and --png
+        i = 1;
     }
     auto value = [&](const std::string& opt) -> std::string {
         if (i + 1 >= args.size()) {
@@ -114,6 +133,8 @@ Options parse_args(int argc, char** argv) {
             std::exit(0);
         } else if (a == "--config") {
             o.config = value(a);
+        } else if (o.frame && a == "--png") {
+            o.png = value(a);
         } else if (o.truth && a == "--at-ns") {
             o.at_ns = parse_int(a, value(a), INT64_MIN, INT64_MAX);
         } else if (!o.truth && a == "--freed") {
@@ -129,11 +150,14 @@ Options parse_args(int argc, char** argv) {
         } else if (!o.truth && a == "--camera-id") {
             o.camera_id = static_cast<int>(parse_int(a, value(a), 0, 255));
         } else {
-            throw Usage("unknown argument '" + a + "'" + (o.truth ? " for 'truth'" : ""));
+            throw Usage("unknown argument '" + a + "'" + (o.frame ? " for 'frame'" : o.truth ? " for 'truth'" : ""));
         }
     }
     if (o.truth && !o.at_ns) {
-        throw Usage("truth needs --at-ns T");
+        throw Usage(std::string(o.frame ? "frame" : "truth") + " needs --at-ns T");
+    }
+    if (o.frame && !o.png) {
+        throw Usage("frame needs --png OUT.png");
     }
     return o;
 }
@@ -195,6 +219,65 @@ void print_truth(const sim::CameraScript& script, std::int64_t t_ns) {
         "\"quat_wxyz\":[%.12f,%.12f,%.12f,%.12f],\"angular_speed_deg_s\":%.6f}\n",
         static_cast<long long>(t_ns), k.t_s, k.pan_deg, k.tilt_deg, k.roll_deg, k.x_m, k.y_m, k.z_m, k.hfov_deg,
         k.focus_m, q.w, q.x, q.y, q.z, tracking::rad_to_deg(script.angular_speed(t)));
+}
+
+// The simulated camera's picture at t: what the daemon's [input] type = "sim" would capture.
+void write_frame(const std::optional<std::string>& config, const sim::CameraScript& script, std::int64_t t_ns,
+                 const std::string& png) {
+    VideoFormat format = *find_format("1080i59.94");
+    sim::SceneSettings scene;
+    if (config) {
+        auto doc = config::Document::parse_file(*config);
+        config::Table root = doc->root();
+        if (auto video = root.table("video")) {
+            const std::string name = video->string("format", format.name);
+            const auto f = find_format(name);
+            if (!f) {
+                video->fail("format", "expected one of " + known_format_names() + ", got \"" + name + "\"");
+            }
+            format = *f;
+        }
+        if (auto input = root.table("input")) {
+            if (auto sc = input->table("scene")) {
+                scene = sim::scene_settings_from(*sc);
+            }
+        }
+        if (auto g = root.table("grid")) {
+            scene.grid = std::make_shared<const tracking::GridBoard>(tracking::grid_board_settings_from(*g));
+        }
+    }
+    sim::SyntheticCamera camera(format, scene);
+    const tracking::CameraState state = script.at(MonoInstant{t_ns});
+    Image422 frame;
+    frame.create(format.width, format.height);
+    Image422 field;
+    for (int parity = 0; parity < format.fields_per_frame(); ++parity) {
+        camera.render(state, parity, static_cast<std::uint64_t>(t_ns), field);
+        if (format.interlaced()) {
+            weave_field(field, parity, frame);
+        } else {
+            field.copy_to(frame);
+        }
+    }
+    const RowCodec codec(format.matrix);
+    cv::Mat bgr(format.height, format.width, CV_8UC3);
+    std::vector<float> r(static_cast<std::size_t>(format.width)), g(r.size()), b(r.size());
+    for (int row = 0; row < format.height; ++row) {
+        codec.decode(frame.y.ptr<std::uint8_t>(row), frame.cb.ptr<std::uint8_t>(row), frame.cr.ptr<std::uint8_t>(row),
+                     format.width, r.data(), g.data(), b.data());
+        auto* out = bgr.ptr<std::uint8_t>(row);
+        for (int c = 0; c < format.width; ++c) {
+            const auto u = static_cast<std::size_t>(c);
+            out[3 * c] = static_cast<std::uint8_t>(std::lround(255.f * std::clamp(oetf_709(b[u]), 0.f, 1.f)));
+            out[3 * c + 1] = static_cast<std::uint8_t>(std::lround(255.f * std::clamp(oetf_709(g[u]), 0.f, 1.f)));
+            out[3 * c + 2] = static_cast<std::uint8_t>(std::lround(255.f * std::clamp(oetf_709(r[u]), 0.f, 1.f)));
+        }
+    }
+    if (!cv::imwrite(png, bgr)) {
+        throw std::runtime_error("cannot write " + png);
+    }
+    std::fprintf(stderr, "vset-sim: wrote %s (%s, %s)\n", png.c_str(), format.name.c_str(),
+                 scene.grid ? "with the [grid] board" : "no [grid] board");
 }
 
 // Command-line settings override the config's, on every device.
@@ -307,6 +390,9 @@ int main(int argc, char** argv) {
         std::vector<std::unique_ptr<sim::SimulatedDevice>> others;
         if (o.config) {
             read_config(*o.config, script, devices, others);
+        }
+        if (o.frame) {
+            write_frame(o.config, script, *o.at_ns, *o.png);
         }
         if (o.truth) {
             print_truth(script, *o.at_ns);

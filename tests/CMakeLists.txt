@@ -21,7 +21,7 @@ vset_test(config)
 vset_test(drivers)
 vset_test(render)
 vset_test(sinks)
-vset_test(sim)
+vset_test(sim vset_render)  # the grid source tests mask the talent with the real keyer
 vset_test(daemon vset_testing)
 
 # Helpers for tests that run the real programs (tests/e2e/process.hpp, y4m_reader.hpp).
@@ -29,6 +29,14 @@ add_library(vset_testing STATIC e2e/process.cpp e2e/y4m_reader.cpp)
 target_include_directories(vset_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/e2e)
 target_link_libraries(vset_testing PUBLIC vset_core PRIVATE vset_warnings)
 target_compile_definitions(vset_testing PRIVATE VSET_BINARY_DIR="${CMAKE_BINARY_DIR}")
+
+# The command-line tools, run as processes (tests/tools/*.cpp): vset-grid.
+add_executable(test_tools tools/vset_grid_test.cpp)
+target_link_libraries(test_tools PRIVATE vset_tracking vset_testing opencv_imgcodecs nlohmann_json::nlohmann_json
+                                         GTest::gtest_main vset_warnings)
+add_dependencies(test_tools vset-grid)
+gtest_discover_tests(test_tools DISCOVERY_TIMEOUT 60 PROPERTIES LABELS tools)
+
 if(TARGET test_daemon)
   add_dependencies(test_daemon vsetd vset-sim)
 endif()

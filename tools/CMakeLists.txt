@@ -4,3 +4,10 @@
 file(GLOB decode_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/decode_*.cpp)
 add_executable(vset-decode vset_decode_main.cpp ${decode_sources})
 target_link_libraries(vset-decode PRIVATE vset_drivers vset_warnings)
+
+#   vset-grid: the tracking grid ([grid]) as a printable image and its geometry as JSON
+#   (tests: tests/tools).
+find_package(OpenCV REQUIRED COMPONENTS imgcodecs)
+find_package(nlohmann_json REQUIRED)
+add_executable(vset-grid vset_grid_main.cpp)
+target_link_libraries(vset-grid PRIVATE vset_tracking opencv_imgcodecs nlohmann_json::nlohmann_json vset_warnings)

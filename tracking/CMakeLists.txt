@@ -1,2 +1,3 @@
 vset_library(vset_tracking tracking)
-target_link_libraries(vset_tracking PUBLIC vset_core vset_config glm::glm)
+find_package(OpenCV REQUIRED COMPONENTS aruco calib3d)
+target_link_libraries(vset_tracking PUBLIC vset_core vset_config glm::glm opencv_aruco opencv_calib3d)

@@ -71,6 +71,10 @@ std::size_t PoseBuffer::lower_bound(MonoInstant t) const {
 }
 
 InsertResult PoseBuffer::insert(const TrackingSample& s) {
+    if (s.lost) {
+        ++counters_.lost;
+        return InsertResult::ignored_lost;
+    }
     const std::size_t cap = ring_.size();
     if (size_ == 0 || s.t > at(size_ - 1).t) {
         if (size_ == cap) {

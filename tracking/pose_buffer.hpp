@@ -39,6 +39,7 @@ enum class InsertResult : std::uint8_t {
     inserted,         // out of order, placed by time
     replaced,         // same t as a held sample, which it replaced
     dropped_too_old,  // full, and older than the whole history
+    ignored_lost,     // a "lost" sample (the source saw no camera): nothing to interpolate
 };
 
 struct PoseBufferCounters {
@@ -47,6 +48,7 @@ struct PoseBufferCounters {
     std::uint64_t duplicates = 0;    // replaced a sample with the same t
     std::uint64_t dropped_too_old = 0;
     std::uint64_t evicted = 0;  // oldest sample pushed out by a newer one when full
+    std::uint64_t lost = 0;     // "lost" samples ignored
 };
 
 class PoseBuffer {

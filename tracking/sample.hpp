@@ -1,6 +1,7 @@
 // What a tracking source delivers: one observation of the camera at one instant.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 
@@ -19,6 +20,15 @@ struct TrackingSample {
     double iris_fstop = 0.0;     // iris F-number; 0: not reported
     double zoom_raw = 0.0;       // raw lens encoder counts, kept for diagnostics and lens calibration
     double focus_raw = 0.0;
+    // How sure the source is, where it can tell (the pattern-grid tracker, from its residuals):
+    // covariance of the orientation error (rotation vector, radians, world axes) and the position
+    // error (metres), row-major 6 x 6 in that order; and the standard deviation of hfov (radians).
+    std::optional<std::array<double, 36>> covariance;
+    double hfov_sigma = 0.0;  // 0: not reported
+    // Non-null: the source looked at instant t and could not measure the camera (the reason, a
+    // static string: "too few points", "no grid in view", ...). pose and the rest are meaningless;
+    // fusion leans on the other sources, and a PoseBuffer ignores the sample.
+    const char* lost = nullptr;
 };
 
 }  // namespace vset::tracking

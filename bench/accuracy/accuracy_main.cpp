@@ -32,6 +32,7 @@
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "bench/accuracy/report.hpp"
 #include "config/reader.hpp"
 #include "core/image.hpp"
 #include "core/row_codec.hpp"
@@ -63,7 +64,7 @@
 namespace {
 
 using namespace vset;
-using SteadyClock = std::chrono::steady_clock;
+using namespace vset::bench;
 
 // The pixel scale of the pose table: a 5 degree (narrow, long-lens) view across 1920 pixels,
 // where a pose error is most visible.
@@ -72,72 +73,6 @@ constexpr double kReferenceWidthPx = 1920.0;
 
 // Written with the results of timed calls, so the optimiser cannot drop them.
 volatile double g_sink = 0.0;
-
-double elapsed_ns(SteadyClock::time_point a, SteadyClock::time_point b) {
-    return static_cast<double>(std::chrono::duration_cast<std::chrono::nanoseconds>(b - a).count());
-}
-
-// ---------------------------------------------------------------------------------------------
-// Statistics and formatting.
-
-struct Stats {
-    std::size_t count = 0;
-    double mean = 0.0;
-    double median = 0.0;
-    double p90 = 0.0;
-    double p99 = 0.0;
-    double p999 = 0.0;
-    double max = 0.0;
-};
-
-// Nearest-rank percentile of sorted values: the smallest value with at least p% at or below it.
-double percentile_sorted(const std::vector<double>& sorted, double p) {
-    if (sorted.empty()) {
-        return 0.0;
-    }
-    const auto n = static_cast<double>(sorted.size());
-    const auto rank = static_cast<std::size_t>(std::ceil(p / 100.0 * n));
-    return sorted[std::clamp<std::size_t>(rank, 1, sorted.size()) - 1];
-}
-
-Stats summarize(std::vector<double> v) {
-    Stats s;
-    s.count = v.size();
-    if (v.empty()) {
-        return s;
-    }
-    std::sort(v.begin(), v.end());
-    double sum = 0.0;
-    for (double x : v) {
-        sum += x;
-    }
-    s.mean = sum / static_cast<double>(v.size());
-    s.median = percentile_sorted(v, 50.0);
-    s.p90 = percentile_sorted(v, 90.0);
-    s.p99 = percentile_sorted(v, 99.0);
-    s.p999 = percentile_sorted(v, 99.9);
-    s.max = v.back();
-    return s;
-}
-
-std::string fixed(double v, int decimals) {
-    char buf[64];
-    std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
-    return buf;
-}
-
-// Milliseconds from nanoseconds, two decimals.
-std::string ms(double ns) {
-    return fixed(ns * 1e-6, 2);
-}
-
-const SteadyClock::time_point g_start = SteadyClock::now();
-
-// Progress on stderr, with the seconds since the start, so a slow stage is easy to spot.
-void progress(const std::string& what) {
-    std::cerr << "vset-accuracy [" << fixed(elapsed_ns(g_start, SteadyClock::now()) * 1e-9, 1) << " s]: " << what
-              << std::endl;
-}
 
 // ---------------------------------------------------------------------------------------------
 // The machine.
@@ -800,6 +735,7 @@ int run(int argc, char** argv) {
     pose_table(body);
     panorama_table(body, settings, pano);
     pipeline_and_keyer_tables(body, settings, scene, pano, config_name, opt.fields);
+    grid_table(body);
 
     const double seconds = elapsed_ns(start, SteadyClock::now()) * 1e-9;
     const CpuTimes cpu_after = cpu_times();

@@ -148,8 +148,8 @@ TEST_F(ConfigFiles, ReferenceCommentedOutBlocksAreValidConfig) {
     EXPECT_EQ(r.exit_code, 0) << r.err;
     // Everything the alternatives add is really there.
     // FreeD over UDP twice, FreeD over serial, HID, Modbus TCP, Flock of Birds, CANopen over slcan
-    // and SocketCAN, OpenTrackIO
-    EXPECT_THAT(r.out, HasSubstr("9 tracking source(s)"));
+    // and SocketCAN, OpenTrackIO, the pattern grid
+    EXPECT_THAT(r.out, HasSubstr("10 tracking source(s)"));
     EXPECT_THAT(r.out, HasSubstr("4 sink(s)"));
     EXPECT_THAT(r.out, HasSubstr("6 simulated device(s)"));  // FreeD, HID, Modbus, Flock, CANopen, OpenTrackIO
 }
@@ -188,7 +188,8 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
                                               "[[source.node]]",
                                               "[[sim.canopen]]",
                                               "[[sim.canopen.node]]",
-                                              "[[sim.opentrackio]]"};
+                                              "[[sim.opentrackio]]",
+                                              "[grid]"};
     for (const auto& h : headers) {
         const std::string escaped = std::regex_replace(h, std::regex(R"([\[\].])"), R"(\$&)");
         const std::regex line("^#?" + escaped + "$", std::regex::multiline);
@@ -229,7 +230,13 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
         // opentrackio, [[sim.opentrackio]]
         "source_number", "multicast_group", "checksum", "local_address", "multicast_ttl", "multicast_loopback",
         "encoding", "transforms", "static_interval_s", "sensor_height_mm", "f_stop", "max_segment_bytes",
-        "duplicate_probability", "segment_drop_probability", "reorder_probability"};
+        "duplicate_probability", "segment_drop_probability", "reorder_probability",
+        // [grid], grid
+        "squares", "square_m", "marker_m", "dictionary", "origin", "right", "down", "ink", "paper", "distortion",
+        "scale", "subpixel", "max_points", "refine_iterations", "min_points", "ransac_px", "matte_max", "max_rms_px",
+        "use_matte", "grid_samples", "defocus_px", "shutter", "shutter_samples", "auto_scale",
+        "refine_full_res", "subpixel_window", "opencv_interpolation", "max_hfov_rel_sigma", "threshold_windows",
+        "aruco3", "min_marker_fraction", "roi_margin"};
     for (const auto& k : keys) {
         const std::regex line("^#?" + k + " = ", std::regex::multiline);
         EXPECT_TRUE(std::regex_search(text, line)) << "config/vsetd.toml has no line setting '" << k << "'";

@@ -24,6 +24,7 @@
 #include "drivers/slcan.hpp"
 #include "drivers/socketcan.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/source_table.hpp"
 #include "tests/support/test_pty.hpp"
 #include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
@@ -772,11 +773,7 @@ TEST(SlcanEncoderSource, ReplugReopensTheAdapterAndRestartsTheNodes) {
 // ---------------------------------------------------------------------------------------------
 // Config
 
-config::Table source_table(const std::shared_ptr<config::Document>& doc) {
-    auto sources = doc->root().tables("source");
-    EXPECT_EQ(sources.size(), 1u);
-    return sources.at(0);
-}
+using test_support::source_table;
 
 const char* kNodes =
     "[[source.node]]\naxis = \"pan\"\nid = 1\ncounts_per_rev = 16384\n"

@@ -21,6 +21,7 @@
 #include "core/time.hpp"
 #include "drivers/flock_of_birds.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/source_table.hpp"
 #include "tests/support/test_pty.hpp"
 #include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
@@ -459,11 +460,7 @@ TEST(FlockSource, MissingDeviceWaitsWithoutThrowing) {
 
 // ---- Config.
 
-config::Table source_table(const std::shared_ptr<config::Document>& doc) {
-    auto sources = doc->root().tables("source");
-    EXPECT_EQ(sources.size(), 1u);
-    return sources.at(0);
-}
+using test_support::source_table;
 
 TEST(FlockConfig, DefaultsAndValues) {
     auto doc = config::Document::parse_string(

@@ -20,6 +20,7 @@
 #include "drivers/freed.hpp"
 #include "drivers/freed_udp.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/source_table.hpp"
 #include "tests/support/test_pty.hpp"
 #include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
@@ -305,11 +306,7 @@ TEST(FreedSerialSource, SecondOpenIsRefusedWhileHeld) {
     }
 }
 
-config::Table source_table(const std::shared_ptr<config::Document>& doc) {
-    auto sources = doc->root().tables("source");
-    EXPECT_EQ(sources.size(), 1u);
-    return sources.at(0);
-}
+using test_support::source_table;
 
 TEST(FreedSerialConfig, DefaultsAndValues) {
     auto doc = config::Document::parse_string(

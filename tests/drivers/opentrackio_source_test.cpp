@@ -23,6 +23,7 @@
 #include "core/time.hpp"
 #include "drivers/opentrackio.hpp"
 #include "drivers/udp_socket.hpp"
+#include "tests/support/source_table.hpp"
 #include "tests/support/wait_until.hpp"
 #include "tracking/camera.hpp"
 
@@ -525,11 +526,7 @@ TEST(OpenTrackioMulticast, ReceiverRefusesUnicastBindWithAGroup) {
 
 // ---- Config ----
 
-config::Table source_table(const std::shared_ptr<config::Document>& doc) {
-    auto sources = doc->root().tables("source");
-    EXPECT_EQ(sources.size(), 1u);
-    return sources.at(0);
-}
+using test_support::source_table;
 
 OpenTrackioSettings settings_of(const std::string& body) {
     auto doc = config::Document::parse_string("[[source]]\ntype = \"opentrackio\"\nname = \"o\"\n" + body, "t.toml");

@@ -5,16 +5,13 @@
 #include "config/reader.hpp"
 #include "drivers/freed_udp.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/source_table.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::drivers {
 namespace {
 
-config::Table source_table(const std::shared_ptr<config::Document>& doc) {
-    auto sources = doc->root().tables("source");
-    EXPECT_EQ(sources.size(), 1u);
-    return sources.at(0);
-}
+using test_support::source_table;
 
 TEST(DriverRegistry, FindsFreedUdp) {
     const DriverInfo* d = find_driver("freed-udp");

@@ -399,5 +399,28 @@ TEST(SceneSettings, ReadsAndValidatesConfig) {
     }
 }
 
+// The talent behind the camera (a scene that keeps it out of view): nothing of it is drawn, and
+// the per-row column interval stays inside the raster whatever the camera's pan (it once ran past
+// the row buffers when the interval's end lay far outside the picture).
+TEST(SyntheticCamera, TalentBehindTheCameraIsNotDrawnAtAnyPan) {
+    SceneSettings scene;
+    scene.talent_position = glm::dvec3(0.0, -5.0, 0.0);
+    scene.noise_sigma = 0.0;
+    const VideoFormat fmt = *find_format("720p59.94");
+    SyntheticCamera cam(fmt, scene);
+    for (double pan : {-60.0, -4.7, 0.0, 0.3, 4.7, 60.0}) {
+        tracking::CameraState c;
+        c.pose.position = glm::dvec3(0.0, 0.0, 1.5);
+        c.pose.orientation =
+            tracking::orientation_from_ptr({tracking::deg_to_rad(pan), tracking::deg_to_rad(-4.6), 0.0});
+        Image422 img;
+        cv::Mat alpha;
+        cam.render(c, 0, 1, img, &alpha);
+        double lo = 0, hi = 0;
+        cv::minMaxLoc(alpha, &lo, &hi);
+        EXPECT_EQ(hi, 0.0) << "pan " << pan;
+    }
+}
+
 }  // namespace
 }  // namespace vset::sim

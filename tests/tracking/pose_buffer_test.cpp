@@ -285,5 +285,28 @@ TEST(PoseBuffer, UnreportedLensValuesAreNotBlended) {
     EXPECT_EQ(b.evaluate(MonoInstant{15 * kMs}, Interpolation::linear).camera.hfov, 0.6);
 }
 
+// A "lost" sample (the grid saw too little) carries no pose: interpolating towards its zero pose
+// would swing the camera, so the buffer ignores it and counts it.
+TEST(PoseBufferLost, LostSamplesAreIgnoredAndCounted) {
+    PoseBuffer b;
+    TrackingSample a;
+    a.t = MonoInstant{0};
+    a.pose.position = glm::dvec3(1.0, 2.0, 3.0);
+    b.insert(a);
+    TrackingSample lost;
+    lost.t = MonoInstant{10'000'000};
+    lost.lost = "too few points";
+    EXPECT_EQ(b.insert(lost), InsertResult::ignored_lost);
+    EXPECT_EQ(b.size(), 1u);
+    EXPECT_EQ(b.counters().lost, 1u);
+    TrackingSample c = a;
+    c.t = MonoInstant{20'000'000};
+    c.pose.position = glm::dvec3(3.0, 2.0, 3.0);
+    b.insert(c);
+    const PoseQuery q = b.evaluate(MonoInstant{10'000'000}, Interpolation::linear);
+    EXPECT_EQ(q.status, PoseStatus::interpolated);
+    EXPECT_NEAR(q.camera.pose.position.x, 2.0, 1e-12);  // between a and c, not towards the lost zero
+}
+
 }  // namespace
 }  // namespace vset::tracking
