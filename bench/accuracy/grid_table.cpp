@@ -27,18 +27,31 @@ struct View {
     VideoField field;
 };
 
-// Cameras about `distance_m` in front of the default board (y = 6.5), looking at it with small
-// random pans, tilts, rolls and offsets, every one seeing only the board.
-std::vector<tracking::CameraState> cameras(int n, double distance_m, double hfov_deg, std::uint32_t seed) {
+// How far the cameras turn from looking square-on at the board: pans of pan_lo..pan_hi degrees
+// either way, tilts of tilt_lo..tilt_hi degrees either way, rolls within +-1 degree.
+struct Spread {
+    double pan_lo = 0.0, pan_hi = 8.0;
+    double tilt_lo = 0.0, tilt_hi = 4.0;
+};
+
+// Cameras about `distance_m` in front of the default board (y = 6.5), looking at it with random
+// turns within `spread` and offsets, every one seeing only the board.
+std::vector<tracking::CameraState> cameras(int n, double distance_m, double hfov_deg, std::uint32_t seed,
+                                           const Spread& spread = {}) {
     std::mt19937 rng(seed);
     std::uniform_real_distribution<double> u(-1.0, 1.0);
+    auto turn = [&](double lo, double hi) {
+        const double x = u(rng);
+        return (x < 0.0 ? -1.0 : 1.0) * (lo + (hi - lo) * std::abs(x));
+    };
     std::vector<tracking::CameraState> out;
     for (int i = 0; i < n; ++i) {
         tracking::CameraState c;
         c.pose.position = glm::dvec3(0.4 * u(rng), 6.5 - distance_m + 0.1 * u(rng), 1.7 + 0.2 * u(rng));
-        c.pose.orientation =
-            tracking::orientation_from_ptr({tracking::deg_to_rad(8.0 * u(rng)), tracking::deg_to_rad(4.0 * u(rng)),
-                                            tracking::deg_to_rad(1.0 * u(rng))});
+        const double pan = turn(spread.pan_lo, spread.pan_hi);
+        const double tilt = turn(spread.tilt_lo, spread.tilt_hi);
+        c.pose.orientation = tracking::orientation_from_ptr(
+            {tracking::deg_to_rad(pan), tracking::deg_to_rad(tilt), tracking::deg_to_rad(1.0 * u(rng))});
         c.hfov = tracking::deg_to_rad(hfov_deg);
         out.push_back(c);
     }
@@ -207,6 +220,29 @@ void grid_table(std::ostream& md) {
     const auto views_i = render_views(interlaced, scene, cameras(kViews, 3.0, 40.0, 7));
     const std::vector<Knobs> field_rows = {rows[0], rows[1], rows[2], rows[4], rows[7]};
     table(md, board, interlaced, views_i, field_rows, matte, kPasses);
+
+    // One view of a plane tells the zoom from the perspective of the plane: seen obliquely.
+    scene.talent_position = glm::dvec3(0.0, 0.0, 0.0);
+    md << "### 1080p59.94 frames, oblique views (pans 15 to 30 deg, tilts 4 to 10 deg either way), board only\n\n"
+       << "Where the zoom can be told from the grid: the board's perspective shows the focal length.\n\n";
+    progress("grid tracking: rendering oblique 1080p views");
+    const Spread oblique{15.0, 30.0, 4.0, 10.0};
+    const auto views_o = render_views(progressive, scene, cameras(kViews, 3.0, 40.0, 11, oblique));
+    table(md, board, progressive, views_o, {rows[0], rows[1], rows[2]}, {}, kPasses);
+
+    // Four times the corners in the same view: the noise limit of the orientation halves.
+    tracking::GridBoardSettings fine_settings;
+    fine_settings.squares_x = 60, fine_settings.squares_y = 30;
+    fine_settings.square_m = 0.1, fine_settings.marker_m = 0.075;
+    fine_settings.dictionary = "5x5_1000";
+    const tracking::GridBoard fine{fine_settings};
+    scene.grid = std::make_shared<const tracking::GridBoard>(fine_settings);
+    md << "### 1080p59.94 frames, a finer board (60 x 30 squares of 100 mm, markers 75 mm, dictionary 5x5_1000), "
+          "board only\n\n"
+       << "The same square-on cameras as the first table, four times the corners in view.\n\n";
+    progress("grid tracking: rendering 1080p views of the fine board");
+    const auto views_f = render_views(progressive, scene, cameras(kViews, 3.0, 40.0, 7));
+    table(md, fine, progressive, views_f, {rows[0], rows[1], rows[2]}, {}, kPasses);
 }
 
 }  // namespace vset::bench
