@@ -195,6 +195,20 @@ std::string Table::require_choice(std::string_view key, std::initializer_list<st
     return choice(key, {}, choices);
 }
 
+std::array<double, 3> Table::triple(std::string_view key, const std::array<double, 3>& fallback, double min,
+                                    double max) {
+    if (!has(key)) {
+        return fallback;
+    }
+    const std::vector<double> v = numbers(key, 3, 3, min, max);
+    return {v[0], v[1], v[2]};
+}
+
+Rgb Table::colour(std::string_view key, const Rgb& fallback) {
+    const auto c = triple(key, {fallback.r, fallback.g, fallback.b}, 0.0, 1.0);
+    return Rgb{static_cast<float>(c[0]), static_cast<float>(c[1]), static_cast<float>(c[2])};
+}
+
 std::vector<double> Table::numbers(std::string_view key, std::size_t min_len, std::size_t max_len, double min,
                                    double max) {
     const auto* n = as_node(get(key));

@@ -5,6 +5,7 @@
 // and what was expected, and is thrown before any device is opened.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <initializer_list>
 #include <memory>
@@ -14,6 +15,8 @@
 #include <string>
 #include <string_view>
 #include <vector>
+
+#include "core/colour.hpp"
 
 namespace vset::config {
 
@@ -48,6 +51,10 @@ public:
     std::string require_choice(std::string_view key, std::initializer_list<std::string_view> choices);
     // An array of numbers with a length in [min_len, max_len]; each element in [min, max].
     std::vector<double> numbers(std::string_view key, std::size_t min_len, std::size_t max_len, double min, double max);
+    // Three numbers in [min, max] (a position, a direction); `fallback` when absent.
+    std::array<double, 3> triple(std::string_view key, const std::array<double, 3>& fallback, double min, double max);
+    // A linear RGB colour, three numbers in [0, 1]; `fallback` when absent.
+    Rgb colour(std::string_view key, const Rgb& fallback);
 
     // An array of strings (absent: empty).
     std::vector<std::string> strings(std::string_view key, std::size_t max_len);

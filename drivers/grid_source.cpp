@@ -101,12 +101,9 @@ void GridSource::measure(const VideoField& field) {
     measured_.fetch_add(1, std::memory_order_relaxed);
     {
         std::lock_guard<std::mutex> lock(mutex_);
-        const std::string state = r.lost ? std::string("lost: ") + r.lost : std::string("tracking");
-        if (state != state_) {
-            state_ = state;
-        }
+        state_ = r.lost ? std::string("lost: ") + r.lost : "tracking";
         if (r.lost) {
-            ++events_[std::string("lost: ") + r.lost];
+            ++events_[state_];
         }
         last_ = r;
     }
@@ -120,15 +117,7 @@ SourceHealth GridSource::health() const {
     h.frames_received = measured_.load(std::memory_order_relaxed);
     std::lock_guard<std::mutex> lock(mutex_);
     h.state = state_;
-    for (const auto& [k, v] : events_) {
-        h.events[k] = v;
-    }
-    // A lost field is published (so fusion knows) but is not an accepted measurement.
-    std::uint64_t lost = 0;
-    for (const auto& [k, v] : events_) {
-        lost += k.starts_with("lost: ") ? v : 0;
-    }
-    h.samples_accepted = h.samples_accepted >= lost ? h.samples_accepted - lost : 0;
+    h.events.insert(events_.begin(), events_.end());
     return h;
 }
 

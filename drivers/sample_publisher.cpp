@@ -27,8 +27,11 @@ void SamplePublisher::publish(tracking::TrackingSample s, MonoInstant received,
     }
     s.t = base - timing_.latency;
     s.sequence = sequence_++;
-    samples_accepted_.fetch_add(1, std::memory_order_relaxed);
-    last_sample_ns_.store(s.received.ns, std::memory_order_relaxed);
+    // A "lost" sample tells fusion the source saw nothing usable at t: published, not accepted.
+    if (!s.lost) {
+        samples_accepted_.fetch_add(1, std::memory_order_relaxed);
+        last_sample_ns_.store(s.received.ns, std::memory_order_relaxed);
+    }
     if (!queue_.push(s)) {
         queue_overflows_.fetch_add(1, std::memory_order_relaxed);
     }

@@ -37,7 +37,8 @@ public:
     void publish(tracking::TrackingSample s, MonoInstant received, std::optional<MonoInstant> device_time = {});
     // Field loop only (single consumer); never blocks.
     void drain(std::vector<tracking::TrackingSample>& out);
-    // Any thread: samples_accepted, queue_overflows, last_sample, and the events
+    // Any thread: samples_accepted and last_sample (neither counts "lost" samples),
+    // queue_overflows, and the events
     // "timestamp relocks" and "late arrivals" (only those that occurred).
     void fill_health(SourceHealth& h) const;
 

@@ -34,10 +34,7 @@ void validate(const KeyerSettings& s, const std::function<void(const char*, cons
 
 KeyerSettings keyer_settings_from(config::Table& t) {
     KeyerSettings s;
-    if (t.has("backing")) {
-        const std::vector<double> b = t.numbers("backing", 3, 3, 0.0, 1.0);
-        s.backing = Rgb{static_cast<float>(b[0]), static_cast<float>(b[1]), static_cast<float>(b[2])};
-    }
+    s.backing = t.colour("backing", s.backing);
     s.gain = static_cast<float>(t.number("gain", s.gain, 0.1, 10.0));
     s.black_clip = static_cast<float>(t.number("black_clip", s.black_clip, 0.0, 0.5));
     s.white_clip = static_cast<float>(t.number("white_clip", s.white_clip, 0.5, 1.0));

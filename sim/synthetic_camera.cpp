@@ -1280,25 +1280,18 @@ void SyntheticCamera::render_field(const CameraScript& script, std::int64_t inde
 
 SceneSettings scene_settings_from(config::Table& t) {
     SceneSettings s;
-    if (t.has("backing")) {
-        const auto b = t.numbers("backing", 3, 3, 0.0, 1.0);
-        s.backing = Rgb{static_cast<float>(b[0]), static_cast<float>(b[1]), static_cast<float>(b[2])};
-    }
+    s.backing = t.colour("backing", s.backing);
     s.unevenness = t.number("unevenness", s.unevenness, 0.0, 0.5);
     s.noise_sigma = t.number("noise_sigma", s.noise_sigma, 0.0, 20.0);
     s.spill = t.number("spill", s.spill, 0.0, 1.0);
     s.spill_depth_m = t.number("spill_depth_m", s.spill_depth_m, 0.001, 1.0);
-    if (t.has("talent_position")) {
-        const auto p = t.numbers("talent_position", 3, 3, -100.0, 100.0);
-        s.talent_position = glm::dvec3(p[0], p[1], p[2]);
-    }
+    const glm::dvec3& tp = s.talent_position;
+    const auto p = t.triple("talent_position", {tp.x, tp.y, tp.z}, -100.0, 100.0);
+    s.talent_position = glm::dvec3(p[0], p[1], p[2]);
     s.talent_height_m = t.number("talent_height_m", s.talent_height_m, 0.1, 10.0);
     s.edge_softness_m = t.number("edge_softness_m", s.edge_softness_m, 0.0001, 0.1);
     s.veil_alpha = t.number("veil_alpha", s.veil_alpha, 0.0, 1.0);
-    if (t.has("veil_colour")) {
-        const auto c = t.numbers("veil_colour", 3, 3, 0.0, 1.0);
-        s.veil_colour = Rgb{static_cast<float>(c[0]), static_cast<float>(c[1]), static_cast<float>(c[2])};
-    }
+    s.veil_colour = t.colour("veil_colour", s.veil_colour);
     s.noise_seed =
         static_cast<std::uint64_t>(t.integer("noise_seed", static_cast<std::int64_t>(s.noise_seed), 0, INT64_MAX));
     s.grid_samples = static_cast<int>(t.integer("grid_samples", s.grid_samples, 1, 256));

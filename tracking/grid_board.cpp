@@ -62,19 +62,8 @@ std::string board_problem(const GridBoardSettings& s) {
     return {};
 }
 
-Rgb rgb_from(config::Table& t, std::string_view key, const Rgb& fallback) {
-    if (!t.has(key)) {
-        return fallback;
-    }
-    const auto v = t.numbers(key, 3, 3, 0.0, 1.0);
-    return Rgb{static_cast<float>(v[0]), static_cast<float>(v[1]), static_cast<float>(v[2])};
-}
-
 glm::dvec3 vec3_from(config::Table& t, std::string_view key, const glm::dvec3& fallback, double limit) {
-    if (!t.has(key)) {
-        return fallback;
-    }
-    const auto v = t.numbers(key, 3, 3, -limit, limit);
+    const auto v = t.triple(key, {fallback.x, fallback.y, fallback.z}, -limit, limit);
     return glm::dvec3(v[0], v[1], v[2]);
 }
 
@@ -107,8 +96,8 @@ GridBoardSettings grid_board_settings_from(config::Table& t) {
     s.origin = vec3_from(t, "origin", s.origin, 1000.0);
     s.right = vec3_from(t, "right", s.right, 1.0e6);
     s.down = vec3_from(t, "down", s.down, 1.0e6);
-    s.ink = rgb_from(t, "ink", s.ink);
-    s.paper = rgb_from(t, "paper", s.paper);
+    s.ink = t.colour("ink", s.ink);
+    s.paper = t.colour("paper", s.paper);
     const std::string problem = board_problem(s);
     if (!problem.empty()) {
         // Point at the key most likely at fault.

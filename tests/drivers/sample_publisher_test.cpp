@@ -34,6 +34,25 @@ TEST(SamplePublisher, StampsArrivalMinusLatencyAndCountsInOrder) {
     EXPECT_EQ(h.queue_overflows, 0u);
 }
 
+// A "lost" sample reaches the field loop (fusion must know the source saw nothing at t) but is
+// not an accepted measurement, and does not make the source look fresh.
+TEST(SamplePublisher, LostSamplesAreDeliveredButNotAccepted) {
+    SamplePublisher p({}, {});
+    p.publish(at(1), MonoInstant{10'000'000});
+    tracking::TrackingSample lost = at(0);
+    lost.lost = "too few points";
+    p.publish(lost, MonoInstant{20'000'000}, MonoInstant{19'000'000});
+    std::vector<tracking::TrackingSample> out;
+    p.drain(out);
+    ASSERT_EQ(out.size(), 2u);
+    EXPECT_STREQ(out[1].lost, "too few points");
+    EXPECT_EQ(out[1].t.ns, 19'000'000);
+    SourceHealth h;
+    p.fill_health(h);
+    EXPECT_EQ(h.samples_accepted, 1u);
+    EXPECT_EQ(h.last_sample.ns, 10'000'000);
+}
+
 TEST(SamplePublisher, TheDevicesOwnTimestampWinsOverArrival) {
     SamplePublisher p({Duration{1'000'000}, Rational{50, 1}}, {});
     p.publish(at(1), MonoInstant{30'000'000}, MonoInstant{25'000'000});
