@@ -86,6 +86,31 @@ void print_summary(const Studio& studio, const FieldStats& st, Duration elapsed)
                     static_cast<unsigned long long>(h.frames_written),
                     static_cast<unsigned long long>(h.frames_dropped));
     }
+    for (const auto& o : studio.tracking_outputs) {
+        const auto h = o->health();
+        std::printf("  tracking output \"%s\": %llu fields sent of %llu; dropped: %s; events: %s\n", o->name().c_str(),
+                    static_cast<unsigned long long>(h.sent), static_cast<unsigned long long>(h.published),
+                    join(h.dropped).c_str(), join(h.events).c_str());
+    }
+    std::fflush(stdout);
+}
+
+void print_latency(FieldLoop& loop) {
+    std::printf("  genlock: %s\n  fusion: %s\n", describe(loop.reference().status()).c_str(),
+                loop.fusion_status().c_str());
+    if (!loop.latency()) {
+        std::fflush(stdout);
+        return;
+    }
+    for (const LatencyReport& r : loop.latency()->reports()) {
+        if (r.has_estimate) {
+            std::printf("  latency \"%s\": %+.3f ms +- %.3f ms off its stamps (configured %.3f ms, applied %+.3f ms)\n",
+                        r.source.c_str(), r.estimate.latency.ms(), r.estimate.sigma.ms(), r.configured.ms(),
+                        r.applied.ms());
+        } else {
+            std::printf("  latency \"%s\": no estimate (%s)\n", r.source.c_str(), r.why_not);
+        }
+    }
     std::fflush(stdout);
 }
 
@@ -147,6 +172,10 @@ int run_daemon(const Options& options) {
         for (auto& k : studio.sinks) {
             k->open(studio.format);
         }
+        for (auto& o : studio.tracking_outputs) {
+            log::notice("tracking output \"" + o->name() + "\": " + o->describe());
+            o->start(studio.format);
+        }
         for (auto& d : studio.simulated_devices) {
             d->start();
         }
@@ -166,9 +195,15 @@ int run_daemon(const Options& options) {
     const MonoInstant started = now_monotonic();
     SourceMonitor monitor(studio.sources, studio.run.health_log_s);
     monitor.start();
+    if (loop->latency()) {
+        loop->latency()->start();
+    }
     try {
         loop->run(g_stop, g_reload_requested);
         monitor.stop();
+        if (loop->latency()) {
+            loop->latency()->stop();
+        }
         notifier.stopping();
         notifier.status("stopping: " + loop->status_line());
         const Duration elapsed = now_monotonic() - started;
@@ -184,7 +219,11 @@ int run_daemon(const Options& options) {
         for (auto& k : studio.sinks) {
             k->close();
         }
+        for (auto& o : studio.tracking_outputs) {
+            o->stop();
+        }
         print_summary(studio, loop->stats(), elapsed);
+        print_latency(*loop);
     } catch (const std::exception& e) {
         log::error(std::string("field loop stopped: ") + e.what());
         code = 1;

@@ -43,9 +43,29 @@ std::string ms(Duration d) {
 FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
     : studio_(studio),
       notifier_(notifier),
-      clock_(studio.format.field_rate()),
+      reference_(
+          make_field_reference(field_grid(studio.format, studio.timing.video_delay_fields), studio.timing.reference)),
       poses_(kPoseHistory),
       compositor_(studio.render, studio.format) {
+    // A PTP clock without a TAI offset says so in its first event; the first read overwrites it.
+    if (reference_->status().events > 0) {
+        log::warning(std::string("genlock: ") + reference_->status().event.data());
+    }
+    genlock_events_ = reference_->status().events;
+    if (studio_.fusion.method == tracking::FusionMethod::filter) {
+        fusion_ = std::make_unique<tracking::CameraFusion>(studio_.fusion.filter, studio_.fusion_sources);
+    }
+    if (studio_.latency_reference) {
+        std::vector<std::string> names;
+        std::vector<bool> measured;
+        for (std::size_t i = 0; i < studio_.sources.size(); ++i) {
+            names.push_back(studio_.sources[i]->name());
+            measured.push_back(i < studio_.fusion_sources.size() &&
+                               (studio_.fusion_sources[i].observes & tracking::axis_orientation));
+        }
+        latency_ = std::make_unique<LatencyMonitor>(studio_.latency, names, studio_.configured_latency,
+                                                    *studio_.latency_reference, measured);
+    }
     for (auto& s : studio_.sources) {
         if (studio_.timing.camera_source.empty() || s->name() == studio_.timing.camera_source) {
             camera_source_ = s.get();
@@ -91,41 +111,40 @@ void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
         studio_.run.duration_s > 0 ? start + Duration::from_seconds(studio_.run.duration_s) : MonoInstant{INT64_MAX};
     const Duration status_every = Duration::from_seconds(studio_.run.status_interval_s);
     MonoInstant next_status = start + status_every;
-    // Start on the first field of a frame so sinks can weave whole frames.
-    std::int64_t tick = clock_.first_tick_at_or_after(start.ns + clock_.nominal_period().ns);
-    if (studio_.format.interlaced() && (tick - studio_.timing.video_delay_fields) % 2 != 0) {
-        ++tick;
-    }
+    // The reference starts on the first field of a frame, so sinks can weave whole frames.
+    ScheduledField field = reference_->first(start);
     for (;;) {
-        const MonoInstant due{clock_.instant_ns(tick)};
+        const std::int64_t tick = field.index;
         // Stop (on SIGTERM or at the end of the run) only between frames, so sinks never get
         // half a frame: with interlaced video that is at most one more field.
-        const bool frame_start = !studio_.format.interlaced() || (tick - studio_.timing.video_delay_fields) % 2 == 0;
-        if (frame_start && (stop.load(std::memory_order_relaxed) || due >= end)) {
+        if (reference_->frame_start(tick) && (stop.load(std::memory_order_relaxed) || field.instant >= end)) {
             break;
         }
         if (reload.exchange(false)) {
             log::warning("SIGHUP: live reload is not implemented yet; restart the service to apply a new config");
         }
-        sleep_until(due);
+        sleep_until(field.instant);
         const MonoInstant wake = now_monotonic();
         process_field(tick, wake);
 
-        // Fell behind by more than the allowed lag: skip to the present, keeping frame parity.
-        const std::int64_t now_tick = clock_.last_tick_at_or_before(now_monotonic().ns);
-        std::int64_t next = tick + 1;
-        if (now_tick - next > studio_.timing.max_lag_fields) {
-            // Resume on the first field of a frame, so the sinks lose whole frames, not halves.
-            std::int64_t resume = now_tick + 1;
-            if (studio_.format.interlaced() && (resume - studio_.timing.video_delay_fields) % 2 != 0) {
-                ++resume;
-            }
-            stats_.skipped += static_cast<std::uint64_t>(resume - next);
-            log::warning("field loop fell " + std::to_string(resume - next) + " fields behind; skipped to field " +
-                         std::to_string(resume - studio_.timing.video_delay_fields));
+        // Fell behind by more than the allowed lag: skip to the present (the reference resumes
+        // on the first field of a frame, so the sinks lose whole frames, not halves).
+        ScheduledField next = reference_->next();
+        const MonoInstant after = now_monotonic();
+        if ((after - next.instant).ns > studio_.timing.max_lag_fields * reference_->nominal_period().ns) {
+            const ScheduledField resume = reference_->skip_ahead(after);
+            const std::int64_t lost = std::max<std::int64_t>(0, resume.index - next.index);
+            stats_.skipped += static_cast<std::uint64_t>(lost);
+            log::warning("field loop fell " + std::to_string(lost) + " fields behind; skipped to field " +
+                         std::to_string(resume.index - studio_.timing.video_delay_fields));
             next = resume;
         }
-        tick = next;
+        field = next;
+        const GenlockStatus g = reference_->status();
+        if (g.events != genlock_events_) {  // rare: only then is a string built
+            genlock_events_ = g.events;
+            log::info(std::string("genlock: ") + g.event.data());
+        }
 
         const MonoInstant now = now_monotonic();
         if (now >= next_status) {
@@ -138,41 +157,150 @@ void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
     }
 }
 
-void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
-    const std::int64_t index = tick - studio_.timing.video_delay_fields;
-    const MonoInstant capture{clock_.instant_ns(index)};
-    const int parity = studio_.format.parity_of_field(index);
-
-    // Tracking: take what arrived, evaluate at the field's own instant.
-    // Every source is drained every field so no queue overflows; until fusion combines them,
-    // only the camera source's samples drive the camera.
-    for (auto& source : studio_.sources) {
-        drained_.clear();
-        source->drain(drained_);
-        if (source.get() == camera_source_) {
-            for (const auto& s : drained_) {
-                poses_.insert(s);
-            }
-        }
-    }
-    const MonoInstant eval = capture + Duration::from_ms(studio_.timing.tracking_offset_ms);
+FieldLoop::TrackingVerdict FieldLoop::camera_single(MonoInstant eval, tracking::CameraState& camera) {
     const tracking::PoseQuery q = poses_.evaluate(eval, studio_.timing.interpolation);
-    tracking::CameraState camera = last_camera_;
-    bool starved = false;
+    TrackingVerdict v;
+    v.status = status_name(q.status);
+    v.gap = q.gap;
     switch (q.status) {
         case tracking::PoseStatus::empty:
             ++stats_.tracking_empty;
             break;
         case tracking::PoseStatus::held_after_newest:
             ++stats_.tracking_held;
-            starved = q.gap > Duration::from_ms(studio_.timing.starve_after_ms);
-            stats_.tracking_starved += starved ? 1 : 0;
+            v.starved = q.gap > Duration::from_ms(studio_.timing.starve_after_ms);
             camera = q.camera;
             break;
         default:
             camera = q.camera;
             break;
     }
+    return v;
+}
+
+FieldLoop::TrackingVerdict FieldLoop::camera_fused(MonoInstant eval, tracking::CameraState& camera) {
+    fused_ = fusion_->evaluate(eval);
+    TrackingVerdict v;
+    if (!fused_.has_orientation && !fused_.has_position && !fused_.has_hfov) {
+        ++stats_.tracking_empty;
+        return v;
+    }
+    // Each axis only where some source gave it: the rest keeps what the camera had.
+    if (fused_.has_orientation) {
+        camera.pose.orientation = fused_.camera.pose.orientation;
+    }
+    if (fused_.has_position) {
+        camera.pose.position = fused_.camera.pose.position;
+    }
+    if (fused_.has_hfov) {
+        camera.hfov = fused_.camera.hfov;
+    }
+    if (fused_.has_focus) {
+        camera.focus_m = fused_.camera.focus_m;
+    }
+    v.status = fused_.prediction_bounded ? "bounded" : fused_.predicted ? "predicted" : "fused";
+    v.gap = fused_.ahead.ns > 0 ? fused_.ahead : Duration{0};
+    if (fused_.predicted) {
+        ++stats_.tracking_held;
+        v.starved = fused_.ahead > Duration::from_ms(studio_.timing.starve_after_ms);
+    }
+    stats_.prediction_bounded += fused_.prediction_bounded ? 1 : 0;
+    log_fusion_changes();
+    return v;
+}
+
+void FieldLoop::log_fusion_changes() {
+    // One line when the set of sources driving each axis changes (a source degraded or back),
+    // never per field.
+    const std::uint64_t key = fused_.orientation_sources * 0x9E3779B97F4A7C15ull ^ fused_.position_sources * 31 ^
+                              fused_.hfov_sources * 131 ^ fused_.focus_sources * 1031;
+    if (key == fused_axes_key_) {
+        return;
+    }
+    fused_axes_key_ = key;
+    log::info("fusion: " + fusion_status());
+}
+
+std::string FieldLoop::fusion_status() const {
+    if (!fusion_) {
+        return "single source";
+    }
+    const auto names = [&](std::uint64_t bits) {
+        std::string s;
+        for (std::size_t i = 0; i < fusion_->source_count(); ++i) {
+            if (bits & (std::uint64_t{1} << i)) {
+                s += (s.empty() ? "" : "+") + fusion_->source_settings(i).name;
+            }
+        }
+        return s.empty() ? std::string("none") : s;
+    };
+    std::string s = "orientation <- " + names(fused_.orientation_sources) + ", position <- " +
+                    names(fused_.position_sources) + ", hfov <- " + names(fused_.hfov_sources) + ", focus <- " +
+                    names(fused_.focus_sources);
+    for (std::size_t i = 0; i < fusion_->source_count(); ++i) {
+        const tracking::FusionSourceStatus& st = fusion_->source_status(i);
+        if (st.degraded) {
+            s += "; " + fusion_->source_settings(i).name + " degraded (" + st.degraded_reason + ")";
+        }
+    }
+    return s;
+}
+
+void FieldLoop::publish_camera(std::int64_t index, MonoInstant capture, const tracking::CameraState& camera,
+                               bool predicted) {
+    if (studio_.tracking_outputs.empty()) {
+        return;
+    }
+    published_.field_index = index;
+    published_.capture = capture;
+    published_.capture_tai.reset();
+    published_.camera = camera;
+    published_.zoom_raw = zoom_raw_;
+    published_.focus_raw = focus_raw_;
+    published_.predicted = predicted;
+    for (auto& o : studio_.tracking_outputs) {
+        o->publish(published_);
+    }
+}
+
+void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
+    const std::int64_t index = tick - studio_.timing.video_delay_fields;
+    const MonoInstant capture = reference_->instant_of(index);
+    const int parity = studio_.format.parity_of_field(index);
+
+    // Tracking: take what arrived, evaluate at the field's own instant. Every source is drained
+    // every field so no queue overflows.
+    for (std::size_t i = 0; i < studio_.sources.size(); ++i) {
+        auto& source = studio_.sources[i];
+        drained_.clear();
+        source->drain(drained_);
+        const Duration correction = latency_ ? latency_->correction(i) : Duration{0};
+        for (const auto& raw : drained_) {
+            const tracking::TrackingSample* sp = &raw;
+            if (correction.ns != 0) {  // an applied latency estimate
+                corrected_ = raw;
+                corrected_.t = raw.t - correction;
+                sp = &corrected_;
+            }
+            const tracking::TrackingSample& s = *sp;
+            if (latency_) {
+                latency_->feed(i, s);
+            }
+            if (fusion_) {
+                fusion_->add(i, s);
+            } else if (source.get() == camera_source_) {
+                poses_.insert(s);
+            }
+            if (i < studio_.lens_counts.size() && studio_.lens_counts[i] && !s.lost) {
+                zoom_raw_ = s.zoom_raw;
+                focus_raw_ = s.focus_raw;
+            }
+        }
+    }
+    const MonoInstant eval = capture + Duration::from_ms(studio_.timing.tracking_offset_ms);
+    tracking::CameraState camera = last_camera_;
+    const TrackingVerdict verdict = fusion_ ? camera_fused(eval, camera) : camera_single(eval, camera);
+    stats_.tracking_starved += verdict.starved ? 1 : 0;
     // A source without a lens (a magnetic tracker, a HID tracker without [source.lens]) reports
     // no field of view (0) and no focus: keep what the camera had, never render a 0-degree view.
     if (!(camera.hfov > 0.0)) {
@@ -182,9 +310,20 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
         camera.focus_m = last_camera_.focus_m;
     }
     last_camera_ = camera;
+    // Other engines get the camera as early as possible: before this field is rendered.
+    publish_camera(index, capture, camera, fusion_ ? fused_.predicted : verdict.gap.ns > 0 && verdict.starved);
 
     // Live video: the field captured at `capture`; when it is missing, the last one is reused.
     bool video_ok = studio_.input && studio_.input->take_field(index, live_);
+    if (video_ok) {
+        reference_->observe(live_.index, live_.capture);
+    } else if (studio_.input && studio_.timing.reference.kind == ReferenceKind::video) {
+        // Not locked yet, or the input renumbered: its newest field tells the PLL where it is.
+        const std::int64_t newest = studio_.input->latest_index();
+        if (newest >= 0 && studio_.input->take_field(newest, live_)) {
+            reference_->observe(live_.index, live_.capture);
+        }
+    }
     if (!video_ok) {
         ++stats_.video_missing;
     }
@@ -203,7 +342,7 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
 
     const MonoInstant done = now_monotonic();
     const Duration cost = done - wake;
-    const bool late = done.ns > clock_.instant_ns(tick + 1);
+    const bool late = done > reference_->deadline();
     stats_.late += late ? 1 : 0;
     stats_.cost.record(cost);
     ++stats_.delivered;
@@ -212,7 +351,7 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     }
     stats_.last_index = index;
     if (field_log_) {
-        write_field_log(out_, q, starved, video_ok, cost, late);
+        write_field_log(out_, verdict, video_ok, cost, late);
     }
     notifier_.ready();
     if (!late) {
@@ -220,8 +359,8 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     }
 }
 
-void FieldLoop::write_field_log(const VideoField& field, const tracking::PoseQuery& q, bool starved, bool video_ok,
-                                Duration cost, bool late) {
+void FieldLoop::write_field_log(const VideoField& field, const TrackingVerdict& v, bool video_ok, Duration cost,
+                                bool late) {
     const tracking::PanTiltRoll a = tracking::ptr_from_orientation(last_camera_.pose.orientation);
     const auto& p = last_camera_.pose.position;
     std::fprintf(field_log_,
@@ -230,8 +369,8 @@ void FieldLoop::write_field_log(const VideoField& field, const tracking::PoseQue
                  "\"hfov_deg\":%.6f,\"tracking\":\"%s\",\"starved\":%s,\"gap_ms\":%.3f,\"video\":%s,\"cost_ms\":%.3f,"
                  "\"late\":%s}\n",
                  field.index, field.parity, field.capture.ns, tracking::rad_to_deg(a.pan), tracking::rad_to_deg(a.tilt),
-                 tracking::rad_to_deg(a.roll), p.x, p.y, p.z, tracking::rad_to_deg(last_camera_.hfov),
-                 status_name(q.status), starved ? "true" : "false", q.gap.ms(), video_ok ? "true" : "false", cost.ms(),
+                 tracking::rad_to_deg(a.roll), p.x, p.y, p.z, tracking::rad_to_deg(last_camera_.hfov), v.status,
+                 v.starved ? "true" : "false", v.gap.ms(), video_ok ? "true" : "false", cost.ms(),
                  late ? "true" : "false");
 }
 
@@ -240,7 +379,7 @@ std::string FieldLoop::status_line() const {
            std::to_string(stats_.skipped) + ", per-field median " + ms(stats_.cost.percentile(50)) + " ms, p99 " +
            ms(stats_.cost.percentile(99)) + " ms, tracking held " + std::to_string(stats_.tracking_held) +
            ", starved " + std::to_string(stats_.tracking_starved) + ", video missing " +
-           std::to_string(stats_.video_missing);
+           std::to_string(stats_.video_missing) + "; " + describe(reference_->status()) + "; " + fusion_status();
 }
 
 }  // namespace vset::daemon

@@ -10,24 +10,28 @@
 #include <string>
 #include <vector>
 
+#include "core/genlock.hpp"
 #include "core/histogram.hpp"
 #include "core/image.hpp"
 #include "core/time.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/studio.hpp"
 #include "render/compositor.hpp"
+#include "sinks/camera_output.hpp"
+#include "tracking/fusion.hpp"
 #include "tracking/pose_buffer.hpp"
 
 namespace vset::daemon {
 
 struct FieldStats {
-    std::uint64_t delivered = 0;         // fields handed to the sinks
-    std::uint64_t late = 0;              // finished after their deadline (the next field's tick)
-    std::uint64_t skipped = 0;           // never processed because the loop fell too far behind
-    std::uint64_t video_missing = 0;     // no live field in time: the last one (or black) was used
-    std::uint64_t tracking_held = 0;     // no sample after the field instant: the newest was held
-    std::uint64_t tracking_starved = 0;  // the held sample was older than starve_after_ms
-    std::uint64_t tracking_empty = 0;    // no sample at all yet: the default camera was used
+    std::uint64_t delivered = 0;           // fields handed to the sinks
+    std::uint64_t late = 0;                // finished after their deadline (the next field's tick)
+    std::uint64_t skipped = 0;             // never processed because the loop fell too far behind
+    std::uint64_t video_missing = 0;       // no live field in time: the last one (or black) was used
+    std::uint64_t tracking_held = 0;       // no sample after the field instant: held (single) or predicted (filter)
+    std::uint64_t tracking_starved = 0;    // the newest sample was older than starve_after_ms
+    std::uint64_t tracking_empty = 0;      // no sample at all yet: the default camera was used
+    std::uint64_t prediction_bounded = 0;  // filter: predicted past max_prediction, held at that horizon
     std::int64_t first_index = -1;
     std::int64_t last_index = -1;
     DurationHistogram cost;         // wake-up to sinks fed, per field
@@ -46,17 +50,41 @@ public:
     const FieldStats& stats() const { return stats_; }
     // One line for STATUS= and the journal.
     std::string status_line() const;
+    // Which sources drive which axis, and which are degraded (filter), as of the last field.
+    std::string fusion_status() const;
+    const tracking::CameraFusion* fusion() const { return fusion_.get(); }
+    const FieldReference& reference() const { return *reference_; }
+    LatencyMonitor* latency() { return latency_.get(); }
 
 private:
+    // What the camera of one field came from, for the field log and the counters.
+    struct TrackingVerdict {
+        const char* status = "empty";  // single: the PoseBuffer status; filter: fused, predicted, bounded
+        Duration gap;                  // single: to the nearest sample used; filter: past the newest (>= 0)
+        bool starved = false;
+    };
     void process_field(std::int64_t tick, MonoInstant wake);
-    void write_field_log(const VideoField& field, const tracking::PoseQuery& q, bool starved, bool video_ok,
-                         Duration cost, bool late);
+    TrackingVerdict camera_single(MonoInstant eval, tracking::CameraState& camera);
+    TrackingVerdict camera_fused(MonoInstant eval, tracking::CameraState& camera);
+    void publish_camera(std::int64_t index, MonoInstant capture, const tracking::CameraState& camera, bool predicted);
+    void log_fusion_changes();
+    void write_field_log(const VideoField& field, const TrackingVerdict& v, bool video_ok, Duration cost, bool late);
 
     Studio& studio_;
     Notifier& notifier_;
-    TickClock clock_;
+    std::unique_ptr<FieldReference> reference_;
+    std::uint64_t genlock_events_ = 0;
     drivers::TrackingSource* camera_source_ = nullptr;
     tracking::PoseBuffer poses_;
+    std::unique_ptr<tracking::CameraFusion> fusion_;  // [fusion] method = "filter"
+    std::unique_ptr<LatencyMonitor> latency_;         // with a reference source
+    tracking::TrackingSample corrected_;
+    tracking::FusedCamera fused_;
+    std::uint64_t fused_axes_key_ = ~std::uint64_t{0};  // which sources drove which axes, last logged
+    // The lens source's raw counts, for the tracking outputs (only sources that report counts).
+    std::optional<double> zoom_raw_;
+    std::optional<double> focus_raw_;
+    sinks::PublishedCamera published_;
     std::vector<tracking::TrackingSample> drained_;
     render::FieldCompositor compositor_;
     VideoField live_;

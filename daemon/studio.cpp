@@ -37,6 +37,28 @@ VideoFormat read_format(config::Table& root) {
     return *f;
 }
 
+FieldReferenceSettings read_reference(config::Table& tt) {
+    FieldReferenceSettings r;
+    const std::string kind = tt.choice("reference", "free-run", {"free-run", "video", "ptp"});
+    r.kind = kind == "video" ? ReferenceKind::video : kind == "ptp" ? ReferenceKind::ptp : ReferenceKind::free_run;
+    r.ptp_clock = tt.string("ptp_clock", r.ptp_clock);
+    if (r.ptp_clock != "tai" && r.ptp_clock.rfind("/dev/ptp", 0) != 0) {
+        tt.fail("ptp_clock", "expected \"tai\" or a PTP hardware clock such as \"/dev/ptp0\"");
+    }
+    r.pll_bandwidth_hz = tt.number("pll_bandwidth_hz", r.pll_bandwidth_hz, 0.001, 1.0);
+    r.ptp_bandwidth_hz = tt.number("ptp_bandwidth_hz", r.ptp_bandwidth_hz, 0.001, 1.0);
+    r.max_slew_ppm = tt.number("max_slew_ppm", r.max_slew_ppm, 1.0, 100'000.0);
+    r.realign_above_fields = tt.number("realign_above_fields", r.realign_above_fields, 0.5, 1e6);
+    r.lock_threshold_us = tt.number("lock_threshold_us", r.lock_threshold_us, 1.0, 10'000.0);
+    r.lock_fields = static_cast<int>(tt.integer("lock_fields", r.lock_fields, 1, 10'000));
+    r.holdover_after_fields = static_cast<int>(tt.integer("holdover_after_fields", r.holdover_after_fields, 1, 10'000));
+    r.outlier_fields = tt.number("outlier_fields", r.outlier_fields, 0.01, 0.5);
+    r.confirm_fields = static_cast<int>(tt.integer("confirm_fields", r.confirm_fields, 1, 1000));
+    r.ptp_step_us = tt.number("ptp_step_us", r.ptp_step_us, 1.0, 1e6);
+    r.ptp_read_window_us = tt.number("ptp_read_window_us", r.ptp_read_window_us, 1.0, 10'000.0);
+    return r;
+}
+
 TimingSettings read_timing(config::Table& root) {
     TimingSettings t;
     auto tt = root.table("timing");
@@ -51,8 +73,25 @@ TimingSettings read_timing(config::Table& root) {
     t.starve_after_ms = tt->number("starve_after_ms", t.starve_after_ms, 1.0, 60'000.0);
     t.max_lag_fields = static_cast<int>(tt->integer("max_lag_fields", t.max_lag_fields, 1, 600));
     t.camera_source = tt->string("camera_source", "");
+    t.reference = read_reference(*tt);
     tt->finish();
     return t;
+}
+
+LatencySettings read_latency(config::Table& root) {
+    LatencySettings l;
+    auto lt = root.table("latency");
+    if (!lt) {
+        return l;
+    }
+    l.reference = lt->string("reference", "");
+    l.interval_s = lt->number("interval_s", l.interval_s, 0.5, 3600.0);
+    l.window_s = lt->number("window_s", l.window_s, 2.0, 120.0);
+    l.max_lag_ms = lt->number("max_lag_ms", l.max_lag_ms, 5.0, 1000.0);
+    l.apply = lt->boolean("apply", l.apply);
+    l.apply_below_ms = lt->number("apply_below_ms", l.apply_below_ms, 0.001, 10.0);
+    lt->finish();
+    return l;
 }
 
 RunSettings read_run(config::Table& root) {
@@ -78,6 +117,10 @@ Studio load_studio(const config::Document& doc) {
     s.format = read_format(root);
     s.timing = read_timing(root);
     s.run = read_run(root);
+    if (auto ft = root.table("fusion")) {
+        s.fusion = tracking::fusion_config_from(*ft);
+    }
+    s.latency = read_latency(root);
 
     // The ground truth of everything simulated: read first, the input and the devices share it.
     sim::CameraScript script = sim::CameraScript::default_move();
@@ -113,7 +156,40 @@ Studio load_studio(const config::Document& doc) {
         if (!names.insert(name).second) {
             t.fail("name", "two sources are named \"" + name + "\"; names must be unique");
         }
+        // The measurement model: the driver's defaults, then [source.fusion] (read before the
+        // driver finishes the table).
+        tracking::FusionSourceSettings model;
+        model.name = name;
+        model.observes = driver->observes;
+        model.drifting = driver->drifting;
+        if (auto ft = t.table("fusion")) {
+            model = tracking::fusion_source_settings_from(*ft, model);
+        }
+        s.fusion_sources.push_back(model);
+        s.lens_counts.push_back(type.starts_with("freed") || type.starts_with("canopen") || type.starts_with("modbus"));
+        // The same key and range the driver reads (drivers/source_settings.hpp).
+        s.configured_latency.push_back(Duration::from_ms(t.number("latency_ms", 0.0, 0.0, 1000.0)));
+        if (s.latency.reference.empty() ? (type == "grid" && !s.latency_reference) : name == s.latency.reference) {
+            s.latency_reference = i;
+        }
         s.sources.push_back(driver->make(name, t));
+    }
+    if (s.fusion.method == tracking::FusionMethod::filter) {
+        int drifting = 0;
+        for (std::size_t i = 0; i < s.fusion_sources.size(); ++i) {
+            drifting += s.fusion_sources[i].drifting ? 1 : 0;
+            if (drifting > tracking::CameraFusion::kMaxDrifting) {
+                source_tables[i].fail("fusion", "at most " + std::to_string(tracking::CameraFusion::kMaxDrifting) +
+                                                    " drifting sources (bias states) can be fused");
+            }
+        }
+        if (s.fusion_sources.size() > static_cast<std::size_t>(tracking::CameraFusion::kMaxSources)) {
+            source_tables.back().fail(
+                "type", "at most " + std::to_string(tracking::CameraFusion::kMaxSources) + " sources can be fused");
+        }
+    }
+    if (!s.latency.reference.empty() && !s.latency_reference) {
+        root.table("latency")->fail("reference", "no [[source]] is named \"" + s.latency.reference + "\"");
     }
     if (!s.timing.camera_source.empty() && !names.contains(s.timing.camera_source)) {
         auto tt = root.table("timing");
@@ -127,9 +203,15 @@ Studio load_studio(const config::Document& doc) {
             scene = sim::scene_settings_from(*sc);
         }
         scene.grid = board;
+        // A simulated camera that is not locked to the house reference: test material for
+        // [timing] reference = "video".
+        sim::CameraClockError clock;
+        clock.rate_ppm = input->number("clock_ppm", 0.0, -1000.0, 1000.0);
+        clock.phase_ms = input->number("clock_phase_ms", 0.0, -1000.0, 1000.0);
         input->finish();
         if (type == "sim") {
-            s.input = std::make_unique<sim::SimCameraInput>("sim-camera", script, scene);
+            s.input = std::make_unique<sim::SimCameraInput>("sim-camera", script, scene,
+                                                            sim::SimCameraInput::kDefaultRing, false, clock);
         }
     }
 
@@ -164,6 +246,14 @@ Studio load_studio(const config::Document& doc) {
         s.sinks.push_back(sinks::make_sink(t));
         if (!sink_names.insert(s.sinks.back()->name()).second) {
             t.fail("name", "two sinks are named \"" + s.sinks.back()->name() + "\"; give each [[sink]] its own name");
+        }
+    }
+    std::set<std::string> output_names;
+    for (auto& t : root.tables("tracking_output")) {
+        s.tracking_outputs.push_back(sinks::make_camera_output(t));
+        if (!output_names.insert(s.tracking_outputs.back()->name()).second) {
+            t.fail("name", "two tracking outputs are named \"" + s.tracking_outputs.back()->name() +
+                               "\"; give each [[tracking_output]] its own name");
         }
     }
     root.finish();

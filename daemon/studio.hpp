@@ -4,16 +4,21 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
 
+#include "core/genlock.hpp"
 #include "core/video_format.hpp"
+#include "daemon/latency_monitor.hpp"
 #include "drivers/source.hpp"
 #include "drivers/video_input.hpp"
 #include "render/settings.hpp"
 #include "sim/sim_device.hpp"
+#include "sinks/camera_output.hpp"
 #include "sinks/sink.hpp"
+#include "tracking/fusion_settings.hpp"
 #include "tracking/pose_buffer.hpp"
 
 namespace vset::config {
@@ -33,8 +38,10 @@ struct TimingSettings {
     double starve_after_ms = 100.0;
     // When the loop falls further behind than this, it skips ahead (counted and logged).
     int max_lag_fields = 4;
-    // Which source drives the camera (default: the first [[source]]).
+    // Which source drives the camera in [fusion] method = "single" (default: the first [[source]]).
     std::string camera_source;
+    // Where the field clock comes from: free run, the live video (PLL) or PTP (ST 2059-1).
+    FieldReferenceSettings reference;
 };
 
 struct RunSettings {
@@ -51,8 +58,20 @@ struct Studio {
     RunSettings run;
     render::RenderSettings render;
     std::vector<std::unique_ptr<drivers::TrackingSource>> sources;
+    // How the sources become one camera, and each source's measurement model (same order).
+    tracking::FusionConfig fusion;
+    std::vector<tracking::FusionSourceSettings> fusion_sources;
+    // Per source: its zoom_raw / focus_raw are encoder counts (FreeD, CAN, Modbus), which the
+    // tracking outputs pass through so other engines keep their own lens calibration.
+    std::vector<bool> lens_counts;
+    // Latency estimation ([latency]): against which source, and each source's configured latency.
+    LatencySettings latency;
+    std::optional<std::size_t> latency_reference;
+    std::vector<Duration> configured_latency;
     std::unique_ptr<drivers::VideoInput> input;
     std::vector<std::unique_ptr<sinks::Sink>> sinks;
+    // Tracking outputs: every field's camera re-published (FreeD, OpenTrackIO), the tracking hub.
+    std::vector<std::unique_ptr<sinks::CameraOutput>> tracking_outputs;
     // Devices simulated inside the daemon (the embedded studio): they speak real bytes over
     // real transports to the daemon's own drivers.
     std::vector<std::unique_ptr<sim::SimulatedDevice>> simulated_devices;

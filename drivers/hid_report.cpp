@@ -99,6 +99,9 @@ std::size_t Layout::report_size() const {
             end = std::max(end, f->offset + field_size(f->type));
         }
     }
+    if (timestamp) {
+        end = std::max(end, timestamp->offset + field_size(timestamp->type));
+    }
     return end + (report_id != 0 ? 1 : 0);
 }
 
@@ -140,7 +143,24 @@ Reject decode(const Layout& layout, std::span<const std::uint8_t> report, Values
     return Reject::none;
 }
 
-std::vector<std::uint8_t> encode(const Layout& layout, const Values& values) {
+namespace {
+
+std::uint32_t counter_mask(const TimestampField& ts) {
+    return ts.bits >= 32 ? 0xFFFF'FFFFu : (std::uint32_t{1} << ts.bits) - 1;
+}
+
+}  // namespace
+
+std::optional<std::uint32_t> timestamp_counter(const Layout& layout, std::span<const std::uint8_t> report) {
+    if (!layout.timestamp || report.size() < layout.report_size()) {
+        return std::nullopt;
+    }
+    const TimestampField& ts = *layout.timestamp;
+    const std::size_t base = layout.report_id != 0 ? 1 : 0;
+    return read_le(report.subspan(base + ts.offset), field_size(ts.type)) & counter_mask(ts);
+}
+
+std::vector<std::uint8_t> encode(const Layout& layout, const Values& values, std::uint32_t counter) {
     std::vector<std::uint8_t> report(layout.report_size(), 0);
     const std::size_t base = layout.report_id != 0 ? 1 : 0;
     if (base != 0) {
@@ -152,6 +172,10 @@ std::vector<std::uint8_t> encode(const Layout& layout, const Values& values) {
             write_le(std::span<std::uint8_t>(report).subspan(base + f->offset), field_size(f->type),
                      raw_bits(f->type, raw));
         }
+    }
+    if (const auto& ts = layout.timestamp) {
+        write_le(std::span<std::uint8_t>(report).subspan(base + ts->offset), field_size(ts->type),
+                 counter & counter_mask(*ts));
     }
     return report;
 }
@@ -166,6 +190,30 @@ Layout layout_from(config::Table& t) {
                "pan = { offset = 0, type = \"int32\", scale = 0.0001 }");
     }
     std::vector<std::pair<std::size_t, std::size_t>> used;  // [begin, end) of each field
+    const auto claim = [&used](config::Table& f, std::size_t begin, std::size_t end) {
+        for (const auto& [b, e] : used) {
+            if (begin < e && b < end) {
+                f.fail("offset", "expected a field that does not overlap another (bytes " + std::to_string(begin) +
+                                     ".." + std::to_string(end - 1) + " are already used)");
+            }
+        }
+        used.emplace_back(begin, end);
+    };
+    static constexpr std::array<std::pair<std::string_view, FieldType>, 7> kTypes = {{{"int8", FieldType::int8},
+                                                                                      {"uint8", FieldType::uint8},
+                                                                                      {"int16", FieldType::int16},
+                                                                                      {"uint16", FieldType::uint16},
+                                                                                      {"int32", FieldType::int32},
+                                                                                      {"uint32", FieldType::uint32},
+                                                                                      {"float32", FieldType::float32}}};
+    const auto type_of = [](const std::string& name) {
+        for (const auto& [n, ft] : kTypes) {
+            if (name == n) {
+                return ft;
+            }
+        }
+        return FieldType::int16;
+    };
     for (std::size_t a = 0; a < kAxes; ++a) {
         auto f = fields->table(kAxisNames[a]);
         if (!f) {
@@ -173,40 +221,32 @@ Layout layout_from(config::Table& t) {
         }
         Field field;
         field.offset = static_cast<std::size_t>(f->require_integer("offset", 0, 4000));
-        const std::string type =
-            f->require_choice("type", {"int8", "uint8", "int16", "uint16", "int32", "uint32", "float32"});
-        static constexpr std::array<std::pair<std::string_view, FieldType>, 7> kTypes = {
-            {{"int8", FieldType::int8},
-             {"uint8", FieldType::uint8},
-             {"int16", FieldType::int16},
-             {"uint16", FieldType::uint16},
-             {"int32", FieldType::int32},
-             {"uint32", FieldType::uint32},
-             {"float32", FieldType::float32}}};
-        for (const auto& [name, ft] : kTypes) {
-            if (type == name) {
-                field.type = ft;
-            }
-        }
+        field.type =
+            type_of(f->require_choice("type", {"int8", "uint8", "int16", "uint16", "int32", "uint32", "float32"}));
         field.scale = f->number("scale", 1.0, -1e9, 1e9);
         if (field.scale == 0.0) {
             f->fail("scale", "expected a non-zero scale");
         }
         field.bias = f->number("bias", 0.0, -1e9, 1e9);
-        const std::size_t begin = field.offset;
-        const std::size_t end = begin + field_size(field.type);
-        for (const auto& [b, e] : used) {
-            if (begin < e && b < end) {
-                f->fail("offset", "expected a field that does not overlap another (bytes " + std::to_string(begin) +
-                                      ".." + std::to_string(end - 1) + " are already used)");
-            }
-        }
-        used.emplace_back(begin, end);
+        claim(*f, field.offset, field.offset + field_size(field.type));
         f->finish();
         layout.fields[a] = field;
     }
+    const bool any_axis = !used.empty();
+    if (auto f = fields->table("timestamp")) {
+        TimestampField ts;
+        ts.offset = static_cast<std::size_t>(f->require_integer("offset", 0, 4000));
+        ts.type = type_of(f->require_choice("type", {"uint8", "uint16", "uint32"}));
+        const auto width = static_cast<std::int64_t>(8 * field_size(ts.type));
+        ts.bits = static_cast<unsigned>(f->integer("bits", width, 8, width));
+        ts.clock.ticks_per_second = Rational::make(f->require_integer("hz", 1, 1'000'000'000), 1);
+        tracking::device_clock_limits_from(*f, ts.clock);
+        claim(*f, ts.offset, ts.offset + field_size(ts.type));
+        f->finish();
+        layout.timestamp = ts;
+    }
     fields->finish();  // an unknown axis name first: it is the likelier mistake
-    if (used.empty()) {
+    if (!any_axis) {
         fields->fail("", "expected at least one of x, y, z, pan, tilt, roll, zoom, focus");
     }
     return layout;

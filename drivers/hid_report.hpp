@@ -14,6 +14,13 @@
 //     pan = { offset = 0, type = "int32", scale = 0.0001 }
 //                            type: int8, uint8, int16, uint16, int32, uint32, float32;
 //                            value = raw * scale + bias (scale default 1, bias default 0)
+//     timestamp = { offset = 26, type = "uint16", hz = 1000 }
+//                            optional: the device's own sample counter, a wrapping tick count
+//                            (type uint8, uint16 or uint32; bits = 12 for a counter narrower
+//                            than its field; hz: ticks per second, 1..1e9). The source widens it
+//                            across wraps and maps it to host time by a running offset-and-skew
+//                            fit (tracking/device_clock.hpp), whose limits max_skew_ppm = 500 and
+//                            jump_ms = 20 may be given here too
 // Fields may not overlap; axes not listed are reported as 0.
 #pragma once
 
@@ -23,6 +30,8 @@
 #include <span>
 #include <string_view>
 #include <vector>
+
+#include "tracking/device_clock.hpp"
 
 namespace vset::config {
 class Table;
@@ -44,9 +53,18 @@ struct Field {
     double bias = 0.0;
 };
 
+// A device tick counter in the report.
+struct TimestampField {
+    std::size_t offset = 0;
+    FieldType type = FieldType::uint16;   // uint8, uint16 or uint32
+    unsigned bits = 16;                   // the counter's width: 8..the field's
+    tracking::DeviceClockSettings clock;  // ticks_per_second is the counter's rate
+};
+
 struct Layout {
     std::uint8_t report_id = 0;  // 0: unnumbered
     std::array<std::optional<Field>, kAxes> fields;
+    std::optional<TimestampField> timestamp;
     // Bytes a report must have, the id byte included when numbered.
     std::size_t report_size() const;
 };
@@ -59,9 +77,13 @@ std::string_view reject_reason(Reject r);  // "wrong report id", "short report",
 // A report as hidapi returns it (byte 0 is the id for numbered reports). Longer reports are fine:
 // devices pad them.
 Reject decode(const Layout& layout, std::span<const std::uint8_t> report, Values& out);
+// The timestamp counter of a report that decode() accepted (its low `bits` bits); nullopt when
+// the layout has none or the report is too short.
+std::optional<std::uint32_t> timestamp_counter(const Layout& layout, std::span<const std::uint8_t> report);
 // The report a device with this layout sends for `values` (rounded to the field's integer grid
-// and saturated to its range); axes without a value send 0.
-std::vector<std::uint8_t> encode(const Layout& layout, const Values& values);
+// and saturated to its range) and, if the layout has one, the timestamp `counter` (its low
+// `bits` bits); axes without a value send 0.
+std::vector<std::uint8_t> encode(const Layout& layout, const Values& values, std::uint32_t counter = 0);
 
 // Reads report_id and [fields] from `t` (the [[source]] table); finishes the fields table.
 Layout layout_from(config::Table& t);

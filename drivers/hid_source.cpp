@@ -82,7 +82,19 @@ std::unique_ptr<TrackingSource> make_hid_source(const std::string& name, config:
 }
 
 HidSource::HidSource(std::string name, HidSourceSettings settings)
-    : name_(std::move(name)), settings_(std::move(settings)), publisher_(settings_.timing, settings_.mount) {}
+    : name_(std::move(name)), settings_(std::move(settings)), publisher_(settings_.timing, settings_.mount) {
+    if (const auto& ts = settings_.layout.timestamp) {
+        widener_.emplace(ts->bits);
+        clock_.emplace(ts->clock);
+    }
+}
+
+void HidSource::restart_device_clock() {
+    if (clock_) {
+        widener_->restart();
+        clock_->restart();
+    }
+}
 
 HidSource::~HidSource() {
     stop();
@@ -97,6 +109,7 @@ void HidSource::start() {
         return;
     }
     publisher_.restart_timing();
+    restart_device_clock();
     stop_requested_.store(false, std::memory_order_relaxed);
     status_.set(DeviceStatus::State::waiting_device);
     thread_ = std::thread([this] { run(); });
@@ -119,7 +132,14 @@ void HidSource::handle_report(std::span<const std::uint8_t> report, MonoInstant 
         rejected_.add(static_cast<std::size_t>(r) - 1);  // Reject::none is not a reason
         return;
     }
-    publisher_.publish(sample_from_hid(v, settings_.lens), read_time);
+    std::optional<MonoInstant> device_time;
+    if (clock_) {
+        if (const auto counter = hid::timestamp_counter(settings_.layout, report)) {
+            device_time = clock_->map(widener_->widen(*counter), read_time);
+            clock_health_.store(*clock_);
+        }
+    }
+    publisher_.publish(sample_from_hid(v, settings_.lens), read_time, device_time);
     status_.set(DeviceStatus::State::running);
 }
 
@@ -153,6 +173,7 @@ void HidSource::run() {
             continue;
         }
         status_.set_error("");
+        restart_device_clock();  // a re-plugged device starts its counter again
         if (opened_once) {
             events_.add(Event::reconnects);
         }
@@ -180,6 +201,7 @@ SourceHealth HidSource::health() const {
     publisher_.fill_health(h);
     rejected_.fill(h.rejected);
     events_.fill(h.events);
+    clock_health_.fill(h.events);
     h.state = status_.state_text();
     return h;
 }

@@ -13,7 +13,10 @@
 //
 // A missing or vanished device is not an error: the state is "waiting for device" and the I/O
 // thread retries every kRetryMs; events count "device lost" and "reconnects". Reports are
-// stamped with CLOCK_MONOTONIC right after hid_read returns (hidraw has no kernel stamps).
+// stamped with CLOCK_MONOTONIC right after hid_read returns (hidraw has no kernel stamps). With
+// a timestamp field in the layout, a sample's instant is instead the device's counter mapped to
+// that clock (tracking/device_clock.hpp; the fit starts afresh on every (re)connection), minus
+// latency_ms; events then add the map's ("device clock resets", ...).
 // Rejections: "wrong report id", "short report", "not a finite number".
 #pragma once
 
@@ -21,6 +24,7 @@
 #include <cstdint>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -30,6 +34,7 @@
 #include "drivers/named_counters.hpp"
 #include "drivers/sample_publisher.hpp"
 #include "drivers/source.hpp"
+#include "tracking/device_clock.hpp"
 #include "tracking/lens.hpp"
 
 namespace vset::drivers {
@@ -67,6 +72,9 @@ public:
     void drain(std::vector<tracking::TrackingSample>& out) override { publisher_.drain(out); }
     SourceHealth health() const override;
     std::string device_error() const;
+    // The device clock's current skew against the host's (ppm, + fast); 0 without a timestamp
+    // field or before the first report. Any thread.
+    double device_clock_skew_ppm() const { return clock_health_.skew_ppm(); }
 
     // One report as read (the I/O thread's step, public so a test can feed reports).
     void handle_report(std::span<const std::uint8_t> report, MonoInstant read_time);
@@ -75,6 +83,7 @@ private:
     enum class Event : std::uint8_t { device_lost, reconnects };
 
     void run();
+    void restart_device_clock();
 
     std::string name_;
     HidSourceSettings settings_;
@@ -85,6 +94,10 @@ private:
     std::atomic<std::uint64_t> frames_received_{0};
     NamedCounters rejected_{"wrong report id", "short report", "not a finite number"};
     NamedCounters events_{"device lost", "reconnects"};
+    // I/O thread only (engaged with a timestamp field):
+    std::optional<tracking::CounterWidener> widener_;
+    std::optional<tracking::DeviceClockMap> clock_;
+    tracking::DeviceClockHealth clock_health_;
 };
 
 std::unique_ptr<TrackingSource> make_hid_source(const std::string& name, config::Table& settings);

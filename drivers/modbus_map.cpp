@@ -475,7 +475,14 @@ std::size_t framings(std::span<const std::uint8_t> pdu, Direction direction, boo
     } else {  // multiple writes
         rsp.pdu_length = 5;
         if (pdu.size() >= 6) {
-            req.pdu_length = 6 + static_cast<std::size_t>(pdu[5]);
+            // At most 1968 coils or 123 registers (246 bytes, registers in pairs): a longer
+            // count would make a frame past the 256-byte RTU limit (found by the fuzzer).
+            const std::size_t bc = pdu[5];
+            if (bc == 0 || bc > 246 || (f == fc::kWriteRegisters && bc % 2 != 0)) {
+                has_req = false;
+            } else {
+                req.pdu_length = 6 + bc;
+            }
         }
     }
     if (prefer_response && has_rsp) {

@@ -88,8 +88,17 @@ OpenTrackioSettings opentrackio_settings_from(config::Table& t) {
             t.fail("allowed_senders", "expected IPv4 addresses such as \"127.0.0.1\", got \"" + a + "\"");
         }
     }
-    s.timestamps = t.choice("timestamps", "arrival", {"arrival", "ptp"}) == "ptp" ? OpenTrackioTimestamps::ptp
-                                                                                  : OpenTrackioTimestamps::arrival;
+    const std::string stamps = t.choice("timestamps", "arrival", {"arrival", "ptp", "device"});
+    s.timestamps = stamps == "ptp"      ? OpenTrackioTimestamps::ptp
+                   : stamps == "device" ? OpenTrackioTimestamps::device
+                                        : OpenTrackioTimestamps::arrival;
+    if (auto clock = t.table("device_clock")) {
+        if (s.timestamps != OpenTrackioTimestamps::device) {
+            clock->fail("", "only applies to timestamps = \"device\"");
+        }
+        tracking::device_clock_limits_from(*clock, s.device_clock);
+        clock->finish();
+    }
     const std::string sum =
         t.choice("checksum", "fletcher16", {"fletcher16", "fletcher16-swapped", "fletcher16-mod255"});
     otio::parse_checksum_variant(sum, s.checksum);
@@ -111,7 +120,8 @@ OpenTrackioSource::OpenTrackioSource(std::string name, OpenTrackioSettings setti
     : name_(std::move(name)),
       settings_(std::move(settings)),
       publisher_(settings_.timing, settings_.mount),
-      reassembler_(settings_.max_payload_bytes) {}
+      reassembler_(settings_.max_payload_bytes),
+      device_clock_(settings_.device_clock) {}
 
 OpenTrackioSource::~OpenTrackioSource() {
     stop();
@@ -134,6 +144,7 @@ void OpenTrackioSource::start() {
     stop_requested_.store(false, std::memory_order_relaxed);
     state_.store(State::waiting, std::memory_order_relaxed);
     publisher_.restart_timing();
+    device_clock_.restart();
     reassembler_.flush();
     duplicates_.clear();
     thread_ = std::thread([this, r = std::move(rx)]() mutable { run(std::move(r)); });
@@ -272,16 +283,22 @@ void OpenTrackioSource::handle_sample(const otio::Sample& m, MonoInstant receive
         s.focus_raw = l.encoders.focus.value_or(0.0);
     }
     std::optional<MonoInstant> device_time;
-    if (settings_.timestamps == OpenTrackioTimestamps::ptp) {
+    if (settings_.timestamps != OpenTrackioTimestamps::arrival) {
         if (!m.timing.sample_timestamp) {
             events_.add(Event::no_sample_timestamp);
-        } else {
+        } else if (settings_.timestamps == OpenTrackioTimestamps::ptp) {
             const auto t = ptp_to_monotonic(*m.timing.sample_timestamp, tai_minus_monotonic_ns());
             if (t && std::llabs((*t - received).ns) <= kMaxTimestampSkew.ns) {
                 device_time = t;
             } else {
                 events_.add(Event::implausible_timestamp);
             }
+        } else if (const auto ns = ptp_to_monotonic(*m.timing.sample_timestamp, 0)) {
+            // The tracker's clock as it is: only the fit relates it to ours.
+            device_time = device_clock_.map(ns->ns, received);
+            clock_health_.store(device_clock_);
+        } else {
+            events_.add(Event::implausible_timestamp);
         }
     }
     publisher_.publish(s, received, device_time);
@@ -298,6 +315,7 @@ SourceHealth OpenTrackioSource::health() const {
     publisher_.fill_health(h);
     rejected_.fill(h.rejected);
     events_.fill(h.events);
+    clock_health_.fill(h.events);
     switch (state_.load(std::memory_order_relaxed)) {
         case State::stopped:
             h.state = "stopped";

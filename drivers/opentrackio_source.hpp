@@ -19,7 +19,15 @@
 //                                         or the regular sample_rate grid fitted to arrivals;
 //                                         "ptp": the sample's own timing.sampleTimestamp (PTP, TAI)
 //                                         mapped to CLOCK_MONOTONIC through this host's CLOCK_TAI
-//                                         (see below); samples without one fall back to arrival
+//                                         (see below); samples without one fall back to arrival;
+//                                         "device": sampleTimestamp on the tracker's own clock,
+//                                         which need not follow ours: mapped to CLOCK_MONOTONIC
+//                                         by a running offset-and-skew fit against the arrivals
+//                                         (tracking/device_clock.hpp); samples without one fall
+//                                         back to arrival
+//   [source.device_clock]                 optional, "device" only: max_skew_ppm = 500 (the fit's
+//                                         skew bound), jump_ms = 20 (a departure from the fit
+//                                         that resets it)
 //   checksum = "fletcher16"               "fletcher16" (the 1.0 documents: mod 256, sum2 in the
 //                                         high byte), "fletcher16-swapped" (sum1 high: an early
 //                                         draft), "fletcher16-mod255" (another draft)
@@ -38,6 +46,12 @@
 // device (ptp4l + phc2sys, or chrony with the kernel TAI offset set); a sample more than 5 s away
 // from its arrival is taken as a clock mismatch: it is stamped on arrival and counted
 // ("implausible sample timestamp").
+//
+// Device timestamps: the fit takes the least delay seen as no delay, so the tracker's constant
+// processing and transport time is not removed (latency_ms still applies); the arrival jitter
+// and the clocks' drift are. Events add "device clock resets" (by reason: "device clock jumps",
+// "device clock steps back", "device clock gaps"), "device clock reordered" and "device clock
+// clamped"; device_clock_skew_ppm() gives the tracker's clock rate against ours.
 //
 // Rejections by reason (SourceHealth::rejected): "short header", "bad identifier", "length
 // mismatch", "bad checksum", "unsupported encoding", "vendor-specific encoding", "duplicate" (an
@@ -64,6 +78,7 @@
 #include "drivers/sample_publisher.hpp"
 #include "drivers/source.hpp"
 #include "drivers/source_settings.hpp"
+#include "tracking/device_clock.hpp"
 #include "tracking/mount.hpp"
 #include "tracking/sample.hpp"
 
@@ -71,7 +86,7 @@ namespace vset::drivers {
 
 class UdpReceiver;
 
-enum class OpenTrackioTimestamps : std::uint8_t { arrival, ptp };
+enum class OpenTrackioTimestamps : std::uint8_t { arrival, ptp, device };
 
 struct OpenTrackioSettings {
     std::string bind = "127.0.0.1";
@@ -81,6 +96,7 @@ struct OpenTrackioSettings {
     std::string interface_name;                      // multicast only; empty: the kernel's choice
     std::vector<std::string> allowed_senders;        // IPv4; empty: every sender
     OpenTrackioTimestamps timestamps = OpenTrackioTimestamps::arrival;
+    tracking::DeviceClockSettings device_clock;  // timestamps = device (ticks: nanoseconds)
     opentrackio::ChecksumVariant checksum = opentrackio::ChecksumVariant::standard;
     double sensor_width_mm = 0.0;  // 0: none until the static block
     std::size_t max_payload_bytes = opentrackio::kDefaultMaxPayload;
@@ -124,6 +140,8 @@ public:
     SourceHealth health() const override;
 
     std::uint16_t bound_port() const { return bound_port_.load(std::memory_order_acquire); }
+    // timestamps = "device": the tracker's clock rate against ours (ppm, + fast). Any thread.
+    double device_clock_skew_ppm() const { return clock_health_.skew_ppm(); }
     const OpenTrackioSettings& settings() const { return settings_; }
 
     enum class Reason : std::uint8_t {
@@ -174,6 +192,8 @@ private:
     opentrackio::Reassembler reassembler_;
     MonoInstant last_segment_;
     double static_sensor_width_mm_ = 0.0;
+    tracking::DeviceClockMap device_clock_;
+    tracking::DeviceClockHealth clock_health_;
 
     std::thread thread_;
     std::atomic<bool> stop_requested_{false};

@@ -10,19 +10,32 @@
 
 namespace vset::drivers {
 
+namespace {
+
+using namespace tracking;
+// An encoder head reports pan/tilt/roll and the lens; the camera's position is its mount's (a
+// tripod or pedestal base), so it observes position too unless [source.fusion] says otherwise.
+constexpr AxisMask kHead = axis_orientation | axis_position | axis_hfov | axis_focus;
+constexpr AxisMask kPose = axis_orientation | axis_position;
+
+}  // namespace
+
 const std::vector<DriverInfo>& drivers() {
     static const std::vector<DriverInfo> table = {
-        {"freed-udp", "FreeD D1 over UDP", make_freed_udp},
-        {"freed-serial", "FreeD D1 over a serial line", make_freed_serial},
-        {"canopen-slcan", "CANopen CiA 406 encoders through an slcan (Lawicel) serial CAN adapter", make_canopen_slcan},
-        {"canopen-socketcan", "CANopen CiA 406 encoders on a SocketCAN interface", make_canopen_socketcan},
-        {"hid", "USB HID tracker through hidapi (report layout from the config)", make_hid_source},
-        {"modbus-tcp", "Modbus TCP encoder head (polled holding/input registers)", make_modbus_tcp},
-        {"modbus-rtu", "Modbus RTU encoder head on a serial line (polled holding/input registers)", make_modbus_rtu},
-        {"flock-of-birds", "Ascension Flock of Birds magnetic tracker over RS-232", make_flock_of_birds},
-        {"opentrackio", "OpenTrackIO (SMPTE RIS OSVP) over UDP, unicast or multicast", make_opentrackio},
+        {"freed-udp", "FreeD D1 over UDP", make_freed_udp, kAllAxes},
+        {"freed-serial", "FreeD D1 over a serial line", make_freed_serial, kAllAxes},
+        {"canopen-slcan", "CANopen CiA 406 encoders through an slcan (Lawicel) serial CAN adapter", make_canopen_slcan,
+         kHead},
+        {"canopen-socketcan", "CANopen CiA 406 encoders on a SocketCAN interface", make_canopen_socketcan, kHead},
+        {"hid", "USB HID tracker through hidapi (report layout from the config)", make_hid_source,
+         kPose | axis_hfov | axis_focus},
+        {"modbus-tcp", "Modbus TCP encoder head (polled holding/input registers)", make_modbus_tcp, kHead},
+        {"modbus-rtu", "Modbus RTU encoder head on a serial line (polled holding/input registers)", make_modbus_rtu,
+         kHead},
+        {"flock-of-birds", "Ascension Flock of Birds magnetic tracker over RS-232", make_flock_of_birds, kPose, true},
+        {"opentrackio", "OpenTrackIO (SMPTE RIS OSVP) over UDP, unicast or multicast", make_opentrackio, kAllAxes},
         {"grid", "pattern-grid tracking: the camera from the two-tone grid on the backing in the live video",
-         make_grid_source},
+         make_grid_source, kPose | axis_hfov},
     };
     return table;
 }

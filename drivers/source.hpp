@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "tracking/fusion.hpp"
 #include "tracking/sample.hpp"
 
 namespace vset::config {
@@ -55,10 +56,14 @@ public:
 // A driver: the name used in the config (`type = "freed-udp"`), a one-line description, and a
 // factory that reads the source's own config table (throwing config::ConfigError on bad
 // settings, before anything is opened) and builds the source unstarted.
+// `observes` and `drifting` are the fusion defaults for the device kind (a source's
+// [source.fusion] table overrides them): which camera axes its samples really measure.
 struct DriverInfo {
     std::string type;
     std::string description;
     std::function<std::unique_ptr<TrackingSource>(const std::string& name, config::Table& settings)> make;
+    tracking::AxisMask observes = tracking::kAllAxes;
+    bool drifting = false;
 };
 
 // The table of drivers compiled into this build.

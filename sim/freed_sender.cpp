@@ -11,6 +11,7 @@
 #include <stdexcept>
 
 #include "config/reader.hpp"
+#include "drivers/camera_wire.hpp"
 #include "drivers/freed_udp.hpp"
 #include "sim/sample_random.hpp"
 
@@ -172,18 +173,11 @@ FreedSample FreedSender::sample(std::int64_t k) const {
     m.x_mm = truth.x_m * 1000.0 + sp * n_x;
     m.y_mm = truth.y_m * 1000.0 + sp * n_y;
     m.z_mm = truth.z_m * 1000.0 + sp * n_z;
-    const double hfov = tracking::deg_to_rad(truth.hfov_deg);
-    if (settings_.profile == drivers::FreedProfile::zcam && settings_.lens.empty()) {
-        const double focal_mm = settings_.sensor_width_mm / (2.0 * std::tan(hfov / 2.0));
-        drivers::write_lens_fields(settings_.profile, focal_mm, truth.focus_m, static_cast<unsigned>(k & 0xF),
-                                   settings_.iris_fstop, m);
-    } else {
-        const double focus = settings_.profile == drivers::FreedProfile::zcam
-                                 ? truth.focus_m
-                                 : static_cast<double>(settings_.focus_counts);
-        drivers::write_lens_fields(settings_.profile, settings_.lens.zoom_for_hfov(hfov), focus,
-                                   static_cast<unsigned>(k & 0xF), settings_.iris_fstop, m);
-    }
+    const double focus =
+        settings_.profile == drivers::FreedProfile::zcam ? truth.focus_m : static_cast<double>(settings_.focus_counts);
+    drivers::write_freed_lens_for_hfov(settings_.profile, settings_.lens, settings_.sensor_width_mm,
+                                       tracking::deg_to_rad(truth.hfov_deg), focus, static_cast<unsigned>(k & 0xF),
+                                       settings_.iris_fstop, m);
     if (settings_.profile == drivers::FreedProfile::generic || settings_.profile == drivers::FreedProfile::stype ||
         settings_.profile == drivers::FreedProfile::signed_center) {
         m.spare = static_cast<std::uint16_t>(static_cast<std::uint64_t>(k) & 0xFFFF);

@@ -38,6 +38,7 @@ HidDeviceSettings hid_device_settings_from(config::Table& t) {
     s.seed = static_cast<std::uint64_t>(t.integer("seed", 1, 0, INT64_MAX));
     s.drop_probability = t.number("drop_probability", 0.0, 0.0, 1.0);
     s.latency_ms = t.number("latency_ms", 0.0, 0.0, 1000.0);
+    s.clock_ppm = t.number("clock_ppm", 0.0, -1000.0, 1000.0);
     if (auto lens = t.table("lens")) {
         s.lens = tracking::lens_table_from(*lens);
         lens->finish();
@@ -92,7 +93,19 @@ std::vector<std::uint8_t> HidDevice::report(std::int64_t k) const {
     set(Axis::zoom,
         settings_.lens.empty() ? truth.hfov_deg : settings_.lens.zoom_for_hfov(tracking::deg_to_rad(truth.hfov_deg)));
     set(Axis::focus, truth.focus_m);
-    return drivers::hid::encode(settings_.layout, v);
+    return drivers::hid::encode(settings_.layout, v, static_cast<std::uint32_t>(device_ticks(k) & 0xFFFF'FFFF));
+}
+
+std::int64_t HidDevice::device_ticks(std::int64_t k) const {
+    if (!settings_.layout.timestamp) {
+        return 0;
+    }
+    // ticks = t_k (1 + ppm 1e-6) hz, to the nearest tick (halves up), in exact integers (ppb).
+    const Rational hz = settings_.layout.timestamp->clock.ticks_per_second;
+    const int128 num =
+        static_cast<int128>(instant(k).ns) * (1'000'000'000 + std::llround(settings_.clock_ppm * 1e3)) * hz.num;
+    const int128 den = static_cast<int128>(1'000'000'000'000'000'000) * hz.den;
+    return static_cast<std::int64_t>((num + den / 2) / den);
 }
 
 bool HidDevice::create() {

@@ -11,7 +11,11 @@
 //   noise_angle_deg = 0, noise_position_mm = 0   optical jitter (Gaussian sigma)
 //   seed = 1, drop_probability = 0, latency_ms = 0
 //   [sim.hid.lens]           hfov -> zoom for a zoom field (absent: zoom carries hfov in degrees)
-// Sample k describes the camera at k / rate of CLOCK_MONOTONIC and is sent at t_k + latency.
+//   clock_ppm = 0            with a timestamp field: how fast the device's clock runs (-1000..1000)
+// Sample k describes the camera at k / rate of CLOCK_MONOTONIC and is sent at t_k + latency. A
+// timestamp field (the layout gives its width and rate) carries the device clock at t_k,
+// t_k * (1 + clock_ppm 1e-6) counted at its hz from CLOCK_MONOTONIC's epoch, rounded to the
+// nearest tick (halves up) and wrapped to its bits.
 #pragma once
 
 #include <atomic>
@@ -42,6 +46,7 @@ struct HidDeviceSettings {
     double drop_probability = 0.0;
     double latency_ms = 0.0;
     tracking::LensTable lens;
+    double clock_ppm = 0.0;
 };
 
 HidDeviceSettings hid_device_settings_from(config::Table& t);
@@ -65,6 +70,9 @@ public:
 
     // The report for sample k (pure).
     std::vector<std::uint8_t> report(std::int64_t k) const;
+    // The device's tick count at sample k, before wrapping to the field's bits (0 without a
+    // timestamp field).
+    std::int64_t device_ticks(std::int64_t k) const;
     MonoInstant instant(std::int64_t k) const { return MonoInstant{clock_.instant_ns(k)}; }
     // Destroys the virtual device (the hidraw node goes away) / creates it again.
     void unplug();

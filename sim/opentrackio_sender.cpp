@@ -10,6 +10,7 @@
 #include <stdexcept>
 
 #include "config/reader.hpp"
+#include "drivers/camera_wire.hpp"
 #include "drivers/opentrackio_source.hpp"
 #include "drivers/source.hpp"
 #include "drivers/udp_socket.hpp"
@@ -45,19 +46,6 @@ std::string resolve_ipv4(const std::string& host) {
     std::memcpy(&a, res->ai_addr, sizeof a);
     freeaddrinfo(res);
     return drivers::format_ipv4(ntohl(a.sin_addr.s_addr));
-}
-
-otio::Transform transform_of(const tracking::Pose& p, const char* id) {
-    otio::Transform t;
-    t.id = id;
-    t.x = p.position.x;
-    t.y = p.position.y;
-    t.z = p.position.z;
-    const tracking::PanTiltRoll a = tracking::ptr_from_orientation(p.orientation);
-    t.pan_deg = tracking::rad_to_deg(a.pan);
-    t.tilt_deg = tracking::rad_to_deg(a.tilt);
-    t.roll_deg = tracking::rad_to_deg(a.roll);
-    return t;
 }
 
 }  // namespace
@@ -189,10 +177,7 @@ OpenTrackioSimSample OpenTrackioSender::sample(std::int64_t k, bool with_static,
     }
     m.timing.mode = "internal";
     m.timing.sample_rate = otio::FrameRate{settings_.rate.num, settings_.rate.den};
-    const std::int64_t tai = out.t.ns + tai_minus_monotonic_ns;
-    const std::int64_t sec = tai >= 0 ? tai / 1'000'000'000 : (tai - 999'999'999) / 1'000'000'000;
-    m.timing.sample_timestamp =
-        otio::Timestamp{std::max<std::int64_t>(sec, 0), static_cast<std::uint32_t>(tai - sec * 1'000'000'000)};
+    m.timing.sample_timestamp = otio::timestamp_from_tai_ns(out.t.ns + tai_minus_monotonic_ns);
     const std::uint16_t seq = static_cast<std::uint16_t>(static_cast<std::uint64_t>(k) & 0xFFFF);
     m.timing.sequence_number = seq;
     m.timing.synchronization = otio::Synchronization{true, true, "ptp"};
@@ -212,14 +197,14 @@ OpenTrackioSimSample OpenTrackioSender::sample(std::int64_t k, bool with_static,
         const otio::Transform origin = opentrackio_sim_origin();
         const tracking::Pose in_origin =
             tracking::compose(tracking::inverse(otio::transform_pose(origin)), otio::transform_pose(cam));
-        m.transforms = {origin, transform_of(in_origin, "Camera")};
+        m.transforms = {origin, otio::transform_from_pose(in_origin, "Camera")};
     } else {
         m.transforms = {cam};
     }
 
     otio::Lens lens;
     const double hfov = tracking::deg_to_rad(truth.hfov_deg);
-    lens.pinhole_focal_length_mm = settings_.sensor_width_mm / (2.0 * std::tan(0.5 * hfov));
+    lens.pinhole_focal_length_mm = drivers::pinhole_focal_length_mm(hfov, settings_.sensor_width_mm);
     lens.focus_distance_m = truth.focus_m;
     lens.f_stop = settings_.f_stop;
     lens.encoders.zoom = std::clamp((60.0 - truth.hfov_deg) / 55.0, 0.0, 1.0);

@@ -3,15 +3,62 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include <cmath>
+#include <stdexcept>
 #include <utility>
 
 #include "drivers/source.hpp"
 
 namespace vset::sim {
 
+CameraFieldClock::CameraFieldClock(Rational field_rate, CameraClockError error)
+    : nominal_(field_rate),
+      phase_ns_(std::llround(error.phase_ms * 1e6)),
+      scale_(1.0 / (1.0 + error.rate_ppm * 1e-6)),
+      exact_(error.rate_ppm == 0.0) {
+    if (!(std::fabs(error.rate_ppm) < 1e5) || !std::isfinite(error.phase_ms)) {
+        throw std::invalid_argument("camera clock error out of range");
+    }
+}
+
+MonoInstant CameraFieldClock::capture_instant(std::int64_t n) const {
+    const std::int64_t own = nominal_.instant_ns(n);
+    return MonoInstant{phase_ns_ + (exact_ ? own : std::llround(static_cast<double>(own) * scale_))};
+}
+
+std::int64_t CameraFieldClock::last_field_at_or_before(MonoInstant t) const {
+    if (exact_) {
+        return nominal_.last_tick_at_or_before(t.ns - phase_ns_);
+    }
+    // Invert in doubles, then settle on the exact rule (the rounding may put it a field off).
+    std::int64_t n = nominal_.last_tick_at_or_before(std::llround(static_cast<double>(t.ns - phase_ns_) / scale_));
+    while (capture_instant(n) > t) {
+        --n;
+    }
+    while (capture_instant(n + 1) <= t) {
+        ++n;
+    }
+    return n;
+}
+
+std::int64_t CameraFieldClock::first_field_at_or_after(MonoInstant t) const {
+    const std::int64_t n = last_field_at_or_before(t);
+    return capture_instant(n) == t ? n : n + 1;
+}
+
 SimCameraInput::SimCameraInput(std::string name, CameraScript script, SceneSettings scene, int ring_size,
-                               bool keep_alpha)
-    : name_(std::move(name)), script_(std::move(script)), scene_(scene), keep_alpha_(keep_alpha) {
+                               bool keep_alpha, CameraClockError clock_error)
+    : name_(std::move(name)),
+      script_(std::move(script)),
+      scene_(scene),
+      keep_alpha_(keep_alpha),
+      clock_error_(clock_error) {
+    try {
+        // Validates the error now, not on the render thread.
+        static_cast<void>(CameraFieldClock(Rational{50, 1}, clock_error_));
+    } catch (const std::invalid_argument&) {
+        throw drivers::DeviceError(name_ + ": the camera clock error must be finite, under 1e5 ppm");
+    }
     if (ring_size < 2) {
         throw drivers::DeviceError(name_ + ": the field ring needs at least 2 slots");
     }
@@ -48,8 +95,8 @@ void SimCameraInput::start(const VideoFormat& format) {
     if (keep_alpha_) {
         spare_alpha_.create(rows, format_.width, CV_32FC1);
     }
-    const TickClock clock(format_.field_rate());
-    const std::int64_t first = clock.first_tick_at_or_after(now_monotonic().ns);
+    const CameraFieldClock clock(format_.field_rate(), clock_error_);
+    const std::int64_t first = clock.first_field_at_or_after(now_monotonic());
     stop_.store(false);
     latest_.store(-1);
     running_.store(true);
@@ -69,9 +116,9 @@ void SimCameraInput::run(std::int64_t n) {
     // the field loop must win, so this thread runs at a lower priority (per-thread nice). If it
     // then falls behind, fields go missing at the loop and are counted, as with a real camera.
     setpriority(PRIO_PROCESS, static_cast<id_t>(gettid()), 10);
-    const TickClock clock(format_.field_rate());
+    const CameraFieldClock clock(format_.field_rate(), clock_error_);
     while (!stop_.load(std::memory_order_relaxed)) {
-        const MonoInstant t{clock.instant_ns(n)};
+        const MonoInstant t = clock.capture_instant(n);
         sleep_until(t);
         if (stop_.load(std::memory_order_relaxed)) {
             break;
@@ -90,7 +137,7 @@ void SimCameraInput::run(std::int64_t n) {
         latest_.store(n);
         captured_.fetch_add(1, std::memory_order_relaxed);
         // A camera does not replay the past: if rendering fell behind, resume at the newest field.
-        const std::int64_t latest = clock.last_tick_at_or_before(now_monotonic().ns);
+        const std::int64_t latest = clock.last_field_at_or_before(now_monotonic());
         if (latest > n + 1) {
             skipped_.fetch_add(static_cast<std::uint64_t>(latest - n - 1), std::memory_order_relaxed);
             n = latest;

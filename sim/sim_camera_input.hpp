@@ -1,7 +1,8 @@
 // The simulated camera as a live video input: renders the ground truth on the field clock.
 //
-// A thread waits until each field's capture instant t_n = instant_ns(n) of
-// TickClock(format.field_rate()) on CLOCK_MONOTONIC (epoch 0), renders field n with the camera
+// A thread waits until each field's capture instant t_n (by default instant_ns(n) of
+// TickClock(format.field_rate()) on CLOCK_MONOTONIC, epoch 0; with a CameraClock error, the
+// camera's own clock: see CameraFieldClock), renders field n with the camera
 // of the ground truth at t_n into a spare buffer and publishes it into a small ring. take_field()
 // copies from the ring under a per-slot lock that is only ever held for a copy or a buffer swap,
 // so it never waits for a render.
@@ -23,13 +24,39 @@
 
 namespace vset::sim {
 
+// An unlocked camera: its crystal runs rate_ppm fast and its fields are phase_ms late against the
+// studio's CLOCK_MONOTONIC field clock. Zero (the default) is a camera locked to that clock.
+struct CameraClockError {
+    double rate_ppm = 0.0;
+    double phase_ms = 0.0;
+};
+
+// The camera's field clock: field n is captured when the camera's own clock reads n / rate, and
+// that clock reads (t - phase) * (1 + rate_ppm 1e-6) at CLOCK_MONOTONIC t, so field n is stamped
+// (as a capture card stamps it, on CLOCK_MONOTONIC) at phase + instant_ns(n) / (1 + rate_ppm 1e-6).
+class CameraFieldClock {
+public:
+    CameraFieldClock(Rational field_rate, CameraClockError error = {});
+    MonoInstant capture_instant(std::int64_t n) const;
+    // The last field captured at or before t.
+    std::int64_t last_field_at_or_before(MonoInstant t) const;
+    std::int64_t first_field_at_or_after(MonoInstant t) const;
+
+private:
+    TickClock nominal_;
+    std::int64_t phase_ns_;
+    double scale_;  // 1 / (1 + rate_ppm 1e-6)
+    bool exact_;    // no rate error: integer arithmetic only, identical to TickClock
+};
+
 class SimCameraInput final : public drivers::VideoInput {
 public:
     static constexpr int kDefaultRing = 6;
 
     // keep_alpha: also keep each field's ground-truth alpha (CV_32F) for take_alpha().
+    // clock_error: an unlocked camera (for the genlock's video lock); default: locked.
     SimCameraInput(std::string name, CameraScript script, SceneSettings scene = {}, int ring_size = kDefaultRing,
-                   bool keep_alpha = false);
+                   bool keep_alpha = false, CameraClockError clock_error = {});
     ~SimCameraInput() override;
 
     const std::string& name() const override { return name_; }
@@ -43,6 +70,7 @@ public:
     // The ground-truth alpha of field `index` if it is still in the ring (keep_alpha only).
     bool take_alpha(std::int64_t index, cv::Mat& out);
     const CameraScript& script() const { return script_; }
+    const CameraClockError& clock_error() const { return clock_error_; }
     // Fields not rendered because the renderer fell more than a field behind (a render takes
     // longer than a field period on a loaded machine); the camera then resumes at the newest field.
     std::uint64_t fields_skipped() const { return skipped_.load(); }
@@ -62,6 +90,7 @@ private:
     CameraScript script_;
     SceneSettings scene_;
     bool keep_alpha_;
+    CameraClockError clock_error_;
     VideoFormat format_;
     std::unique_ptr<SyntheticCamera> camera_;
     std::vector<std::unique_ptr<Slot>> ring_;

@@ -45,6 +45,9 @@ int run_hid(const Options& options, Reader& in) {
                 line += ",\"" + std::string(kKeys[a]) + "\":" + fixed(*v[a]);
             }
         }
+        if (const auto counter = hid::timestamp_counter(layout, report)) {
+            line += ",\"timestamp\":" + std::to_string(*counter);
+        }
         emit(line + "}");
     });
     return 0;
@@ -63,7 +66,8 @@ const Protocol kHidProtocol = {
 Output, one line each:
   {"n":0,"offset":2,"pan_deg":90.0,"tilt_deg":-30.0,"x_m":1.5,"zoom":4660.0}
       the axes the layout has, after scale and bias: x_m, y_m, z_m (metres), pan_deg,
-      tilt_deg, roll_deg (degrees), zoom, focus; at most 6 decimals
+      tilt_deg, roll_deg (degrees), zoom, focus; at most 6 decimals; and "timestamp", the raw
+      device counter (its low bits), when the layout has a timestamp field
   {"n":1,"offset":17,"reject":"wrong report id","length":13,"bytes":"02 a0 ..."}
       "wrong report id", "short report" or "not a finite number"
 )",

@@ -2,10 +2,11 @@
 // measured here in one run on one machine, against the simulator's ground truth, and printed as
 // Markdown (stdout, and --output FILE). Nothing in the tables is hard-coded: rerun to refresh.
 //
-//   vset-accuracy [--output FILE] [--config FILE] [--fields N]
+//   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion]
 //
 // --config: the studio config whose [render] section is measured (default: the built-in
-// simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000).
+// simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000);
+// --only fusion: section 6 alone (default: every section).
 #include <sys/resource.h>
 #include <sys/utsname.h>
 #include <unistd.h>
@@ -65,11 +66,6 @@ namespace {
 
 using namespace vset;
 using namespace vset::bench;
-
-// The pixel scale of the pose table: a 5 degree (narrow, long-lens) view across 1920 pixels,
-// where a pose error is most visible.
-constexpr double kReferenceHfovDeg = 5.0;
-constexpr double kReferenceWidthPx = 1920.0;
 
 // Written with the results of timed calls, so the optimiser cannot drop them.
 volatile double g_sink = 0.0;
@@ -149,16 +145,6 @@ std::string utc_now() {
 
 // ---------------------------------------------------------------------------------------------
 // 1. Pose at the field instant.
-
-// The rotation angle between two unit quaternions (radians), stable near zero where acos is not.
-double angle_between(const glm::dquat& a, const glm::dquat& b) {
-    const glm::dquat d = glm::conjugate(a) * b;
-    return 2.0 * std::atan2(glm::length(glm::dvec3(d.x, d.y, d.z)), std::abs(d.w));
-}
-
-double angle_to_reference_px(double angle_rad) {
-    return tracking::rad_to_deg(angle_rad) / kReferenceHfovDeg * kReferenceWidthPx;
-}
 
 // What the FreeD driver makes of one datagram (drivers/freed_udp.cpp), with the sample's instant
 // given directly instead of a receive stamp minus latency: the timing error under test is the
@@ -675,6 +661,7 @@ struct Options {
     std::string output;
     std::string config = std::string(VSET_SOURCE_DIR) + "/config/examples/studio-sim.toml";
     int fields = 2000;
+    std::string only;  // empty: every section
 };
 
 Options parse_options(int argc, char** argv) {
@@ -696,8 +683,13 @@ Options parse_options(int argc, char** argv) {
             if (o.fields < 100) {
                 throw std::invalid_argument("--fields must be at least 100");
             }
+        } else if (a == "--only") {
+            o.only = value();
+            if (o.only != "fusion") {
+                throw std::invalid_argument("--only takes: fusion");
+            }
         } else if (a == "--help" || a == "-h") {
-            std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N]\n";
+            std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion]\n";
             std::exit(0);
         } else {
             throw std::invalid_argument("unknown argument '" + a + "' (try --help)");
@@ -730,12 +722,15 @@ int run(int argc, char** argv) {
         opt.config.rfind(source_dir, 0) == 0 ? opt.config.substr(source_dir.size()) : opt.config;
 
     std::ostringstream body;
-    progress("building the background");
-    const render::Panorama pano = render::make_background(settings.background);
-    pose_table(body);
-    panorama_table(body, settings, pano);
-    pipeline_and_keyer_tables(body, settings, scene, pano, config_name, opt.fields);
-    grid_table(body);
+    if (opt.only.empty()) {
+        progress("building the background");
+        const render::Panorama pano = render::make_background(settings.background);
+        pose_table(body);
+        panorama_table(body, settings, pano);
+        pipeline_and_keyer_tables(body, settings, scene, pano, config_name, opt.fields);
+        grid_table(body);
+    }
+    fusion_table(body);
 
     const double seconds = elapsed_ns(start, SteadyClock::now()) * 1e-9;
     const CpuTimes cpu_after = cpu_times();

@@ -5,10 +5,21 @@
 #include <cstdio>
 #include <iostream>
 
+#include "tracking/camera.hpp"
+
 namespace vset::bench {
 
 namespace {
 const SteadyClock::time_point g_start = SteadyClock::now();
+}
+
+double angle_between(const glm::dquat& a, const glm::dquat& b) {
+    const glm::dquat d = glm::conjugate(a) * b;
+    return 2.0 * std::atan2(glm::length(glm::dvec3(d.x, d.y, d.z)), std::abs(d.w));
+}
+
+double angle_to_reference_px(double angle_rad) {
+    return tracking::rad_to_deg(angle_rad) / kReferenceHfovDeg * kReferenceWidthPx;
 }
 
 double elapsed_ns(SteadyClock::time_point a, SteadyClock::time_point b) {

@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include <glm/gtc/quaternion.hpp>
+
 namespace vset::bench {
 
 using SteadyClock = std::chrono::steady_clock;
@@ -29,6 +31,14 @@ double percentile_sorted(const std::vector<double>& sorted, double p);
 Stats summarize(std::vector<double> v);
 
 std::string fixed(double v, int decimals);
+
+// The pixel scale of the pose tables: a 5 degree (long-lens) view across 1920 pixels.
+inline constexpr double kReferenceHfovDeg = 5.0;
+inline constexpr double kReferenceWidthPx = 1920.0;
+// The rotation angle between two unit quaternions (radians), stable near zero where acos is not.
+double angle_between(const glm::dquat& a, const glm::dquat& b);
+// An angle as pixels of the reference view.
+double angle_to_reference_px(double angle_rad);
 // Milliseconds from nanoseconds, two decimals.
 std::string ms(double ns);
 
@@ -38,5 +48,7 @@ void progress(const std::string& what);
 // The tables in their own files.
 // Section 5: pattern-grid tracking (bench/accuracy/grid_table.cpp).
 void grid_table(std::ostream& md);
+// Section 6: fusion of tracking sources at the field instant (bench/accuracy/fusion_table.cpp).
+void fusion_table(std::ostream& md);
 
 }  // namespace vset::bench

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <random>
 #include <string>
 #include <thread>
 #include <vector>
@@ -143,6 +144,93 @@ TEST(HidSource, ReportsBecomeSamplesAndBadOnesAreCounted) {
     EXPECT_EQ(h.samples_accepted, 1u);
     EXPECT_EQ(h.rejected.at("wrong report id"), 1u);
     EXPECT_EQ(h.rejected.at("short report"), 1u);
+}
+
+// A 16-bit, 1 kHz tick counter after the zoom field.
+const std::string kTimedLayout = std::string(kLayout) + "timestamp = { offset = 12, type = \"uint16\", hz = 1000 }\n";
+
+TEST(HidReport, ATimestampCounterIsPartOfTheLayout) {
+    const HidSourceSettings s = settings_of(kTimedLayout);
+    ASSERT_TRUE(s.layout.timestamp);
+    EXPECT_EQ(s.layout.timestamp->bits, 16u);
+    EXPECT_EQ(s.layout.timestamp->clock.ticks_per_second, (Rational{1000, 1}));
+    EXPECT_EQ(s.layout.timestamp->clock.max_skew_ppm, 500.0);
+    EXPECT_EQ(s.layout.report_size(), 15u);
+    std::vector<std::uint8_t> r = kReport;
+    r.insert(r.end(), {0xCD, 0xAB});  // 0xABCD at offset 12 (bytes 13..14 after the id)
+    hid::Values v{};
+    ASSERT_EQ(hid::decode(s.layout, r, v), hid::Reject::none);
+    EXPECT_EQ(at(v, Axis::zoom), 4660.0);
+    EXPECT_EQ(hid::timestamp_counter(s.layout, r), 0xABCDu);
+    EXPECT_EQ(hid::encode(s.layout, v, 0xABCD), r);
+    EXPECT_FALSE(hid::timestamp_counter(s.layout, std::span(r).first(14)));
+    EXPECT_FALSE(hid::timestamp_counter(settings_of(kLayout).layout, r));  // no timestamp field
+    // A 12-bit counter in a 16-bit field: only its bits count, both ways.
+    const HidSourceSettings twelve = settings_of(std::string(kLayout) +
+                                                 "timestamp = { offset = 12, type = \"uint16\", bits = 12, hz = 500, "
+                                                 "max_skew_ppm = 100, jump_ms = 5 }\n");
+    EXPECT_EQ(twelve.layout.timestamp->bits, 12u);
+    EXPECT_EQ(twelve.layout.timestamp->clock.max_skew_ppm, 100.0);
+    EXPECT_EQ(twelve.layout.timestamp->clock.jump_threshold, Duration::from_ms(5.0));
+    EXPECT_EQ(hid::timestamp_counter(twelve.layout, r), 0xBCDu);
+    const auto e = hid::encode(twelve.layout, v, 0xFFFF);
+    EXPECT_EQ(e[13], 0xFF);
+    EXPECT_EQ(e[14], 0x0F);
+}
+
+TEST(HidReport, TimestampConfigMistakesAreLocated) {
+    const auto fails_at = [](const std::string& ts, const std::string& where) {
+        try {
+            (void)settings_of(std::string(kLayout) + "timestamp = " + ts + "\n");
+            ADD_FAILURE() << "accepted: " << ts;
+        } catch (const config::ConfigError& e) {
+            EXPECT_NE(std::string(e.what()).find(where), std::string::npos) << e.what();
+        }
+    };
+    fails_at("{ offset = 12, type = \"uint16\" }", "source[0].fields.timestamp");                    // no hz
+    fails_at("{ offset = 12, type = \"int16\", hz = 1000 }", "source[0].fields.timestamp.type");     // signed
+    fails_at("{ offset = 11, type = \"uint16\", hz = 1000 }", "source[0].fields.timestamp.offset");  // on zoom
+    fails_at("{ offset = 12, type = \"uint16\", bits = 17, hz = 1000 }", "source[0].fields.timestamp.bits");
+    fails_at("{ offset = 12, type = \"uint16\", hz = 0 }", "source[0].fields.timestamp.hz");
+    fails_at("{ offset = 12, type = \"uint16\", hz = 1000, max_skew_ppm = 0 }",
+             "source[0].fields.timestamp.max_skew_ppm");
+    fails_at("{ offset = 12, type = \"uint16\", hz = 1000, scale = 2 }", "source[0].fields.timestamp");
+}
+
+// A device clock 120 ppm fast with a 16-bit 1 kHz counter (a wrap every 65 s), read with 1 ms
+// mean jitter: the samples land on the device's instants, over several wraps, without a reset.
+TEST(HidSource, TheDeviceCounterIsMappedToHostTime) {
+    HidSourceSettings settings = settings_of(kTimedLayout);
+    settings.timing.latency = Duration::from_ms(1.0);
+    HidSource src("hid", settings);
+    const std::int64_t host0 = 7'000'000'000'000;
+    std::mt19937_64 rng(3);
+    std::exponential_distribution<double> jitter(1e-6);
+    hid::Values v{};
+    v[static_cast<std::size_t>(Axis::pan)] = 10.0;
+    std::int64_t worst = 0;
+    std::vector<tracking::TrackingSample> got;
+    for (std::int64_t k = 0; k < 30'000; ++k) {  // 250 Hz for 120 s
+        const std::int64_t ticks = 40'000 + k * 4;
+        const std::int64_t truth = host0 + std::llround(static_cast<double>(k * 4'000'000) / (1.0 + 120e-6));
+        src.handle_report(hid::encode(settings.layout, v, static_cast<std::uint32_t>(ticks)),
+                          MonoInstant{truth + std::llround(jitter(rng))});
+        got.clear();
+        src.drain(got);
+        ASSERT_EQ(got.size(), 1u);
+        if (k >= 2500) {
+            worst = std::max(worst, std::abs(got[0].t.ns + 1'000'000 - truth));
+        }
+    }
+    EXPECT_LT(worst, 20'000);
+    EXPECT_NEAR(src.device_clock_skew_ppm(), 120.0, 2.0);
+    EXPECT_EQ(src.health().events.count("device clock resets"), 0u);
+    // The device restarts (its counter from 0, mid-range away): one reset.
+    const MonoInstant r{host0 + 121'000'000'000};
+    src.handle_report(hid::encode(settings.layout, v, 0), r);
+    src.drain(got);
+    EXPECT_EQ(got.back().t, r - Duration::from_ms(1.0));
+    EXPECT_EQ(src.health().events.at("device clock resets"), 1u);
 }
 
 TEST(HidSource, AMissingDeviceIsWaitedForNotFatal) {

@@ -483,3 +483,28 @@ TEST(ModbusTcpAdu, RequestResponseAndRejects) {
 
 }  // namespace
 }  // namespace vset::drivers::modbus
+
+namespace vset::drivers::modbus {
+namespace {
+
+// A write-multiple request whose byte count would make a frame past the 256-byte RTU limit is
+// not a frame, even with a matching CRC (a fuzzer finding: 9 + 250 = 259 bytes).
+TEST(ModbusScan, AWriteMultipleLongerThanTheRtuLimitIsNotAFrame) {
+    for (std::uint8_t bc : {std::uint8_t{250}, std::uint8_t{247}}) {
+        std::vector<std::uint8_t> frame = {1, 16, 0, 0, 0, static_cast<std::uint8_t>(bc / 2), bc};
+        frame.resize(7 + bc, 0x03);
+        append_crc(frame);
+        const ScanResult r = scan_rtu(frame, Direction::requests, nullptr, true);
+        EXPECT_NE(r.status, ScanStatus::frame) << int(bc);
+    }
+    // The largest legal one (123 registers, 246 bytes: 255 bytes on the wire) still is.
+    std::vector<std::uint8_t> frame = {1, 16, 0, 0, 0, 123, 246};
+    frame.resize(7 + 246, 0x03);
+    append_crc(frame);
+    const ScanResult r = scan_rtu(frame, Direction::requests, nullptr, true);
+    ASSERT_EQ(r.status, ScanStatus::frame);
+    EXPECT_EQ(r.frame.length, 255u);
+}
+
+}  // namespace
+}  // namespace vset::drivers::modbus

@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <random>
 #include <string>
 #include <thread>
 #include <vector>
@@ -331,6 +332,55 @@ TEST(OpenTrackioSource, PtpTimestampsAreMappedThroughTheHostTaiClock) {
     EXPECT_EQ(count(h.events, "implausible sample timestamp"), 1u);
 }
 
+// timestamps = "device": the tracker's clock is its own (another origin, 75 ppm fast); the fit
+// against the arrivals (1 ms mean one-sided jitter) puts each sample at its true instant.
+TEST(OpenTrackioSource, DeviceTimestampsAreFittedToTheHostClock) {
+    OpenTrackioSettings s = loopback();
+    s.timestamps = OpenTrackioTimestamps::device;
+    s.timing.latency = Duration::from_ms(2.0);
+    OpenTrackioSource src("otio", s);  // never started: datagrams are fed directly
+    const TickClock fields(Rational{60000, 1001});
+    const std::int64_t host0 = 50'000'000'000'000;  // ~14 h of uptime
+    const std::int64_t device0 = 1'234'567'890'123'456'789;
+    const auto device_ns = [&](std::int64_t k) {
+        return device0 + std::llround(static_cast<double>(fields.instant_ns(k)) * (1.0 + 75e-6));
+    };
+    std::mt19937_64 rng(42);
+    std::exponential_distribution<double> jitter(1e-6);  // mean 1 ms
+    std::int64_t worst = 0;
+    std::vector<TrackingSample> got;
+    for (std::int64_t k = 0; k < 1800; ++k) {
+        const std::int64_t truth = host0 + fields.instant_ns(k);
+        otio::Sample m = camera(static_cast<double>(k % 360));
+        const std::int64_t d = device_ns(k);
+        m.timing.sample_timestamp = otio::Timestamp{d / 1'000'000'000, static_cast<std::uint32_t>(d % 1'000'000'000)};
+        src.handle_datagram(datagram(m, static_cast<std::uint16_t>(k)), MonoInstant{truth + std::llround(jitter(rng))});
+        got.clear();
+        src.drain(got);
+        ASSERT_EQ(got.size(), 1u) << k;
+        EXPECT_LE(got[0].t, got[0].received - Duration::from_ms(2.0));
+        if (k >= 600) {  // after 10 s
+            worst = std::max(worst, std::abs(got[0].t.ns + 2'000'000 - truth));
+        }
+    }
+    EXPECT_LT(worst, 20'000);
+    EXPECT_NEAR(src.device_clock_skew_ppm(), 75.0, 2.0);
+    EXPECT_EQ(count(src.health().events, "device clock resets"), 0u);
+    // The tracker restarts its clock from 0: one reset, and the sample is taken at its arrival.
+    otio::Sample m = camera(1.0);
+    m.timing.sample_timestamp = otio::Timestamp{0, 5};
+    const MonoInstant r{host0 + fields.instant_ns(1800) + 300'000};
+    src.handle_datagram(datagram(m, 1800), r);
+    got.clear();
+    src.drain(got);
+    ASSERT_EQ(got.size(), 1u);
+    EXPECT_EQ(got[0].t, r - Duration::from_ms(2.0));
+    const SourceHealth h = src.health();
+    EXPECT_EQ(count(h.events, "device clock resets"), 1u);
+    EXPECT_EQ(count(h.events, "device clock steps back"), 1u);
+    EXPECT_EQ(count(h.events, "no sample timestamp"), 0u);
+}
+
 TEST(OpenTrackioSource, PtpToMonotonicArithmetic) {
     const auto t = ptp_to_monotonic(otio::Timestamp{1'700'000'000, 250'000'000}, 1'699'999'000'000'000'000);
     ASSERT_TRUE(t);
@@ -589,6 +639,21 @@ TEST(OpenTrackioConfig, EveryKey) {
     EXPECT_EQ(*s.timing.sample_rate, (Rational{60000, 1001}));
     EXPECT_EQ(s.mount.base.position, glm::dvec3(1.0, 2.0, 0.5));
     EXPECT_EQ(settings_of("checksum = \"fletcher16-mod255\"\n").checksum, otio::ChecksumVariant::mod255);
+}
+
+TEST(OpenTrackioConfig, DeviceTimestampsAndTheirClockLimits) {
+    const OpenTrackioSettings s =
+        settings_of("timestamps = \"device\"\n[source.device_clock]\nmax_skew_ppm = 200\njump_ms = 50\n");
+    EXPECT_EQ(s.timestamps, OpenTrackioTimestamps::device);
+    EXPECT_EQ(s.device_clock.max_skew_ppm, 200.0);
+    EXPECT_EQ(s.device_clock.jump_threshold, Duration::from_ms(50.0));
+    EXPECT_EQ(s.device_clock.ticks_per_second, (Rational{1'000'000'000, 1}));
+    EXPECT_EQ(settings_of("timestamps = \"device\"\n").device_clock.max_skew_ppm, 500.0);
+    EXPECT_EQ(config_error("[source.device_clock]\nmax_skew_ppm = 200\n").substr(0, 13), "device_clock:");
+    EXPECT_EQ(config_error("timestamps = \"device\"\n[source.device_clock]\nmax_skew_ppm = 1e6\n").substr(0, 26),
+              "device_clock.max_skew_ppm:");
+    EXPECT_NE(config_error("timestamps = \"device\"\n[source.device_clock]\nwindow = 3\n").find("window"),
+              std::string::npos);
 }
 
 TEST(OpenTrackioConfig, BadValuesAreLocated) {

@@ -21,6 +21,7 @@ TEST(AllDrivers, EverySimulatedDeviceFeedsItsSourceInOneDaemon) {
     testing::write_file(cfg,
                         "[video]\nformat = \"720p59.94\"\n"
                         "[timing]\ncamera_source = \"bird\"\n"  // the lens-less tracker drives the camera
+                        "[fusion]\nmethod = \"single\"\n"       // one driver at a time, as the config says
                         "[run]\nhealth_log_s = 1.0\n"
                         "[[source]]\ntype = \"freed-udp\"\nname = \"head\"\nport = " +
                             std::to_string(freed_port) +

@@ -78,6 +78,8 @@ format = "720p50"
 video_delay_fields = 3
 camera_source = "grid"
 max_lag_fields = 30
+[fusion]
+method = "single"  # the tracker's own measurements, field by field
 [grid]
 [input]
 type = "sim"

@@ -202,10 +202,10 @@ void every_field_delivered_in_order_at_its_exact_instant(const StudioRun& run) {
     EXPECT_EQ(program.y.size() * 2, log.size());
     EXPECT_EQ(program.interlace, "t");
     EXPECT_EQ(program.rate, "30000:1001");
-    // Tracking came from the FreeD head for (nearly) every field; none ran on an empty history.
-    const auto tracked = std::count_if(log.begin(), log.end(), [](const FieldRecord& r) {
-        return r.tracking == "interpolated" || r.tracking == "exact";
-    });
+    // Tracking came from the FreeD head for (nearly) every field, fused at the field's instant
+    // with samples on both sides of it; none ran on an empty history or a prediction.
+    const auto tracked =
+        std::count_if(log.begin(), log.end(), [](const FieldRecord& r) { return r.tracking == "fused"; });
     EXPECT_GE(tracked, static_cast<long>(log.size()) - 2);
 }
 

@@ -59,7 +59,7 @@ case $target in
         run_flags=(-max_len=4096 -dict="$src/tests/fuzz/config.dict")
         ;;
     hid)
-        sources=(tests/fuzz/hid_fuzz.cpp drivers/hid_report.cpp config/reader.cpp core/time.cpp)
+        sources=(tests/fuzz/hid_fuzz.cpp drivers/hid_report.cpp tracking/device_clock.cpp config/reader.cpp core/time.cpp)
         defines=("${toml[@]}")
         libs=("${toml_lib[@]}")
         run_flags=(-max_len=64)

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <random>
 #include <thread>
 
 #include <gtest/gtest.h>
@@ -57,6 +58,48 @@ TEST(HidDevice, ReportsCarryTheGroundTruthWithinTheFieldQuantisation) {
         EXPECT_NEAR(got.pose.position.z, truth.pose.position.z, 0.5e-5) << k;
         EXPECT_NEAR(got.zoom_raw, tracking::rad_to_deg(truth.hfov), 0.005) << k;  // zoom carries hfov in degrees
     }
+}
+
+// A simulated device whose clock runs 150 ppm fast, stamping reports with a 16-bit 100 kHz
+// counter (a wrap every 0.66 s), and the daemon's report path (HidSource::handle_report, as its
+// I/O thread calls it; uhid is not needed): each sample lands on the instant its report
+// describes, read with the device's 3 ms latency and 1 ms mean jitter.
+TEST(HidDevice, ItsSkewedCounterPutsTheDaemonsSamplesAtTheirInstants) {
+    auto doc =
+        config::Document::parse_string(std::string("report_id = 3\nrate = \"100\"\nclock_ppm = 150\n"
+                                                   "latency_ms = 3\n") +
+                                           kFields + "timestamp = { offset = 26, type = \"uint16\", hz = 100000 }\n",
+                                       "sim.toml");
+    auto root = doc->root();
+    const HidDeviceSettings s = hid_device_settings_from(root);
+    EXPECT_EQ(s.clock_ppm, 150.0);
+    HidDevice dev(CameraScript::default_move(), s);
+    drivers::HidSourceSettings rx;
+    rx.device = "/dev/hidraw-unused";
+    rx.layout = s.layout;
+    rx.timing.latency = Duration::from_ms(3.0);
+    drivers::HidSource src("hid", rx);
+    std::mt19937_64 rng(5);
+    std::exponential_distribution<double> jitter(1e-6);
+    std::int64_t worst = 0;
+    std::vector<tracking::TrackingSample> got;
+    for (std::int64_t k = 360'000; k < 363'000; ++k) {  // an hour into the run, 30 s of reports
+        const std::vector<std::uint8_t> r = dev.report(k);
+        // The counter is the device clock at t_k = k * 10 ms, 1000.15 ticks per report, to the nearest tick.
+        ASSERT_EQ(drivers::hid::timestamp_counter(s.layout, r),
+                  static_cast<std::uint32_t>(((k * 100'015 + 50) / 100) & 0xFFFF));
+        const MonoInstant read = dev.instant(k) + Duration::from_ms(3.0) + Duration{std::llround(jitter(rng))};
+        src.handle_report(r, read);
+        got.clear();
+        src.drain(got);
+        ASSERT_EQ(got.size(), 1u);
+        if (k >= 361'000) {
+            worst = std::max(worst, std::abs((got[0].t - dev.instant(k)).ns));
+        }
+    }
+    EXPECT_LT(worst, 25'000);  // 20 us of fit, 5 us of tick rounding
+    EXPECT_NEAR(src.device_clock_skew_ppm(), 150.0, 2.0);
+    EXPECT_EQ(src.health().events.count("device clock resets"), 0u);
 }
 
 // The kernel path: uhid -> hid core -> hidraw -> hidapi -> HidSource. Needs /dev/uhid (the

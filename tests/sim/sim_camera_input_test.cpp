@@ -93,6 +93,72 @@ TEST(SimCameraInput, FieldsFallOutOfTheRing) {
     EXPECT_EQ(f.index, in.latest_index());
 }
 
+TEST(CameraFieldClock, WithoutAnErrorItIsTheStudioFieldClock) {
+    const TickClock studio(hd().field_rate());
+    const CameraFieldClock locked(hd().field_rate());
+    const CameraFieldClock late(hd().field_rate(), CameraClockError{0.0, 2.5});
+    for (std::int64_t n : {0LL, 1LL, 599'400LL, 1'890'269'731LL, 123'456'789'012LL}) {
+        EXPECT_EQ(locked.capture_instant(n).ns, studio.instant_ns(n));
+        EXPECT_EQ(late.capture_instant(n).ns, studio.instant_ns(n) + 2'500'000);
+        EXPECT_EQ(locked.last_field_at_or_before(MonoInstant{studio.instant_ns(n)}), n);
+        EXPECT_EQ(locked.first_field_at_or_after(MonoInstant{studio.instant_ns(n) + 1}), n + 1);
+        EXPECT_EQ(late.first_field_at_or_after(MonoInstant{studio.instant_ns(n) + 2'500'000}), n);
+    }
+}
+
+TEST(CameraFieldClock, AFastCrystalCapturesMoreOftenOnTheMonotonicClock) {
+    const Rational rate = hd().field_rate();
+    const CameraClockError error{100.0, -3.0};
+    const CameraFieldClock clock(rate, error);
+    const double nominal = 1e9 * 1001.0 / 60000.0;
+    // Field n at phase + (n * 1001 / 60000 s) / (1 + 100e-6), to the ns.
+    for (std::int64_t n : {0LL, 1000LL, 600'000'000LL}) {
+        const double expected = -3e6 + static_cast<double>(n) * nominal / (1.0 + 100e-6);
+        EXPECT_NEAR(static_cast<double>(clock.capture_instant(n).ns), expected, 1.0 + expected * 1e-15);
+        const double spacing = static_cast<double>(clock.capture_instant(n + 1).ns - clock.capture_instant(n).ns);
+        EXPECT_NEAR(spacing, nominal / (1.0 + 100e-6), 1.5);  // each end rounded to the ns
+    }
+    // The inverse agrees with the forward rule at and around every capture.
+    for (std::int64_t n = 5'000'000; n < 5'000'050; ++n) {
+        const MonoInstant t = clock.capture_instant(n);
+        EXPECT_EQ(clock.last_field_at_or_before(t), n);
+        EXPECT_EQ(clock.last_field_at_or_before(t - Duration{1}), n - 1);
+        EXPECT_EQ(clock.first_field_at_or_after(t + Duration{1}), n + 1);
+        EXPECT_EQ(clock.first_field_at_or_after(t), n);
+    }
+    // An hour later the camera is 0.36 s (21.6 fields) ahead of the studio's field clock.
+    const TickClock studio(rate);
+    const std::int64_t hour = 3600LL * 1'000'000'000;
+    EXPECT_NEAR(
+        static_cast<double>(clock.last_field_at_or_before(MonoInstant{hour}) - studio.last_tick_at_or_before(hour)),
+        3600.0 * 100e-6 * 60000.0 / 1001.0, 1.0);
+}
+
+TEST(SimCameraInput, AnUnlockedCameraStampsItsOwnCaptures) {
+    const CameraClockError error{50.0, 3.5};
+    SimCameraInput in("sim-cam", CameraScript::default_move(), SceneSettings{}, SimCameraInput::kDefaultRing, false,
+                      error);
+    EXPECT_EQ(in.clock_error().rate_ppm, 50.0);
+    const CameraFieldClock clock(hd().field_rate(), error);
+    const TickClock studio(hd().field_rate());
+    const std::int64_t first = clock.first_field_at_or_after(now_monotonic());
+    in.start(hd());
+    const std::int64_t n = wait_for(in, first + 1);
+    ASSERT_GE(n, first + 1);
+    VideoField f;
+    ASSERT_TRUE(in.take_field(n, f));
+    EXPECT_EQ(f.index, n);
+    EXPECT_EQ(f.parity, hd().parity_of_field(n));
+    // Stamped at the camera's own capture instant, on CLOCK_MONOTONIC: not the studio's field n.
+    EXPECT_EQ(f.capture, clock.capture_instant(n));
+    EXPECT_NE(f.capture.ns, studio.instant_ns(n));
+    EXPECT_LE(f.capture, now_monotonic());
+    in.stop();
+    EXPECT_THROW(
+        SimCameraInput("x", CameraScript::default_move(), SceneSettings{}, 2, false, CameraClockError{1e9, 0.0}),
+        drivers::DeviceError);
+}
+
 TEST(SimCameraInput, RejectsBadSetups) {
     EXPECT_THROW(SimCameraInput("x", CameraScript::default_move(), SceneSettings{}, 1), drivers::DeviceError);
     SimCameraInput in("x", CameraScript::default_move());

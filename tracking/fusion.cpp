@@ -1,0 +1,1017 @@
+#include "tracking/fusion.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <glm/gtc/quaternion.hpp>
+
+namespace vset::tracking {
+
+namespace {
+
+constexpr int kMaxDim = 9 + 3 * CameraFusion::kMaxDrifting;  // [x(3), rate(3), accel(3), bias(3) per drifting source]
+constexpr int kMaxMeas = 3;
+
+// Fixed capacity, run-time size: Eigen keeps these on the stack, so nothing allocates.
+using Mat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxDim, kMaxDim>;
+using Vec = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxDim, 1>;
+using HMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxMeas, kMaxDim>;
+using KMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxDim, kMaxMeas>;
+using SMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxMeas, kMaxMeas>;
+using MVec = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxMeas, 1>;
+using Vec3 = Eigen::Vector3d;
+using Mat3 = Eigen::Matrix3d;
+
+Vec3 to_eigen(const glm::dvec3& v) {
+    return {v.x, v.y, v.z};
+}
+glm::dvec3 to_glm(const Vec3& v) {
+    return {v.x(), v.y(), v.z()};
+}
+
+// Rotation vector (world axes) -> unit quaternion, exact for small angles too.
+glm::dquat exp_rotation(const Vec3& v) {
+    const double angle = v.norm();
+    if (angle < 1e-9) {
+        return glm::normalize(glm::dquat(1.0, 0.5 * v.x(), 0.5 * v.y(), 0.5 * v.z()));
+    }
+    const Vec3 axis = v / angle;
+    return glm::angleAxis(angle, glm::dvec3(axis.x(), axis.y(), axis.z()));
+}
+
+// Unit quaternion -> rotation vector of the shortest rotation it represents (q and -q alike).
+Vec3 log_rotation(glm::dquat q) {
+    if (q.w < 0.0) {
+        q = -q;
+    }
+    const Vec3 v(q.x, q.y, q.z);
+    const double s = v.norm();
+    if (s < 1e-12) {
+        return 2.0 * v / std::max(q.w, 1e-300);
+    }
+    return v * (2.0 * std::atan2(s, q.w) / s);
+}
+
+Mat3 rotation_matrix(const Vec3& rotvec) {
+    const glm::dmat3 m = glm::mat3_cast(exp_rotation(rotvec));
+    Mat3 r;
+    for (int c = 0; c < 3; ++c) {
+        for (int rr = 0; rr < 3; ++rr) {
+            r(rr, c) = m[c][rr];
+        }
+    }
+    return r;
+}
+
+bool finite(const glm::dvec3& v) {
+    return std::isfinite(v.x) && std::isfinite(v.y) && std::isfinite(v.z);
+}
+bool finite(const glm::dquat& q) {
+    return std::isfinite(q.w) && std::isfinite(q.x) && std::isfinite(q.y) && std::isfinite(q.z);
+}
+
+// The standard normal quantile by bisection on erfc (once per construction, not per sample).
+double normal_quantile(double p) {
+    double lo = -40.0;
+    double hi = 40.0;
+    for (int i = 0; i < 200; ++i) {
+        const double mid = 0.5 * (lo + hi);
+        const double cdf = 0.5 * std::erfc(-mid / std::sqrt(2.0));
+        (cdf < p ? lo : hi) = mid;
+    }
+    return 0.5 * (lo + hi);
+}
+
+// Chi-square quantile with k degrees of freedom (Wilson-Hilferty; within 1% for k >= 1 at the
+// probabilities a gate uses).
+double chi2_quantile(double p, int k) {
+    const double z = normal_quantile(p);
+    const double a = 2.0 / (9.0 * k);
+    const double c = 1.0 - a + z * std::sqrt(a);
+    return k * c * c * c;
+}
+
+// One kinematic block of the state: `axes` components (3: a rotation or a position; 1: a lens
+// axis), their rate, with order 3 their acceleration, and a bias of `axes` components per
+// drifting source. The error state is laid out [x, rate, (accel,) bias_0, bias_1, ...].
+struct Block {
+    bool rotational = false;
+    int axes = 3;
+    int order = 2;  // 2: constant velocity; 3: constant acceleration
+    int biases = 0;
+    // Nominal state.
+    glm::dquat q{1.0, 0.0, 0.0, 0.0};  // rotational blocks
+    Vec3 x = Vec3::Zero();             // other blocks (component 0 only for a lens axis)
+    Vec3 rate = Vec3::Zero();
+    Vec3 accel = Vec3::Zero();  // order 3
+    std::array<Vec3, CameraFusion::kMaxDrifting> bias{Vec3::Zero(), Vec3::Zero()};
+    Mat P;
+    MonoInstant t;        // the instant the nominal state describes
+    MonoInstant updated;  // the instant of the newest accepted measurement
+    bool initialised = false;
+
+    int dim() const { return axes * (order + biases); }
+    int bias_at(int k) const { return axes * (order + k); }
+};
+
+// Everything the filter knows after one sample.
+struct State {
+    Block rot;
+    Block pos;
+    Block hfov;
+    Block focus;
+};
+
+struct BlockNoise {
+    // The square root of the white-noise density driving the highest derivative: acceleration
+    // (order 2: velocity change per sqrt(s)) or jerk (order 3: acceleration change per sqrt(s)).
+    double density = 0.0;
+    // Per bias slot: stationary sigma of each component, and the time constant.
+    std::array<double, CameraFusion::kMaxDrifting> bias_ss{};
+    std::array<double, CameraFusion::kMaxDrifting> bias_tau_s{60.0, 60.0};
+};
+
+void symmetrise(Mat& P) {
+    for (Eigen::Index r = 0; r < P.rows(); ++r) {
+        for (Eigen::Index c = r + 1; c < P.cols(); ++c) {
+            const double v = 0.5 * (P(r, c) + P(c, r));
+            P(r, c) = v;
+            P(c, r) = v;
+        }
+    }
+}
+
+// Propagates a block's nominal state and covariance by dt >= 0 (F P F^T + Q, with F's structure
+// used: only the x and rate rows and columns change).
+void propagate(Block& b, Duration dt_d, const BlockNoise& noise) {
+    const double dt = dt_d.seconds();
+    b.t = b.t + dt_d;
+    if (!(dt > 0.0)) {
+        return;
+    }
+    const int a = b.axes;
+    const bool ca = b.order == 3;
+    const double h = 0.5 * dt * dt;
+    Mat3 A = Mat3::Identity();
+    if (b.rotational) {
+        // The rotation over dt at the mean angular velocity of the interval.
+        const Vec3 step = (ca ? b.rate + 0.5 * dt * b.accel : b.rate) * dt;
+        b.q = glm::normalize(exp_rotation(step) * b.q);
+        A = rotation_matrix(step);  // world-frame errors turn with the camera
+    } else {
+        b.x.head(a) += b.rate.head(a) * dt;
+        if (ca) {
+            b.x.head(a) += b.accel.head(a) * h;
+        }
+    }
+    if (ca) {
+        b.rate.head(a) += b.accel.head(a) * dt;
+    }
+    // Rows, then columns: x' = A x + dt rate (+ dt^2/2 accel); rate' = rate (+ dt accel).
+    Mat& P = b.P;
+    {
+        Mat top = A.topLeftCorner(a, a) * P.topRows(a) + dt * P.middleRows(a, a);
+        if (ca) {
+            top += h * P.middleRows(2 * a, a);
+            Mat mid = P.middleRows(a, a) + dt * P.middleRows(2 * a, a);
+            P.middleRows(a, a) = mid;
+        }
+        P.topRows(a) = top;
+    }
+    {
+        Mat left = P.leftCols(a) * A.topLeftCorner(a, a).transpose() + dt * P.middleCols(a, a);
+        if (ca) {
+            left += h * P.middleCols(2 * a, a);
+            Mat mid = P.middleCols(a, a) + dt * P.middleCols(2 * a, a);
+            P.middleCols(a, a) = mid;
+        }
+        P.leftCols(a) = left;
+    }
+    // The discretised white noise, per axis: order 2 q [dt^3/3 dt^2/2; dt^2/2 dt]; order 3 the
+    // white-jerk matrix.
+    const double q = noise.density * noise.density;
+    const double d2 = dt * dt;
+    const double d3 = d2 * dt;
+    for (int i = 0; i < a; ++i) {
+        if (!ca) {
+            P(i, i) += q * d3 / 3.0;
+            P(i, a + i) += q * d2 / 2.0;
+            P(a + i, i) += q * d2 / 2.0;
+            P(a + i, a + i) += q * dt;
+            continue;
+        }
+        const int v = a + i;
+        const int c = 2 * a + i;
+        P(i, i) += q * d3 * d2 / 20.0;
+        P(i, v) += q * d2 * d2 / 8.0;
+        P(v, i) += q * d2 * d2 / 8.0;
+        P(i, c) += q * d3 / 6.0;
+        P(c, i) += q * d3 / 6.0;
+        P(v, v) += q * d3 / 3.0;
+        P(v, c) += q * d2 / 2.0;
+        P(c, v) += q * d2 / 2.0;
+        P(c, c) += q * dt;
+    }
+    // Gauss-Markov biases: decay towards zero, bounded variance.
+    for (int k = 0; k < b.biases; ++k) {
+        const auto kk = static_cast<std::size_t>(k);
+        const double phi = std::exp(-dt / noise.bias_tau_s[kk]);
+        const double qb = noise.bias_ss[kk] * noise.bias_ss[kk] * (1.0 - phi * phi);
+        const int first = b.bias_at(k);
+        P.middleRows(first, a) *= phi;
+        P.middleCols(first, a) *= phi;
+        for (int i = first; i < first + a; ++i) {
+            P(i, i) += qb;
+        }
+        b.bias[kk] *= phi;
+    }
+    symmetrise(P);
+}
+
+// The F of propagate() for dt, explicitly (for the smoother).
+Mat transition(const Block& b, double dt) {
+    const int a = b.axes;
+    const int n = b.dim();
+    const bool ca = b.order == 3;
+    Mat F = Mat::Identity(n, n);
+    if (b.rotational) {
+        F.topLeftCorner(3, 3) = rotation_matrix((ca ? b.rate + 0.5 * dt * b.accel : b.rate) * dt);
+    }
+    F.block(0, a, a, a).diagonal().setConstant(dt);
+    if (ca) {
+        F.block(0, 2 * a, a, a).diagonal().setConstant(0.5 * dt * dt);
+        F.block(a, 2 * a, a, a).diagonal().setConstant(dt);
+    }
+    return F;
+}
+
+// The error vector that takes nominal state `from` to `to` (same block layout).
+Vec difference(const Block& to, const Block& from) {
+    const int a = to.axes;
+    Vec d(to.dim());
+    if (to.rotational) {
+        d.head(3) = log_rotation(to.q * glm::inverse(from.q));
+    } else {
+        d.head(a) = to.x.head(a) - from.x.head(a);
+    }
+    d.segment(a, a) = to.rate.head(a) - from.rate.head(a);
+    if (to.order == 3) {
+        d.segment(2 * a, a) = to.accel.head(a) - from.accel.head(a);
+    }
+    for (int k = 0; k < to.biases; ++k) {
+        const auto kk = static_cast<std::size_t>(k);
+        d.segment(to.bias_at(k), a) = to.bias[kk].head(a) - from.bias[kk].head(a);
+    }
+    return d;
+}
+
+// Moves the nominal state by an error vector (multiplicative for the rotation).
+void inject(Block& b, const Vec& dx) {
+    const int a = b.axes;
+    if (b.rotational) {
+        b.q = glm::normalize(exp_rotation(dx.head(3)) * b.q);
+    } else {
+        b.x.head(a) += dx.head(a);
+    }
+    b.rate.head(a) += dx.segment(a, a);
+    if (b.order == 3) {
+        b.accel.head(a) += dx.segment(2 * a, a);
+    }
+    for (int k = 0; k < b.biases; ++k) {
+        b.bias[static_cast<std::size_t>(k)].head(a) += dx.segment(b.bias_at(k), a);
+    }
+}
+
+bool diagonal_sane(const Mat& P) {
+    for (int i = 0; i < P.rows(); ++i) {
+        if (!(P(i, i) > 0.0) || !std::isfinite(P(i, i))) {
+            return false;
+        }
+    }
+    return P.allFinite();
+}
+
+// One measurement of a block: residual r (measured minus predicted, in the error space of the
+// measurement), its Jacobian H and noise R.
+struct Measurement {
+    MVec r;
+    HMat H;
+    SMat R;
+};
+
+// Mahalanobis distance squared of a measurement against a block; fills S's factorisation.
+double mahalanobis2(const Block& b, const Measurement& m, SMat& S) {
+    S = m.H * b.P * m.H.transpose() + m.R;
+    Eigen::LDLT<SMat> ldlt(S);
+    if (ldlt.info() != Eigen::Success) {
+        return std::numeric_limits<double>::infinity();
+    }
+    const MVec y = ldlt.solve(m.r);
+    const double d2 = m.r.dot(y);
+    return std::isfinite(d2) && d2 >= 0.0 ? d2 : std::numeric_limits<double>::infinity();
+}
+
+// Kalman update in Joseph form, expanded (P - K H P - P H' K' + K S K', exact for any K),
+// then symmetrised. Returns false when the covariance had to be repaired.
+bool kalman_update(Block& b, const Measurement& m, const SMat& S) {
+    const KMat PHt = b.P * m.H.transpose();
+    Eigen::LDLT<SMat> ldlt(S);
+    const KMat K = ldlt.solve(PHt.transpose()).transpose();
+    const Vec dx = K * m.r;
+    b.P = b.P - K * PHt.transpose() - PHt * K.transpose() + K * S * K.transpose();
+    symmetrise(b.P);
+    if (!dx.allFinite()) {
+        return false;
+    }
+    inject(b, dx);
+    return diagonal_sane(b.P);
+}
+
+}  // namespace
+
+const char* axis_name(Axis a) {
+    switch (a) {
+        case axis_orientation:
+            return "orientation";
+        case axis_position:
+            return "position";
+        case axis_height:
+            return "height";
+        case axis_hfov:
+            return "hfov";
+        case axis_focus:
+            return "focus";
+    }
+    return nullptr;
+}
+
+std::string axes_text(AxisMask m) {
+    std::string out;
+    for (Axis a : {axis_orientation, axis_position, axis_height, axis_hfov, axis_focus}) {
+        if (m & a) {
+            out += out.empty() ? "" : ", ";
+            out += axis_name(a);
+        }
+    }
+    return out.empty() ? "none" : out;
+}
+
+struct CameraFusion::Impl {
+    struct Entry {
+        TrackingSample s;
+        std::uint16_t source = 0;
+        bool counted = false;   // its verdict is in the source's counters
+        bool accepted = false;  // the verdict counted
+    };
+
+    explicit Impl(const CameraFusion& f) : owner(f) {}
+
+    const CameraFusion& owner;
+    std::vector<Entry> entries;  // ring, time order from head
+    std::vector<State> snaps;    // snaps[i]: the state after entry i (same ring indices)
+    std::size_t head = 0;
+    std::size_t size = 0;
+    std::size_t applied = 0;     // entries [0, applied) have valid snapshots
+    State base;                  // the state before entry 0
+    State initial;               // the empty state (blocks laid out, nothing initialised)
+    std::vector<int> bias_slot;  // per source: its bias index, -1 when not drifting
+    BlockNoise rot_noise, pos_noise, hfov_noise, focus_noise;
+    MonoInstant base_until{std::numeric_limits<std::int64_t>::min()};  // newest sample folded into base
+    std::array<double, kMaxMeas * 2 + 1> gate{};                       // chi-square bound by dimension
+
+    std::size_t ring(std::size_t i) const { return (head + i) % entries.size(); }
+    Entry& entry(std::size_t i) { return entries[ring(i)]; }
+    const Entry& entry(std::size_t i) const { return entries[ring(i)]; }
+    State& snap(std::size_t i) { return snaps[ring(i)]; }
+    const State& snap(std::size_t i) const { return snaps[ring(i)]; }
+    const State& before(std::size_t i) const { return i == 0 ? base : snap(i - 1); }
+
+    // First index whose sample instant is later than t (entries at equal instants keep their
+    // arrival order).
+    std::size_t upper_bound(MonoInstant t) const {
+        std::size_t lo = 0;
+        std::size_t hi = size;
+        while (lo < hi) {
+            const std::size_t mid = lo + (hi - lo) / 2;
+            if (entry(mid).s.t <= t) {
+                lo = mid + 1;
+            } else {
+                hi = mid;
+            }
+        }
+        return lo;
+    }
+
+    static void propagate_to(Block& b, MonoInstant t, const BlockNoise& noise) {
+        if (b.initialised && t > b.t) {
+            propagate(b, t - b.t, noise);
+        }
+    }
+
+    // Folds entry 0 (applied) into the base state.
+    void fold_oldest() {
+        base = snap(0);
+        base_until = entry(0).s.t;
+        head = ring(1);
+        --size;
+        --applied;
+    }
+
+    void smooth(State& st, std::size_t k, MonoInstant t) const;
+
+    void apply_pending(CameraFusion& f) {
+        for (std::size_t i = applied; i < size; ++i) {
+            State& st = snap(i);
+            st = before(i);
+            Entry& e = entry(i);
+            const bool accepted = apply(f, st, e);
+            FusionSourceStatus& ss = f.status_[e.source];
+            if (!e.counted) {
+                e.counted = true;
+                e.accepted = accepted;
+                if (accepted) {
+                    ++ss.accepted;
+                    ss.rejects_in_row = 0;
+                    ss.last_accepted = std::max(ss.last_accepted, e.s.t);
+                } else {
+                    ++ss.gated;
+                    ++ss.rejects_in_row;
+                }
+            } else {
+                ++f.counters_.reapplied;
+                if (accepted != e.accepted) {
+                    // A re-run changed the verdict: keep the counters true to the final one.
+                    e.accepted = accepted;
+                    if (accepted) {
+                        ++ss.accepted;
+                        --ss.gated;
+                        ss.last_accepted = std::max(ss.last_accepted, e.s.t);
+                    } else {
+                        --ss.accepted;
+                        ++ss.gated;
+                    }
+                }
+            }
+        }
+        applied = size;
+    }
+
+    // Is another source, not `self`, currently carrying `axis` (accepted recently, not failing)?
+    bool others_carry(const CameraFusion& f, std::size_t self, AxisMask axis, MonoInstant t) const {
+        for (std::size_t i = 0; i < f.sources_.size(); ++i) {
+            if (i == self || !(f.sources_[i].observes & axis)) {
+                continue;
+            }
+            const FusionSourceStatus& s = f.status_[i];
+            if (s.last_accepted.ns != 0 && t - s.last_accepted <= f.sources_[i].stale_after &&
+                s.rejects_in_row < f.sources_[i].reject_limit) {
+                return true;
+            }
+        }
+        return false;
+    }
+
+    // Applies entry e to state st (already the state before it). True when accepted (a restart
+    // from the sample counts as accepted).
+    bool apply(CameraFusion& f, State& st, const Entry& e) {
+        const TrackingSample& s = e.s;
+        const FusionSourceSettings& src = f.sources_[e.source];
+        const int slot = bias_slot[e.source];
+        const AxisMask obs = src.observes;
+        const Duration restart_after = owner.settings_.restart_after;
+
+        // Which parts of the sample this source observes.
+        const bool has_rot = (obs & axis_orientation) != 0;
+        const bool has_pos = (obs & axis_position) != 0;
+        const bool has_height = !has_pos && (obs & axis_height) != 0;
+        const bool has_trans = has_pos || has_height;
+        const bool has_hfov = (obs & axis_hfov) && s.hfov > 0.0;
+        const bool has_focus = (obs & axis_focus) && s.focus_m > 0.0;
+
+        const bool own_cov = src.use_sample_covariance && s.covariance.has_value();
+        const auto cov = [&](int r, int c) { return (*s.covariance)[static_cast<std::size_t>(r * 6 + c)]; };
+        const double rot_var = std::pow(deg_to_rad(src.orientation_sigma_deg), 2);
+        const double pos_var = src.position_sigma_m * src.position_sigma_m;
+
+        // The sample's verdict is its pose's where it has one (a lens reading that agrees must not
+        // hide a pose that does not), else its lens axes'.
+        bool pose_accepted = false;
+        bool pose_rejected = false;
+        bool lens_accepted = false;
+        bool lens_rejected = false;
+        const bool count_restart = !e.counted;
+
+        // Pose: rotation and position, gated together (one sample, one verdict).
+        const glm::dquat q_meas = glm::normalize(s.pose.orientation);
+        const Vec3 p_meas = to_eigen(s.pose.position);
+        const bool rot_fresh = has_rot && (!st.rot.initialised || s.t - st.rot.updated > restart_after);
+        const bool pos_fresh = has_trans && (!st.pos.initialised || s.t - st.pos.updated > restart_after);
+        Measurement mr;
+        Measurement mp;
+        SMat Sr;
+        SMat Sp;
+        double d2 = 0.0;
+        int m_dim = 0;
+        if (has_rot && !rot_fresh) {
+            Block& b = st.rot;
+            propagate_to(b, s.t, rot_noise);
+            mr.H = HMat::Zero(3, b.dim());
+            mr.H.leftCols(3).setIdentity();
+            Vec3 bias = Vec3::Zero();
+            if (slot >= 0) {
+                mr.H.block(0, b.bias_at(slot), 3, 3).setIdentity();
+                bias = b.bias[static_cast<std::size_t>(slot)];
+            }
+            // Measured = exp(bias) * q: the residual is measured minus predicted, in world axes.
+            mr.r = log_rotation(q_meas * glm::inverse(exp_rotation(bias) * b.q));
+            mr.R = SMat::Identity(3, 3) * rot_var;
+            if (own_cov) {
+                for (int r = 0; r < 3; ++r) {
+                    for (int c = 0; c < 3; ++c) {
+                        mr.R(r, c) = cov(r, c);
+                    }
+                }
+            }
+            d2 += mahalanobis2(b, mr, Sr);
+            m_dim += 3;
+        }
+        if (has_trans && !pos_fresh) {
+            Block& b = st.pos;
+            propagate_to(b, s.t, pos_noise);
+            const Vec3 bias = slot >= 0 ? b.bias[static_cast<std::size_t>(slot)] : Vec3::Zero();
+            const Vec3 pred = b.x + bias;
+            if (has_pos) {
+                mp.H = HMat::Zero(3, b.dim());
+                mp.H.leftCols(3).setIdentity();
+                if (slot >= 0) {
+                    mp.H.block(0, b.bias_at(slot), 3, 3).setIdentity();
+                }
+                mp.r = p_meas - pred;
+                mp.R = SMat::Identity(3, 3) * pos_var;
+                if (own_cov) {
+                    for (int r = 0; r < 3; ++r) {
+                        for (int c = 0; c < 3; ++c) {
+                            mp.R(r, c) = cov(r + 3, c + 3);
+                        }
+                    }
+                }
+            } else {
+                mp.H = HMat::Zero(1, b.dim());
+                mp.H(0, 2) = 1.0;
+                if (slot >= 0) {
+                    mp.H(0, b.bias_at(slot) + 2) = 1.0;
+                }
+                mp.r = MVec::Constant(1, p_meas.z() - pred.z());
+                mp.R = SMat::Constant(1, 1, own_cov ? cov(5, 5) : pos_var);
+            }
+            d2 += mahalanobis2(b, mp, Sp);
+            m_dim += static_cast<int>(mp.r.size());
+        }
+        bool force = false;
+        if (m_dim > 0) {
+            if (d2 <= gate[static_cast<std::size_t>(m_dim)]) {
+                if (has_rot && !rot_fresh) {
+                    if (!kalman_update(st.rot, mr, Sr)) {
+                        repair(f, st.rot);
+                    }
+                    st.rot.updated = s.t;
+                }
+                if (has_trans && !pos_fresh) {
+                    if (!kalman_update(st.pos, mp, Sp)) {
+                        repair(f, st.pos);
+                    }
+                    st.pos.updated = s.t;
+                }
+                pose_accepted = true;
+            } else if (f.status_[e.source].rejects_in_row + 1 >= src.reject_limit &&
+                       !others_carry(f, e.source, obs & (axis_orientation | axis_position | axis_height), s.t)) {
+                // This source keeps disagreeing and no other carries these axes: the filter, not
+                // the source, is what is wrong (a recalibrated tracker, a move the model
+                // missed). Restart from the source.
+                force = true;
+            } else {
+                pose_rejected = true;
+            }
+        }
+        if (has_rot && (rot_fresh || force)) {
+            Vec x0 = Vec::Zero(st.rot.dim());
+            x0.head(3) = log_rotation(q_meas);
+            Vec p0 = Vec::Constant(st.rot.dim(), std::pow(deg_to_rad(1.0), 2));
+            p0.head(3).setConstant(own_cov ? std::max(cov(0, 0), std::max(cov(1, 1), cov(2, 2))) : rot_var);
+            p0.segment(3, 3).setConstant(std::pow(deg_to_rad(60.0), 2));
+            if (st.rot.order == 3) {
+                p0.segment(6, 3).setConstant(std::pow(deg_to_rad(300.0), 2));
+            }
+            restart(f, st.rot, s.t, x0, p0, force, count_restart);
+            pose_accepted = true;
+        }
+        if (has_trans && (pos_fresh || force)) {
+            Vec x0 = Vec::Zero(st.pos.dim());
+            x0.head(3) = p_meas;
+            Vec p0 = Vec::Constant(st.pos.dim(), 0.01);
+            p0.head(3).setConstant(has_pos ? pos_var : 1.0);  // height only: x, y unknown
+            p0(2) = pos_var;
+            p0.segment(3, 3).setConstant(1.0);
+            if (st.pos.order == 3) {
+                p0.segment(6, 3).setConstant(4.0);
+            }
+            restart(f, st.pos, s.t, x0, p0, force, count_restart);
+            pose_accepted = true;
+        }
+
+        // Lens axes, each on its own.
+        const auto lens = [&](Block& b, double value, double var, const BlockNoise& noise) {
+            if (!b.initialised || s.t - b.updated > restart_after) {
+                Vec x0 = Vec::Zero(2);
+                x0(0) = value;
+                Vec p0(2);
+                p0 << var, var * 100.0 + 1e-6;
+                restart(f, b, s.t, x0, p0, false, count_restart);
+                lens_accepted = true;
+                return;
+            }
+            propagate_to(b, s.t, noise);
+            Measurement m;
+            m.H = HMat::Zero(1, 2);
+            m.H(0, 0) = 1.0;
+            m.r = MVec::Constant(1, value - b.x(0));
+            m.R = SMat::Constant(1, 1, var);
+            SMat S;
+            if (mahalanobis2(b, m, S) <= gate[1]) {
+                if (!kalman_update(b, m, S)) {
+                    repair(f, b);
+                }
+                b.updated = s.t;
+                lens_accepted = true;
+            } else {
+                lens_rejected = true;
+            }
+        };
+        if (has_hfov) {
+            const double sigma =
+                src.use_sample_covariance && s.hfov_sigma > 0.0 ? s.hfov_sigma : deg_to_rad(src.hfov_sigma_deg);
+            lens(st.hfov, s.hfov, sigma * sigma, hfov_noise);
+        }
+        if (has_focus) {
+            lens(st.focus, s.focus_m, src.focus_sigma_m * src.focus_sigma_m, focus_noise);
+        }
+        if (pose_accepted || pose_rejected) {
+            return pose_accepted;
+        }
+        return lens_accepted || !lens_rejected;
+    }
+
+    // (Re)starts a block at a measurement; a forced restart keeps the other sources' biases.
+    static void restart(CameraFusion& f, Block& b, MonoInstant t, const Vec& x0, const Vec& P0diag, bool keep_biases,
+                        bool count) {
+        const auto biases = b.bias;
+        b.t = t;
+        b.updated = t;
+        b.rate.setZero();
+        b.accel.setZero();
+        for (auto& v : b.bias) {
+            v.setZero();
+        }
+        if (b.rotational) {
+            b.q = exp_rotation(x0.head(3));
+        } else {
+            b.x.head(b.axes) = x0.head(b.axes);
+        }
+        if (keep_biases) {
+            b.bias = biases;
+        }
+        b.P = P0diag.asDiagonal();
+        b.initialised = true;
+        f.counters_.restarts += count ? 1 : 0;
+    }
+
+    void repair(CameraFusion& f, Block& b) const {
+        // Keep the variances that are still sane, forget the correlations.
+        Mat P = Mat::Zero(b.dim(), b.dim());
+        for (int i = 0; i < b.dim(); ++i) {
+            const double v = b.P(i, i);
+            P(i, i) = std::isfinite(v) && v > 0.0 ? v : 1.0;
+        }
+        b.P = P;
+        ++f.counters_.covariance_repairs;
+    }
+};
+
+CameraFusion::CameraFusion(FusionSettings settings, std::vector<FusionSourceSettings> sources)
+    : settings_(settings), sources_(std::move(sources)), status_(sources_.size()), impl_(new Impl(*this)) {
+    if (sources_.size() > static_cast<std::size_t>(kMaxSources)) {
+        throw std::invalid_argument("fusion: at most " + std::to_string(kMaxSources) + " sources");
+    }
+    if (!(settings_.gate_probability > 0.5 && settings_.gate_probability < 1.0)) {
+        throw std::invalid_argument("fusion: gate_probability must lie in (0.5, 1)");
+    }
+    if (settings_.max_samples < 2) {
+        throw std::invalid_argument("fusion: max_samples must be at least 2");
+    }
+    if (settings_.history.ns <= 0 || settings_.max_prediction.ns < 0 || settings_.restart_after.ns <= 0 ||
+        settings_.smoothing_window.ns <= 0) {
+        throw std::invalid_argument("fusion: history and restart_after must be positive, max_prediction >= 0");
+    }
+    for (double v : {settings_.angular_accel_deg, settings_.linear_accel_m, settings_.hfov_accel_deg,
+                     settings_.focus_accel_m, settings_.angular_jerk_deg, settings_.linear_jerk_m}) {
+        if (!(v > 0.0) || !std::isfinite(v)) {
+            throw std::invalid_argument("fusion: process noise must be positive and finite");
+        }
+    }
+    Impl& m = *impl_;
+    const bool ca = settings_.motion == MotionModel::constant_acceleration;
+    m.rot_noise.density = deg_to_rad(ca ? settings_.angular_jerk_deg : settings_.angular_accel_deg);
+    m.pos_noise.density = ca ? settings_.linear_jerk_m : settings_.linear_accel_m;
+    m.hfov_noise.density = deg_to_rad(settings_.hfov_accel_deg);
+    m.focus_noise.density = settings_.focus_accel_m;
+    int drifting = 0;
+    m.bias_slot.assign(sources_.size(), -1);
+    for (std::size_t i = 0; i < sources_.size(); ++i) {
+        const FusionSourceSettings& s = sources_[i];
+        for (double v : {s.orientation_sigma_deg, s.position_sigma_m, s.hfov_sigma_deg, s.focus_sigma_m}) {
+            if (!(v > 0.0) || !std::isfinite(v)) {
+                throw std::invalid_argument("fusion: source " + s.name + ": noise sigmas must be positive");
+            }
+        }
+        if (s.reject_limit < 1 || s.stale_after.ns <= 0) {
+            throw std::invalid_argument("fusion: source " + s.name + ": reject_limit >= 1, stale_after > 0");
+        }
+        if (!s.drifting) {
+            continue;
+        }
+        if (drifting == kMaxDrifting) {
+            throw std::invalid_argument("fusion: at most " + std::to_string(kMaxDrifting) + " drifting sources");
+        }
+        if (!(s.bias_walk_deg > 0.0) || !(s.bias_walk_m > 0.0) || s.bias_time_constant.ns <= 0) {
+            throw std::invalid_argument("fusion: source " + s.name + ": bias walk and time constant must be positive");
+        }
+        const auto slot = static_cast<std::size_t>(drifting);
+        m.bias_slot[i] = drifting++;
+        const double tau = s.bias_time_constant.seconds();
+        // A random walk of w per sqrt(s) reaches w sqrt(tau / 2) as a Gauss-Markov process.
+        m.rot_noise.bias_ss[slot] = deg_to_rad(s.bias_walk_deg) * std::sqrt(tau / 2.0);
+        m.rot_noise.bias_tau_s[slot] = tau;
+        m.pos_noise.bias_ss[slot] = s.bias_walk_m * std::sqrt(tau / 2.0);
+        m.pos_noise.bias_tau_s[slot] = tau;
+    }
+    for (int k = 1; k <= kMaxMeas * 2; ++k) {
+        m.gate[static_cast<std::size_t>(k)] = chi2_quantile(settings_.gate_probability, k);
+    }
+    auto layout = [](Block& b, bool rotational, int axes, int order, int biases) {
+        b.rotational = rotational;
+        b.axes = axes;
+        b.order = order;
+        b.biases = biases;
+        b.P = Mat::Identity(b.dim(), b.dim());
+    };
+    layout(m.initial.rot, true, 3, ca ? 3 : 2, drifting);
+    layout(m.initial.pos, false, 3, ca ? 3 : 2, drifting);
+    layout(m.initial.hfov, false, 1, 2, 0);
+    layout(m.initial.focus, false, 1, 2, 0);
+    m.base = m.initial;
+    m.entries.resize(settings_.max_samples);
+    m.snaps.assign(settings_.max_samples, m.initial);
+}
+
+CameraFusion::~CameraFusion() = default;
+
+void CameraFusion::clear() {
+    Impl& m = *impl_;
+    m.head = 0;
+    m.size = 0;
+    m.applied = 0;
+    m.base = m.initial;
+    m.base_until = MonoInstant{std::numeric_limits<std::int64_t>::min()};
+}
+
+AddResult CameraFusion::add(std::size_t source, const TrackingSample& s) {
+    if (source >= sources_.size()) {
+        return AddResult::unknown_source;
+    }
+    FusionSourceStatus& st = status_[source];
+    if (s.lost) {
+        ++st.lost;
+        return AddResult::lost;
+    }
+    const bool finite_cov = !s.covariance || std::all_of(s.covariance->begin(), s.covariance->end(),
+                                                         [](double v) { return std::isfinite(v); });
+    if (!finite(s.pose.position) || !finite(s.pose.orientation) || !std::isfinite(s.hfov) ||
+        !std::isfinite(s.focus_m) || !(glm::length(s.pose.orientation) > 1e-6) || !finite_cov) {
+        ++st.not_finite;
+        return AddResult::not_finite;
+    }
+    Impl& m = *impl_;
+    // Too old: behind the history, or behind what is already folded into the base state.
+    if ((m.size > 0 && s.t < m.entry(m.size - 1).s.t - settings_.history) || s.t < m.base_until) {
+        ++st.too_old;
+        return AddResult::too_old;
+    }
+    if (m.size == m.entries.size()) {
+        // Full (more samples inside the history than max_samples): fold the oldest into the base.
+        m.apply_pending(*this);
+        m.fold_oldest();
+        ++counters_.evicted;
+        if (s.t < m.base_until) {
+            ++st.too_old;
+            return AddResult::too_old;
+        }
+    }
+    const std::size_t pos = m.upper_bound(s.t);
+    for (std::size_t i = m.size; i > pos; --i) {
+        m.entry(i) = m.entry(i - 1);
+    }
+    Impl::Entry& e = m.entry(pos);
+    e.s = s;
+    e.source = static_cast<std::uint16_t>(source);
+    e.counted = false;
+    e.accepted = false;
+    ++m.size;
+    ++st.filed;
+    if (pos < m.applied) {
+        m.applied = pos;
+        ++counters_.reruns;
+        ++st.late;
+        return AddResult::filed_late;
+    }
+    return AddResult::filed;
+}
+
+FusedCamera CameraFusion::evaluate(MonoInstant t) {
+    Impl& m = *impl_;
+    m.apply_pending(*this);
+    // Fold what is older than the history into the base, so a re-run never reaches further back.
+    if (m.size > 0) {
+        const MonoInstant horizon = m.entry(m.size - 1).s.t - settings_.history;
+        while (m.size > 1 && m.entry(0).s.t < horizon) {
+            m.fold_oldest();
+        }
+    }
+
+    FusedCamera out;
+    const std::size_t k = m.upper_bound(t);  // entries [0, k) are at or before t
+    State st = k == 0 ? m.base : m.snap(k - 1);
+    const State& latest = m.size ? m.snap(m.size - 1) : m.base;
+    const MonoInstant newest = m.size ? m.entry(m.size - 1).s.t : m.base_until;
+    out.ahead = m.size ? t - newest : Duration{0};
+
+    // Each block to t; past its newest measurement a prediction, at most max_prediction ahead.
+    const auto settle = [&](Block& b, const Block& newest_block, const BlockNoise& noise) {
+        if (!b.initialised) {
+            return;
+        }
+        if (t < b.t) {
+            out.before_history = true;  // older than the history: the oldest state, held
+            return;
+        }
+        MonoInstant target = t;
+        const MonoInstant last = newest_block.updated;
+        if (t > last) {
+            out.predicted = true;
+            if (t - last > settings_.max_prediction) {
+                target = std::max(b.t, last + settings_.max_prediction);
+                out.prediction_bounded = true;
+            }
+        }
+        Impl::propagate_to(b, target, noise);
+    };
+    settle(st.rot, latest.rot, m.rot_noise);
+    settle(st.pos, latest.pos, m.pos_noise);
+    settle(st.hfov, latest.hfov, m.hfov_noise);
+    settle(st.focus, latest.focus, m.focus_noise);
+    if (settings_.smoothing && k < m.size) {
+        m.smooth(st, k, t);
+    }
+
+    out.has_orientation = st.rot.initialised;
+    out.has_position = st.pos.initialised;
+    out.has_hfov = st.hfov.initialised;
+    out.has_focus = st.focus.initialised;
+    if (st.rot.initialised) {
+        out.camera.pose.orientation = st.rot.q;
+        out.angular_velocity = to_glm(st.rot.rate);
+        out.orientation_sigma_rad = std::sqrt(std::max(0.0, st.rot.P.topLeftCorner(3, 3).trace() / 3.0));
+    }
+    if (st.pos.initialised) {
+        out.camera.pose.position = to_glm(st.pos.x);
+        out.velocity = to_glm(st.pos.rate);
+        out.position_sigma_m = std::sqrt(std::max(0.0, st.pos.P.topLeftCorner(3, 3).trace() / 3.0));
+    }
+    if (st.hfov.initialised) {
+        out.camera.hfov = st.hfov.x(0);
+        out.hfov_sigma_rad = std::sqrt(std::max(0.0, st.hfov.P(0, 0)));
+    }
+    if (st.focus.initialised) {
+        out.camera.focus_m = st.focus.x(0);
+    }
+
+    // Source health as of this instant, and which sources carry which axis.
+    for (std::size_t i = 0; i < sources_.size(); ++i) {
+        FusionSourceStatus& s = status_[i];
+        const FusionSourceSettings& cfg = sources_[i];
+        if (s.last_accepted.ns == 0) {
+            s.degraded = true;
+            s.degraded_reason = "no samples yet";
+        } else if (s.rejects_in_row >= cfg.reject_limit) {
+            s.degraded = true;
+            s.degraded_reason = "failing the gate";
+        } else if (t - s.last_accepted > cfg.stale_after) {
+            s.degraded = true;
+            s.degraded_reason = "stale";
+        } else {
+            s.degraded = false;
+            s.degraded_reason = "";
+        }
+        if (const int slot = m.bias_slot[i]; slot >= 0) {
+            const auto sl = static_cast<std::size_t>(slot);
+            s.bias_rotation_deg = to_glm(latest.rot.bias[sl] * rad_to_deg(1.0));
+            s.bias_position_m = to_glm(latest.pos.bias[sl]);
+        }
+        if (s.degraded) {
+            continue;
+        }
+        const std::uint64_t bit = std::uint64_t{1} << i;
+        out.orientation_sources |= (cfg.observes & axis_orientation) ? bit : 0;
+        out.position_sources |= (cfg.observes & (axis_position | axis_height)) ? bit : 0;
+        out.hfov_sources |= (cfg.observes & axis_hfov) ? bit : 0;
+        out.focus_sources |= (cfg.observes & axis_focus) ? bit : 0;
+    }
+    return out;
+}
+
+void CameraFusion::Impl::smooth(State& st, std::size_t k, MonoInstant t) const {
+    // Rauch-Tung-Striebel over each block's own updates after t. The nodes are the causal
+    // estimate at t (already in st) and the posterior after each later sample that updated the
+    // block; backwards, each node is pulled towards its smoothed successor.
+    const auto run = [&](Block State::*member, const BlockNoise& noise) {
+        Block& at_t = st.*member;
+        if (!at_t.initialised || at_t.t != t) {
+            return;  // not at t (held before the history or bounded): nothing to smooth
+        }
+        std::array<const Block*, 64> nodes{};
+        std::size_t count = 0;
+        MonoInstant last = t;
+        const MonoInstant until = t + owner.settings_.smoothing_window;
+        for (std::size_t i = k; i < size && count < nodes.size() && entry(i).s.t <= until; ++i) {
+            const Block& b = snap(i).*member;
+            if (b.initialised && b.updated > last && b.t == b.updated) {
+                nodes[count++] = &b;
+                last = b.updated;
+            }
+        }
+        if (count == 0) {
+            return;
+        }
+        Block xs = *nodes[count - 1];  // the smoothed successor, starting from the newest posterior
+        for (std::size_t j = count; j-- > 0;) {
+            const Block& post = j == 0 ? at_t : *nodes[j - 1];
+            const Block& next = *nodes[j];
+            Block prior = post;
+            const Duration dt = next.t - post.t;
+            propagate(prior, dt, noise);
+            const Mat F = transition(post, dt.seconds());
+            Eigen::LLT<Mat> llt(prior.P);
+            if (llt.info() != Eigen::Success) {
+                return;  // keep the causal estimate
+            }
+            const Mat G = llt.solve(F * post.P).transpose();  // P_post F' P_prior^-1
+            const Vec dx = G * difference(xs, prior);
+            Block smoothed = post;
+            inject(smoothed, dx);
+            smoothed.P = post.P + G * (xs.P - prior.P) * G.transpose();
+            symmetrise(smoothed.P);
+            xs = smoothed;
+        }
+        const MonoInstant keep_updated = at_t.updated;
+        at_t = xs;
+        at_t.t = t;
+        at_t.updated = keep_updated;
+    };
+    run(&State::rot, rot_noise);
+    run(&State::pos, pos_noise);
+    run(&State::hfov, hfov_noise);
+    run(&State::focus, focus_noise);
+}
+
+bool CameraFusion::covariance_healthy() const {
+    const Impl& m = *impl_;
+    const State& st = m.applied ? m.snap(m.applied - 1) : m.base;
+    for (const Block* b : {&st.rot, &st.pos, &st.hfov, &st.focus}) {
+        if (!b->initialised) {
+            continue;
+        }
+        if (!b->P.allFinite() || !(b->P - b->P.transpose()).isZero(0.0)) {
+            return false;
+        }
+        Eigen::LLT<Mat> llt(b->P);
+        if (llt.info() != Eigen::Success) {
+            return false;
+        }
+    }
+    return true;
+}
+
+}  // namespace vset::tracking
