@@ -99,7 +99,7 @@ struct FusionSettings {
     double linear_accel_m = 3.0;
     // With constant_acceleration: the white jerk, as the acceleration change over one second
     // (deg/s^2, m/s^2; per sqrt(s)). The lens axes stay constant-velocity.
-    double angular_jerk_deg = 3000.0;
+    double angular_jerk_deg = 1000.0;
     double linear_jerk_m = 30.0;
     double hfov_accel_deg = 50.0;
     double focus_accel_m = 20.0;

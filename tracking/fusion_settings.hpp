@@ -6,7 +6,7 @@
 //   smoothing = true             Rauch-Tung-Striebel with the samples after the field instant
 //   smoothing_window_ms = 25     ... up to this far after it
 //   motion = "constant-acceleration"   or "constant-velocity"
-//   angular_jerk_deg = 3000, linear_jerk_m = 30    process noise, constant acceleration
+//   angular_jerk_deg = 1000, linear_jerk_m = 30    process noise, constant acceleration
 //   angular_accel_deg = 300, linear_accel_m = 3    process noise, constant velocity
 //   hfov_accel_deg = 50, focus_accel_m = 20        the lens axes (constant velocity)
 //   history_ms = 500             late samples applied at their own instant within this

@@ -504,6 +504,8 @@ std::vector<MethodSpec> method_specs() {
          ""},
         {"filter, constant acceleration, angular_jerk_deg 300, smoothing", MethodSpec::filter, q, true, "", false, 25.0,
          300.0},
+        {"filter, constant acceleration, angular_jerk_deg 1000, smoothing", MethodSpec::filter, q, true, "", false,
+         25.0, 1000.0},
         {"filter, constant acceleration, angular_jerk_deg 3000 (daemon default), smoothing", MethodSpec::filter, q,
          true, "", false, 25.0, 3000.0},
         {"filter, constant acceleration, angular_jerk_deg 3000, no smoothing", MethodSpec::filter, q, false, "", false,
@@ -866,6 +868,13 @@ void fusion_table(std::ostream& md) {
     md << "### Studio 1: encoder head + pattern tracker\n\n";
     const Studio studio1{"encoder head + pattern tracker", {encoder_head(), pattern_tracker()}, 0};
     studio_table(md, studio1, {steady, pan}, {}, 101);
+
+    md << "### Studio 1b: the same, the pattern tracker configured to observe position and field of view only\n\n"
+       << "`[source.fusion] observes = [\"position\", \"hfov\"]` on the grid source: the head, 60 times more "
+          "precise in angle, alone carries the orientation; the grid still gives the position and the zoom.\n\n";
+    Studio studio1b = studio1;
+    studio1b.sources[1].observes = tracking::axis_position | tracking::axis_hfov;
+    studio_table(md, studio1b, {steady, pan}, {}, 101);
 
     md << "### Studio 2: magnetic + optical\n\n";
     const Studio studio2{"magnetic + optical", {magnetic(), optical()}, 1};
