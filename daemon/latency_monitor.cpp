@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 
 #include "core/log.hpp"
 
@@ -85,8 +86,11 @@ void LatencyMonitor::estimate_all() {
                       ms3(est->sigma).substr(1) + " ms, correlation " + std::to_string(est->correlation).substr(0, 5) +
                       "): its latency is " + ms3(total) + " ms against \"" + names_[reference_] + "\"");
         }
+        // Applied when sure (sigma under the bound) and worth it: clearly more than its own
+        // uncertainty, and more than 20 us (a tenth of the accuracy goal), so a settled source is
+        // not re-stamped every pass.
         if (settings_.apply && est->sigma < Duration::from_ms(settings_.apply_below_ms) &&
-            std::abs(est->latency.ns) > est->sigma.ns) {
+            std::abs(est->latency.ns) > std::max<std::int64_t>(2 * est->sigma.ns, 20'000)) {
             r.applied = r.applied + est->latency;
             corrections_[i].store(r.applied.ns, std::memory_order_relaxed);
             estimators_[i]->clear();  // its stamps change meaning from now on
