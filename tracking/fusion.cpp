@@ -113,6 +113,10 @@ struct Block {
     MonoInstant t;        // the instant the nominal state describes
     MonoInstant updated;  // the instant of the newest accepted measurement
     bool initialised = false;
+    // Adaptive process noise: the multiplier of the noise density squared, and the running mean
+    // of the normalised innovation (per dimension) that drives it.
+    double q_scale = 1.0;
+    double nis_mean = 1.0;
 
     int dim() const { return axes * (order + biases); }
     int bias_at(int k) const { return axes * (order + k); }
@@ -193,7 +197,7 @@ void propagate(Block& b, Duration dt_d, const BlockNoise& noise) {
     }
     // The discretised white noise, per axis: order 2 q [dt^3/3 dt^2/2; dt^2/2 dt]; order 3 the
     // white-jerk matrix.
-    const double q = noise.density * noise.density;
+    const double q = noise.density * noise.density * b.q_scale;
     const double d2 = dt * dt;
     const double d3 = d2 * dt;
     for (int i = 0; i < a; ++i) {
@@ -329,6 +333,19 @@ bool kalman_update(Block& b, const Measurement& m, const SMat& S) {
     }
     inject(b, dx);
     return diagonal_sane(b.P);
+}
+
+// Adaptive process noise (Sage-Husa in spirit): innovations larger than the filter expects raise
+// the process noise, smaller ones let it fall back, between 1 and `max_scale` times the
+// configured density squared. A camera at rest keeps the low noise of a steady shot; a pan that
+// starts makes the innovations grow and the model loosens within a few samples.
+void adapt(Block& b, double d2, int dims, double max_scale) {
+    if (max_scale <= 1.0 || dims <= 0) {
+        return;
+    }
+    constexpr double kAlpha = 0.5;  // weight of the newest innovation
+    b.nis_mean = (1.0 - kAlpha) * b.nis_mean + kAlpha * (d2 / dims);
+    b.q_scale = std::clamp(b.q_scale * std::clamp(b.nis_mean, 0.7, 10.0), 1.0, max_scale);
 }
 
 }  // namespace
@@ -515,6 +532,16 @@ struct CameraFusion::Impl {
         SMat Sr;
         SMat Sp;
         double d2 = 0.0;
+        double d2_rot = 0.0;
+        double d2_pos = 0.0;
+        // Kept for a second look with looser process noise (adaptive noise only).
+        const bool adaptive = owner.settings_.adaptive_noise_max > 1.0;
+        Block rot_before;
+        Block pos_before;
+        if (adaptive) {
+            rot_before = st.rot;
+            pos_before = st.pos;
+        }
         int m_dim = 0;
         if (has_rot && !rot_fresh) {
             Block& b = st.rot;
@@ -536,7 +563,8 @@ struct CameraFusion::Impl {
                     }
                 }
             }
-            d2 += mahalanobis2(b, mr, Sr);
+            d2_rot = mahalanobis2(b, mr, Sr);
+            d2 += d2_rot;
             m_dim += 3;
         }
         if (has_trans && !pos_fresh) {
@@ -568,12 +596,49 @@ struct CameraFusion::Impl {
                 mp.r = MVec::Constant(1, p_meas.z() - pred.z());
                 mp.R = SMat::Constant(1, 1, own_cov ? cov(5, 5) : pos_var);
             }
-            d2 += mahalanobis2(b, mp, Sp);
+            d2_pos = mahalanobis2(b, mp, Sp);
+            d2 += d2_pos;
             m_dim += static_cast<int>(mp.r.size());
         }
         bool force = false;
+        const double max_scale = owner.settings_.adaptive_noise_max;
+        if (m_dim > 0 && max_scale > 1.0 && d2 > gate[static_cast<std::size_t>(m_dim)]) {
+            // A manoeuvre the low noise did not allow for: the same sample against the loosest
+            // model before it is called an outlier.
+            const auto loosen = [&](Block& b, const Block& before_b, const BlockNoise& noise, Measurement& m, SMat& S,
+                                    bool use) -> double {
+                if (!use) {
+                    return 0.0;
+                }
+                b = before_b;
+                b.q_scale = max_scale;
+                propagate_to(b, s.t, noise);
+                if (&b == &st.rot) {
+                    const Vec3 bias = slot >= 0 ? b.bias[static_cast<std::size_t>(slot)] : Vec3::Zero();
+                    m.r = log_rotation(q_meas * glm::inverse(exp_rotation(bias) * b.q));
+                } else {
+                    const Vec3 bias = slot >= 0 ? b.bias[static_cast<std::size_t>(slot)] : Vec3::Zero();
+                    const Vec3 pred = b.x + bias;
+                    if (m.r.size() == 3) {
+                        m.r = p_meas - pred;
+                    } else {
+                        m.r = MVec::Constant(1, p_meas.z() - pred.z());
+                    }
+                }
+                return mahalanobis2(b, m, S);
+            };
+            d2_rot = loosen(st.rot, rot_before, rot_noise, mr, Sr, has_rot && !rot_fresh);
+            d2_pos = loosen(st.pos, pos_before, pos_noise, mp, Sp, has_trans && !pos_fresh);
+            d2 = d2_rot + d2_pos;
+        }
         if (m_dim > 0) {
             if (d2 <= gate[static_cast<std::size_t>(m_dim)]) {
+                if (has_rot && !rot_fresh) {
+                    adapt(st.rot, d2_rot, 3, max_scale);
+                }
+                if (has_trans && !pos_fresh) {
+                    adapt(st.pos, d2_pos, static_cast<int>(mp.r.size()), max_scale);
+                }
                 if (has_rot && !rot_fresh) {
                     if (!kalman_update(st.rot, mr, Sr)) {
                         repair(f, st.rot);
@@ -686,6 +751,8 @@ struct CameraFusion::Impl {
         }
         b.P = P0diag.asDiagonal();
         b.initialised = true;
+        b.q_scale = 1.0;
+        b.nis_mean = 1.0;
         f.counters_.restarts += count ? 1 : 0;
     }
 

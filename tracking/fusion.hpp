@@ -18,7 +18,10 @@
 // orientation and lens, a pedestal encoder height, an optical tracker the pose, the pattern
 // tracker pose and field of view with its own covariance). Covariance updates use the Joseph
 // form (expanded, exact for any gain) and are symmetrised; innovations are gated by their
-// Mahalanobis distance against a chi-square bound.
+// Mahalanobis distance against a chi-square bound. With adaptive_noise_max > 1 the process
+// noise of the orientation and position blocks follows the innovations (larger than expected:
+// up; smaller: back down), and a sample that fails the gate gets a second look against the
+// loosest model before it is called an outlier.
 //
 // Time. Samples are kept in time order for `history`; a sample that arrives late (its instant
 // is earlier than samples already applied) is put in its place and the filter re-runs from the
@@ -101,6 +104,10 @@ struct FusionSettings {
     // (deg/s^2, m/s^2; per sqrt(s)). The lens axes stay constant-velocity.
     double angular_jerk_deg = 1000.0;
     double linear_jerk_m = 30.0;
+    // Adaptive process noise: up to this many times the densities above squared, raised when the
+    // innovations are larger than expected and lowered when smaller (1: off). Lets a low noise
+    // hold a steady shot still and still follow the ramp of a pan.
+    double adaptive_noise_max = 1.0;
     double hfov_accel_deg = 50.0;
     double focus_accel_m = 20.0;
     // Late samples are applied at their own instant if they are no older than this behind the

@@ -19,6 +19,7 @@ FusionConfig fusion_config_from(config::Table& t) {
     f.linear_accel_m = t.number("linear_accel_m", f.linear_accel_m, 1e-4, 1e3);
     f.angular_jerk_deg = t.number("angular_jerk_deg", f.angular_jerk_deg, 0.01, 1e7);
     f.linear_jerk_m = t.number("linear_jerk_m", f.linear_jerk_m, 1e-4, 1e5);
+    f.adaptive_noise_max = t.number("adaptive_noise_max", f.adaptive_noise_max, 1.0, 1e6);
     f.hfov_accel_deg = t.number("hfov_accel_deg", f.hfov_accel_deg, 0.01, 1e5);
     f.focus_accel_m = t.number("focus_accel_m", f.focus_accel_m, 1e-4, 1e4);
     f.history = Duration::from_ms(t.number("history_ms", f.history.ms(), 20.0, 10'000.0));

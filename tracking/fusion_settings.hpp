@@ -6,7 +6,8 @@
 //   smoothing = true             Rauch-Tung-Striebel with the samples after the field instant
 //   smoothing_window_ms = 25     ... up to this far after it
 //   motion = "constant-acceleration"   or "constant-velocity"
-//   angular_jerk_deg = 1000, linear_jerk_m = 30    process noise, constant acceleration
+//   angular_jerk_deg = 300, linear_jerk_m = 30     process noise, constant acceleration
+//   adaptive_noise_max = 100     the process noise rises up to this many times when the camera moves
 //   angular_accel_deg = 300, linear_accel_m = 3    process noise, constant velocity
 //   hfov_accel_deg = 50, focus_accel_m = 20        the lens axes (constant velocity)
 //   history_ms = 500             late samples applied at their own instant within this
@@ -38,8 +39,12 @@ struct FusionConfig {
 
     static FusionSettings default_fusion_settings() {
         FusionSettings s;
-        s.motion = MotionModel::constant_acceleration;  // pans ramp: docs/accuracy-vs-time.md, section 6
-        s.smoothing = true;                             // the video delay leaves samples after each field: use them
+        // docs/accuracy-vs-time.md, section 6: constant acceleration follows the ramps of pans; a low
+        // jerk holds steady shots still and the adaptive noise loosens it when the camera moves.
+        s.motion = MotionModel::constant_acceleration;
+        s.angular_jerk_deg = 300.0;
+        s.adaptive_noise_max = 100.0;
+        s.smoothing = true;  // the video delay leaves samples after each field: use them
         return s;
     }
 };

@@ -490,6 +490,7 @@ struct MethodSpec {
     double smoothing_window_ms = tracking::FusionSettings{}.smoothing_window.ms();
     // Constant acceleration (white jerk of this density, deg/s^2 per sqrt s) instead of velocity.
     double angular_jerk_deg = 0.0;
+    double adaptive_noise_max = 1.0;  // adaptive process noise up to this many times (1: off)
 };
 
 std::vector<MethodSpec> method_specs() {
@@ -504,8 +505,14 @@ std::vector<MethodSpec> method_specs() {
          ""},
         {"filter, constant acceleration, angular_jerk_deg 300, smoothing", MethodSpec::filter, q, true, "", false, 25.0,
          300.0},
-        {"filter, constant acceleration, angular_jerk_deg 1000 (daemon default), smoothing", MethodSpec::filter, q,
-         true, "", false, 25.0, 1000.0},
+        {"filter, constant acceleration, angular_jerk_deg 300, adaptive noise up to 11x, smoothing", MethodSpec::filter,
+         q, true, "", false, 25.0, 300.0, 11.0},
+        {"filter, constant acceleration, angular_jerk_deg 300, adaptive noise up to 100x (daemon default), smoothing",
+         MethodSpec::filter, q, true, "", false, 25.0, 300.0, 100.0},
+        {"filter, constant acceleration, angular_jerk_deg 100, adaptive noise up to 100x, smoothing",
+         MethodSpec::filter, q, true, "", false, 25.0, 100.0, 100.0},
+        {"filter, constant acceleration, angular_jerk_deg 1000, smoothing", MethodSpec::filter, q, true, "", false,
+         25.0, 1000.0},
         {"filter, constant acceleration, angular_jerk_deg 3000, smoothing", MethodSpec::filter, q, true, "", false,
          25.0, 3000.0},
         {"filter, constant acceleration, angular_jerk_deg 1000, no smoothing", MethodSpec::filter, q, false, "", false,
@@ -513,9 +520,9 @@ std::vector<MethodSpec> method_specs() {
         {"filter, constant acceleration, angular_jerk_deg 30000, smoothing", MethodSpec::filter, q, true, "", false,
          25.0, 30000.0},
         {"filter, daemon defaults, smoothing over 100 ms (default 25 ms)", MethodSpec::filter, q, true,
-         "smoothing_window_ms = 100", false, 100.0, 1000.0},
+         "smoothing_window_ms = 100", false, 100.0, 300.0, 100.0},
         {"filter, daemon defaults, best single source only", MethodSpec::filter, q, true,
-         "what the other source adds or costs", true, 25.0, 1000.0},
+         "what the other source adds or costs", true, 25.0, 300.0, 100.0},
         {"filter, constant velocity, angular_accel_deg " + fixed(q / 100.0, 0), MethodSpec::filter, q / 100.0, false,
          ""},
         {"filter, constant velocity, angular_accel_deg " + fixed(q / 100.0, 0) + ", smoothing", MethodSpec::filter,
@@ -548,6 +555,7 @@ std::unique_ptr<Method> make_method(const MethodSpec& spec, const Studio& studio
         settings.motion = tracking::MotionModel::constant_acceleration;
         settings.angular_jerk_deg = spec.angular_jerk_deg;
     }
+    settings.adaptive_noise_max = spec.adaptive_noise_max;
     std::vector<tracking::FusionSourceSettings> sources;
     if (spec.single_source) {
         sources.push_back(fusion_source(studio.sources[studio.best_single], run_s));

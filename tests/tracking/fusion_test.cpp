@@ -99,6 +99,59 @@ TEST(Fusion, ConstantAccelerationFollowsARampThatConstantVelocityLags) {
     EXPECT_GT(worst_cv, 10.0 * worst_ca);      // the other model lags the ramp
 }
 
+TEST(Fusion, AdaptiveNoiseHoldsAStillShotStillAndFollowsASuddenPan) {
+    // Still for 2 s (noisy samples), then the operator starts a pan at 400 deg/s^2: an
+    // acceleration step, which a low fixed jerk cannot follow (its samples fail the gate).
+    std::mt19937_64 rng(9);
+    std::normal_distribution<double> noise(0.0, 0.003);
+    const auto truth = [](std::int64_t t_ns) {
+        const double t = std::max(0.0, t_ns * 1e-9 - 2.0);
+        return PanTiltRoll{deg_to_rad(0.5 * 400.0 * t * t), 0.0, 0.0};
+    };
+    FusionSettings adaptive;
+    adaptive.motion = MotionModel::constant_acceleration;
+    adaptive.angular_jerk_deg = 300.0;
+    adaptive.adaptive_noise_max = 100.0;
+    adaptive.smoothing = true;
+    FusionSettings stiff = adaptive;
+    stiff.adaptive_noise_max = 1.0;
+    const FusionSourceSettings head = source("head", axis_orientation, 0.003);
+    CameraFusion fa(adaptive, {head});
+    CameraFusion fs(stiff, {head});
+    double still_a = 0.0;
+    double still_s = 0.0;
+    int still_n = 0;
+    double start_a = 0.0;  // worst error in the first half second of the pan
+    double start_s = 0.0;
+    for (int k = 0; k < 200; ++k) {
+        const std::int64_t t = std::int64_t{k} * 16'683'333;
+        PanTiltRoll a = truth(t);
+        a.pan += deg_to_rad(noise(rng));
+        a.tilt += deg_to_rad(noise(rng));
+        fa.add(0, sample_at(t, a));
+        fs.add(0, sample_at(t, a));
+        const std::int64_t at = t - 33'366'666;  // two fields behind
+        const glm::dquat want = orientation_from_ptr(truth(at));
+        const double ea = angle_deg(fa.evaluate(MonoInstant{at}).camera.pose.orientation, want);
+        const double es = angle_deg(fs.evaluate(MonoInstant{at}).camera.pose.orientation, want);
+        if (at > 500'000'000 && at < 2'000'000'000) {
+            still_a += ea * ea;
+            still_s += es * es;
+            ++still_n;
+        } else if (at >= 2'000'000'000 && at < 2'500'000'000) {
+            start_a = std::max(start_a, ea);
+            start_s = std::max(start_s, es);
+        }
+    }
+    still_a = std::sqrt(still_a / still_n);
+    still_s = std::sqrt(still_s / still_n);
+    EXPECT_LT(still_a, 0.8 * 0.003 * std::sqrt(2.0));  // smoother than the samples on the still shot,
+    EXPECT_LT(still_a, 1.2 * still_s);                 // about as still as the stiff model,
+    EXPECT_LE(fa.source_status(0).gated, 1u);          // but the pan's samples pass its gate
+    EXPECT_GE(fs.source_status(0).gated, 3u);          // where the stiff model rejects them
+    EXPECT_LT(start_a, 0.6 * start_s);                 // and it is on the pan sooner
+}
+
 TEST(Fusion, TwoNoisySourcesOnASteadyShotJitterLessThanOne) {
     std::mt19937_64 rng(7);
     std::normal_distribution<double> noise(0.0, deg_to_rad(0.02));
