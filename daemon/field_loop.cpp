@@ -168,6 +168,7 @@ FieldLoop::TrackingVerdict FieldLoop::camera_single(MonoInstant eval, tracking::
             break;
         case tracking::PoseStatus::held_after_newest:
             ++stats_.tracking_held;
+            v.predicted = true;
             v.starved = q.gap > Duration::from_ms(studio_.timing.starve_after_ms);
             camera = q.camera;
             break;
@@ -200,6 +201,7 @@ FieldLoop::TrackingVerdict FieldLoop::camera_fused(MonoInstant eval, tracking::C
     }
     v.status = fused_.prediction_bounded ? "bounded" : fused_.predicted ? "predicted" : "fused";
     v.gap = fused_.ahead.ns > 0 ? fused_.ahead : Duration{0};
+    v.predicted = fused_.predicted;
     if (fused_.predicted) {
         ++stats_.tracking_held;
         v.starved = fused_.ahead > Duration::from_ms(studio_.timing.starve_after_ms);
@@ -311,7 +313,7 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     }
     last_camera_ = camera;
     // Other engines get the camera as early as possible: before this field is rendered.
-    publish_camera(index, capture, camera, fusion_ ? fused_.predicted : verdict.gap.ns > 0 && verdict.starved);
+    publish_camera(index, capture, camera, verdict.predicted);
 
     // Live video: the field captured at `capture`; when it is missing, the last one is reused.
     bool video_ok = studio_.input && studio_.input->take_field(index, live_);

@@ -61,6 +61,7 @@ private:
     struct TrackingVerdict {
         const char* status = "empty";  // single: the PoseBuffer status; filter: fused, predicted, bounded
         Duration gap;                  // single: to the nearest sample used; filter: past the newest (>= 0)
+        bool predicted = false;        // past the newest sample: held (single) or predicted (filter)
         bool starved = false;
     };
     void process_field(std::int64_t tick, MonoInstant wake);

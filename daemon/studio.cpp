@@ -5,6 +5,7 @@
 #include "config/reader.hpp"
 #include "core/log.hpp"
 #include "drivers/grid_source.hpp"
+#include "drivers/source_settings.hpp"
 #include "render/keyer.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/sim_camera_input.hpp"
@@ -167,8 +168,7 @@ Studio load_studio(const config::Document& doc) {
         }
         s.fusion_sources.push_back(model);
         s.lens_counts.push_back(type.starts_with("freed") || type.starts_with("canopen") || type.starts_with("modbus"));
-        // The same key and range the driver reads (drivers/source_settings.hpp).
-        s.configured_latency.push_back(Duration::from_ms(t.number("latency_ms", 0.0, 0.0, 1000.0)));
+        s.configured_latency.push_back(drivers::source_timing_from(t).latency);
         if (s.latency.reference.empty() ? (type == "grid" && !s.latency_reference) : name == s.latency.reference) {
             s.latency_reference = i;
         }

@@ -14,8 +14,8 @@ namespace {
 
 using namespace tracking;
 // An encoder head reports pan/tilt/roll and the lens; the camera's position is its mount's (a
-// tripod or pedestal base), so it observes position too unless [source.fusion] says otherwise.
-constexpr AxisMask kHead = axis_orientation | axis_position | axis_hfov | axis_focus;
+// tripod or pedestal base), so it observes every axis unless [source.fusion] says otherwise.
+constexpr AxisMask kHead = kAllAxes;
 constexpr AxisMask kPose = axis_orientation | axis_position;
 
 }  // namespace
