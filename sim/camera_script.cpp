@@ -33,9 +33,36 @@ double monotone_tangent(double d_prev, double h_prev, double d_next, double h_ne
     return (w1 + w2) / (w1 / d_prev + w2 / d_next);
 }
 
+// Hermite basis weights of (start value, start tangent * h, end value, end tangent * h) at s in
+// [0, 1], or their derivatives in s. Cubic (C1), or quintic with zero second derivatives at both
+// ends (C2).
+struct HermiteWeights {
+    double p0, v0, p1, v1;
+};
+
+HermiteWeights hermite(double s, CameraScript::Continuity continuity, bool derivative) {
+    const double s2 = s * s;
+    const double s3 = s2 * s;
+    if (continuity == CameraScript::Continuity::c1) {
+        if (derivative) {
+            return {6.0 * s2 - 6.0 * s, 3.0 * s2 - 4.0 * s + 1.0, -6.0 * s2 + 6.0 * s, 3.0 * s2 - 2.0 * s};
+        }
+        return {2.0 * s3 - 3.0 * s2 + 1.0, s3 - 2.0 * s2 + s, -2.0 * s3 + 3.0 * s2, s3 - s2};
+    }
+    const double s4 = s3 * s;
+    const double s5 = s4 * s;
+    if (derivative) {
+        const double d = -30.0 * s2 + 60.0 * s3 - 30.0 * s4;
+        return {d, 1.0 - 18.0 * s2 + 32.0 * s3 - 15.0 * s4, -d, -12.0 * s2 + 28.0 * s3 - 15.0 * s4};
+    }
+    const double rise = 10.0 * s3 - 15.0 * s4 + 6.0 * s5;
+    return {1.0 - rise, s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5, rise, -4.0 * s3 + 7.0 * s4 - 3.0 * s5};
+}
+
 }  // namespace
 
-CameraScript::CameraScript(std::vector<Keyframe> keys, double period_s, std::int64_t epoch_ns) : epoch_ns_(epoch_ns) {
+CameraScript::CameraScript(std::vector<Keyframe> keys, double period_s, std::int64_t epoch_ns, Continuity continuity)
+    : epoch_ns_(epoch_ns), continuity_(continuity) {
     if (keys.empty()) {
         throw std::invalid_argument("a camera move needs at least one key");
     }
@@ -134,17 +161,11 @@ Keyframe CameraScript::sample(double script_t) const {
     const Keyframe& a = keys_[i];
     const Keyframe& b = keys_[i + 1];
     const double h = b.t_s - a.t_s;
-    const double s = (script_t - a.t_s) / h;
-    const double s2 = s * s;
-    const double s3 = s2 * s;
-    const double h00 = 2.0 * s3 - 3.0 * s2 + 1.0;
-    const double h10 = s3 - 2.0 * s2 + s;
-    const double h01 = -2.0 * s3 + 3.0 * s2;
-    const double h11 = s3 - s2;
+    const HermiteWeights w = hermite((script_t - a.t_s) / h, continuity_, false);
     Keyframe out;
     out.t_s = script_t;
     for (auto c : kChannels) {
-        out.*c = h00 * (a.*c) + h10 * h * tangents_[i].*c + h01 * (b.*c) + h11 * h * tangents_[i + 1].*c;
+        out.*c = w.p0 * (a.*c) + w.v0 * h * tangents_[i].*c + w.p1 * (b.*c) + w.v1 * h * tangents_[i + 1].*c;
     }
     return out;
 }
@@ -155,16 +176,11 @@ KeyframeRate CameraScript::rate(double script_t) const {
     const Keyframe& a = keys_[i];
     const Keyframe& b = keys_[i + 1];
     const double h = b.t_s - a.t_s;
-    const double s = (script_t - a.t_s) / h;
-    const double s2 = s * s;
-    const double d00 = 6.0 * s2 - 6.0 * s;
-    const double d10 = 3.0 * s2 - 4.0 * s + 1.0;
-    const double d01 = -6.0 * s2 + 6.0 * s;
-    const double d11 = 3.0 * s2 - 2.0 * s;
+    const HermiteWeights w = hermite((script_t - a.t_s) / h, continuity_, true);
     KeyframeRate out;
     out.t_s = 0.0;
     for (auto c : kChannels) {
-        out.*c = (d00 * (a.*c) + d01 * (b.*c)) / h + d10 * tangents_[i].*c + d11 * tangents_[i + 1].*c;
+        out.*c = (w.p0 * (a.*c) + w.p1 * (b.*c)) / h + w.v0 * tangents_[i].*c + w.v1 * tangents_[i + 1].*c;
     }
     return out;
 }

@@ -8,6 +8,9 @@
 // monotone cubic Hermite spline (Fritsch-Carlson tangents): C1-continuous, exact at the keys, no
 // overshoot between keys (so hfov never leaves the range the keys span), and a key that is a local
 // extreme of a channel has zero velocity there (a pan that reverses eases out and in).
+// Continuity::c2 makes each segment a quintic Hermite with zero acceleration at the keys instead:
+// acceleration continuous as well (a servo or a hand whose torque cannot step), jerk stepping at
+// the keys; it may overshoot between keys, so it is for moves, not for zooms that must stay in range.
 // Angles are interpolated as angles, which is fine for ground truth; the orientation is then built
 // with tracking::orientation_from_ptr.
 #pragma once
@@ -42,10 +45,13 @@ using KeyframeRate = Keyframe;
 
 class CameraScript {
 public:
+    enum class Continuity { c1, c2 };
+
     // keys[0].t_s must be 0 and times strictly increasing. The last key may sit at t = period_s,
     // in which case its values must equal the first key's; otherwise the loop closes by itself
     // (the first key recurs at period_s). Throws std::invalid_argument on a malformed move.
-    CameraScript(std::vector<Keyframe> keys, double period_s, std::int64_t epoch_ns = 0);
+    CameraScript(std::vector<Keyframe> keys, double period_s, std::int64_t epoch_ns = 0,
+                 Continuity continuity = Continuity::c1);
 
     // The built-in 18 s move: a pan right to +24 deg, a sweep left to -22 deg, back to the talent
     // while zooming in from 40 to 20 deg hfov and dollying 0.5 m in, then out again.
@@ -78,6 +84,7 @@ private:
     std::vector<Keyframe> tangents_;  // per key, per channel: d(channel)/dt at the key
     std::int64_t period_ns_ = 0;
     std::int64_t epoch_ns_ = 0;
+    Continuity continuity_ = Continuity::c1;
     std::size_t segment(double script_t) const;
 };
 

@@ -175,25 +175,27 @@ void propagate(Block& b, Duration dt_d, const BlockNoise& noise) {
     if (ca) {
         b.rate.head(a) += b.accel.head(a) * dt;
     }
-    // Rows, then columns: x' = A x + dt rate (+ dt^2/2 accel); rate' = rate (+ dt accel).
+    // Rows, then columns: x' = A x + dt rate (+ dt^2/2 accel); rate' = rate (+ dt accel). The
+    // row blocks do not overlap, so each step reads rows the earlier steps left alone; only the
+    // rotation (3 x 3, fixed size) needs a product.
     Mat& P = b.P;
-    {
-        Mat top = A.topLeftCorner(a, a) * P.topRows(a) + dt * P.middleRows(a, a);
-        if (ca) {
-            top += h * P.middleRows(2 * a, a);
-            Mat mid = P.middleRows(a, a) + dt * P.middleRows(2 * a, a);
-            P.middleRows(a, a) = mid;
-        }
-        P.topRows(a) = top;
+    if (b.rotational) {
+        const Eigen::Matrix<double, 3, Eigen::Dynamic, 0, 3, kMaxDim> rows = A.lazyProduct(P.topRows<3>());
+        P.topRows<3>() = rows;
     }
-    {
-        Mat left = P.leftCols(a) * A.topLeftCorner(a, a).transpose() + dt * P.middleCols(a, a);
-        if (ca) {
-            left += h * P.middleCols(2 * a, a);
-            Mat mid = P.middleCols(a, a) + dt * P.middleCols(2 * a, a);
-            P.middleCols(a, a) = mid;
-        }
-        P.leftCols(a) = left;
+    P.topRows(a) += dt * P.middleRows(a, a);
+    if (ca) {
+        P.topRows(a) += h * P.middleRows(2 * a, a);
+        P.middleRows(a, a) += dt * P.middleRows(2 * a, a);
+    }
+    if (b.rotational) {
+        const Eigen::Matrix<double, Eigen::Dynamic, 3, 0, kMaxDim, 3> cols = P.leftCols<3>().lazyProduct(A.transpose());
+        P.leftCols<3>() = cols;
+    }
+    P.leftCols(a) += dt * P.middleCols(a, a);
+    if (ca) {
+        P.leftCols(a) += h * P.middleCols(2 * a, a);
+        P.middleCols(a, a) += dt * P.middleCols(2 * a, a);
     }
     // The discretised white noise, per axis: order 2 q [dt^3/3 dt^2/2; dt^2/2 dt]; order 3 the
     // white-jerk matrix.
@@ -236,21 +238,22 @@ void propagate(Block& b, Duration dt_d, const BlockNoise& noise) {
     symmetrise(P);
 }
 
-// The F of propagate() for dt, explicitly (for the smoother).
-Mat transition(const Block& b, double dt) {
+// F' y for the F of propagate() over dt from block b (the smoother's gain applied to a vector).
+Vec transition_transposed_times(const Block& b, double dt, const BlockNoise& noise, const Vec& y) {
     const int a = b.axes;
-    const int n = b.dim();
     const bool ca = b.order == 3;
-    Mat F = Mat::Identity(n, n);
+    Vec out = y;
     if (b.rotational) {
-        F.topLeftCorner(3, 3) = rotation_matrix((ca ? b.rate + 0.5 * dt * b.accel : b.rate) * dt);
+        out.head(3) = rotation_matrix((ca ? b.rate + 0.5 * dt * b.accel : b.rate) * dt).transpose() * y.head(3);
     }
-    F.block(0, a, a, a).diagonal().setConstant(dt);
+    out.segment(a, a) += dt * y.head(a);
     if (ca) {
-        F.block(0, 2 * a, a, a).diagonal().setConstant(0.5 * dt * dt);
-        F.block(a, 2 * a, a, a).diagonal().setConstant(dt);
+        out.segment(2 * a, a) += 0.5 * dt * dt * y.head(a) + dt * y.segment(a, a);
     }
-    return F;
+    for (int k = 0; k < b.biases; ++k) {
+        out.segment(b.bias_at(k), a) *= std::exp(-dt / noise.bias_tau_s[static_cast<std::size_t>(k)]);
+    }
+    return out;
 }
 
 // The error vector that takes nominal state `from` to `to` (same block layout).
@@ -300,33 +303,59 @@ bool diagonal_sane(const Mat& P) {
 }
 
 // One measurement of a block: residual r (measured minus predicted, in the error space of the
-// measurement), its Jacobian H and noise R.
+// measurement), its Jacobian H and noise R; mahalanobis2() adds P H' and the factorised S for
+// the update.
 struct Measurement {
     MVec r;
     HMat H;
     SMat R;
+    KMat PHt;
+    SMat S;
+    Eigen::LDLT<SMat> S_factor;
 };
 
-// Mahalanobis distance squared of a measurement against a block; fills S's factorisation.
-double mahalanobis2(const Block& b, const Measurement& m, SMat& S) {
-    S = m.H * b.P * m.H.transpose() + m.R;
-    Eigen::LDLT<SMat> ldlt(S);
-    if (ldlt.info() != Eigen::Success) {
+// The products with H skip its zeros: every H here selects a few state components (an axis
+// and its source's bias), so P H' is a sum of columns of P and H P H' of rows of P H'.
+void multiply_by_ht(const Mat& P, const HMat& H, KMat& out) {
+    out.setZero(P.rows(), H.rows());
+    for (Eigen::Index c = 0; c < H.cols(); ++c) {
+        for (Eigen::Index r = 0; r < H.rows(); ++r) {
+            if (H(r, c) != 0.0) {
+                out.col(r) += H(r, c) * P.col(c);
+            }
+        }
+    }
+}
+
+// Mahalanobis distance squared of a measurement against a block; fills m.PHt and m.S.
+double mahalanobis2(const Block& b, Measurement& m) {
+    multiply_by_ht(b.P, m.H, m.PHt);
+    m.S = m.R;
+    for (Eigen::Index c = 0; c < m.H.cols(); ++c) {
+        for (Eigen::Index r = 0; r < m.H.rows(); ++r) {
+            if (m.H(r, c) != 0.0) {
+                m.S.row(r) += m.H(r, c) * m.PHt.row(c);
+            }
+        }
+    }
+    m.S_factor.compute(m.S);
+    if (m.S_factor.info() != Eigen::Success) {
         return std::numeric_limits<double>::infinity();
     }
-    const MVec y = ldlt.solve(m.r);
+    const MVec y = m.S_factor.solve(m.r);
     const double d2 = m.r.dot(y);
     return std::isfinite(d2) && d2 >= 0.0 ? d2 : std::numeric_limits<double>::infinity();
 }
 
-// Kalman update in Joseph form, expanded (P - K H P - P H' K' + K S K', exact for any K),
-// then symmetrised. Returns false when the covariance had to be repaired.
-bool kalman_update(Block& b, const Measurement& m, const SMat& S) {
-    const KMat PHt = b.P * m.H.transpose();
-    Eigen::LDLT<SMat> ldlt(S);
-    const KMat K = ldlt.solve(PHt.transpose()).transpose();
+// Kalman update in Joseph form, expanded (P - K H P - P H' K' + K S K', exact for any K), as
+// P - K (P H')' + (K S - P H') K', then symmetrised. Returns false when the covariance had to
+// be repaired. Needs mahalanobis2() on the same block and measurement first.
+bool kalman_update(Block& b, const Measurement& m) {
+    const KMat K = m.S_factor.solve(m.PHt.transpose()).transpose();
     const Vec dx = K * m.r;
-    b.P = b.P - K * PHt.transpose() - PHt * K.transpose() + K * S * K.transpose();
+    const KMat KS_minus_PHt = K.lazyProduct(m.S) - m.PHt;
+    b.P.noalias() -= K.lazyProduct(m.PHt.transpose());
+    b.P.noalias() += KS_minus_PHt.lazyProduct(K.transpose());
     symmetrise(b.P);
     if (!dx.allFinite()) {
         return false;
@@ -529,8 +558,6 @@ struct CameraFusion::Impl {
         const bool pos_fresh = has_trans && (!st.pos.initialised || s.t - st.pos.updated > restart_after);
         Measurement mr;
         Measurement mp;
-        SMat Sr;
-        SMat Sp;
         double d2 = 0.0;
         double d2_rot = 0.0;
         double d2_pos = 0.0;
@@ -563,7 +590,7 @@ struct CameraFusion::Impl {
                     }
                 }
             }
-            d2_rot = mahalanobis2(b, mr, Sr);
+            d2_rot = mahalanobis2(b, mr);
             d2 += d2_rot;
             m_dim += 3;
         }
@@ -596,7 +623,7 @@ struct CameraFusion::Impl {
                 mp.r = MVec::Constant(1, p_meas.z() - pred.z());
                 mp.R = SMat::Constant(1, 1, own_cov ? cov(5, 5) : pos_var);
             }
-            d2_pos = mahalanobis2(b, mp, Sp);
+            d2_pos = mahalanobis2(b, mp);
             d2 += d2_pos;
             m_dim += static_cast<int>(mp.r.size());
         }
@@ -605,7 +632,7 @@ struct CameraFusion::Impl {
         if (m_dim > 0 && max_scale > 1.0 && d2 > gate[static_cast<std::size_t>(m_dim)]) {
             // A manoeuvre the low noise did not allow for: the same sample against the loosest
             // model before it is called an outlier.
-            const auto loosen = [&](Block& b, const Block& before_b, const BlockNoise& noise, Measurement& m, SMat& S,
+            const auto loosen = [&](Block& b, const Block& before_b, const BlockNoise& noise, Measurement& m,
                                     bool use) -> double {
                 if (!use) {
                     return 0.0;
@@ -625,10 +652,10 @@ struct CameraFusion::Impl {
                         m.r = MVec::Constant(1, p_meas.z() - pred.z());
                     }
                 }
-                return mahalanobis2(b, m, S);
+                return mahalanobis2(b, m);
             };
-            d2_rot = loosen(st.rot, rot_before, rot_noise, mr, Sr, has_rot && !rot_fresh);
-            d2_pos = loosen(st.pos, pos_before, pos_noise, mp, Sp, has_trans && !pos_fresh);
+            d2_rot = loosen(st.rot, rot_before, rot_noise, mr, has_rot && !rot_fresh);
+            d2_pos = loosen(st.pos, pos_before, pos_noise, mp, has_trans && !pos_fresh);
             d2 = d2_rot + d2_pos;
         }
         if (m_dim > 0) {
@@ -640,13 +667,13 @@ struct CameraFusion::Impl {
                     adapt(st.pos, d2_pos, static_cast<int>(mp.r.size()), max_scale);
                 }
                 if (has_rot && !rot_fresh) {
-                    if (!kalman_update(st.rot, mr, Sr)) {
+                    if (!kalman_update(st.rot, mr)) {
                         repair(f, st.rot);
                     }
                     st.rot.updated = s.t;
                 }
                 if (has_trans && !pos_fresh) {
-                    if (!kalman_update(st.pos, mp, Sp)) {
+                    if (!kalman_update(st.pos, mp)) {
                         repair(f, st.pos);
                     }
                     st.pos.updated = s.t;
@@ -705,9 +732,8 @@ struct CameraFusion::Impl {
             m.H(0, 0) = 1.0;
             m.r = MVec::Constant(1, value - b.x(0));
             m.R = SMat::Constant(1, 1, var);
-            SMat S;
-            if (mahalanobis2(b, m, S) <= gate[1]) {
-                if (!kalman_update(b, m, S)) {
+            if (mahalanobis2(b, m) <= gate[1]) {
+                if (!kalman_update(b, m)) {
                     repair(f, b);
                 }
                 b.updated = s.t;
@@ -1032,25 +1058,23 @@ void CameraFusion::Impl::smooth(State& st, std::size_t k, MonoInstant t) const {
         if (count == 0) {
             return;
         }
+        // Only the smoothed mean is carried: x_s = x_post + P_post F' P_prior^-1 (x_s' - x_prior),
+        // one factorisation and a vector solve per node. The covariance reported stays the causal
+        // one, an upper bound of the smoothed one, so no matrix gain is ever formed.
         Block xs = *nodes[count - 1];  // the smoothed successor, starting from the newest posterior
         for (std::size_t j = count; j-- > 0;) {
             const Block& post = j == 0 ? at_t : *nodes[j - 1];
-            const Block& next = *nodes[j];
             Block prior = post;
-            const Duration dt = next.t - post.t;
+            const Duration dt = nodes[j]->t - post.t;
             propagate(prior, dt, noise);
-            const Mat F = transition(post, dt.seconds());
             Eigen::LLT<Mat> llt(prior.P);
             if (llt.info() != Eigen::Success) {
                 return;  // keep the causal estimate
             }
-            const Mat G = llt.solve(F * post.P).transpose();  // P_post F' P_prior^-1
-            const Vec dx = G * difference(xs, prior);
-            Block smoothed = post;
-            inject(smoothed, dx);
-            smoothed.P = post.P + G * (xs.P - prior.P) * G.transpose();
-            symmetrise(smoothed.P);
-            xs = smoothed;
+            const Vec y = llt.solve(difference(xs, prior));
+            const Vec dx = post.P * transition_transposed_times(post, dt.seconds(), noise, y);
+            xs = post;
+            inject(xs, dx);
         }
         const MonoInstant keep_updated = at_t.updated;
         at_t = xs;

@@ -167,7 +167,8 @@ struct FusedCamera {
     bool prediction_bounded = false;  // ... by more than max_prediction: held at that horizon
     bool before_history = false;      // the instant is older than the history: the oldest state
     Duration ahead{0};                // instant minus the newest applied sample (> 0: predicted)
-    // One-sigma uncertainty of the answer (square root of the mean variance of the axes).
+    // One-sigma uncertainty of the answer (square root of the mean variance of the axes); with
+    // smoothing, the causal estimate's, an upper bound of the smoothed one.
     double orientation_sigma_rad = 0.0;
     double position_sigma_m = 0.0;
     double hfov_sigma_rad = 0.0;

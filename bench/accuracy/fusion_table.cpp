@@ -248,6 +248,9 @@ struct Motion {
     double score_begin_s = 0.0;
     double score_end_s = 0.0;
     int repetitions = 1;  // runs with fresh phases and noise
+    sim::CameraScript::Continuity continuity = sim::CameraScript::Continuity::c1;
+
+    sim::CameraScript truth(MonoInstant begin) const { return {keys, period_s, begin.ns, continuity}; }
 };
 
 sim::Keyframe key_at(double t, double pan) {
@@ -280,6 +283,15 @@ Motion pan_motion() {
     keys.push_back(key_at(6.0, 340.0));
     // The loop closes by itself (a slow return from 6 s to 12 s), never simulated.
     return {"100 deg/s pan", keys, 12.0, 6.0, 0.8, 5.6, 16};
+}
+
+// The same keys with acceleration continuous (quintic segments, at rest in acceleration at every
+// key): a pan whose torque ramps rather than steps, so its jerk is finite.
+Motion smooth_pan_motion() {
+    Motion m = pan_motion();
+    m.name = "100 deg/s pan, acceleration continuous";
+    m.continuity = sim::CameraScript::Continuity::c2;
+    return m;
 }
 
 struct Arrival {
@@ -663,7 +675,7 @@ void studio_table(std::ostream& md, const Studio& studio, const std::vector<Moti
     }
     md << "| single-source rows | `" << studio.sources[studio.best_single].name << "` |\n\n" << kTableHead;
     for (const Motion& motion : motions) {
-        const sim::CameraScript truth(motion.keys, motion.period_s, clk.begin.ns);
+        const sim::CameraScript truth = motion.truth(clk.begin);
         const auto runs = simulate_runs(studio, truth, motion, clk, seed);
         for (const MethodSpec& spec : method_specs()) {
             progress("fusion: " + studio.name + ", " + motion.name + ", " + spec.label);
@@ -686,11 +698,9 @@ void studio_table(std::ostream& md, const Studio& studio, const std::vector<Moti
     md << "\n";
 }
 
-// The studio-1 pan with the head's stamp error varied: what a residual latency error costs.
+// The studio-1 pans with the head's stamp error varied: what a residual latency error costs.
 void timing_table(std::ostream& md, std::uint64_t seed) {
     const Clocks clk = clocks();
-    const Motion motion = pan_motion();
-    const sim::CameraScript truth(motion.keys, motion.period_s, clk.begin.ns);
     struct Case {
         std::string label;
         double head_error_ms, head_jitter_ms;
@@ -707,21 +717,25 @@ void timing_table(std::ostream& md, std::uint64_t seed) {
         {"error +0.20 ms, no jitter (the latency goal's bound)", 0.20, 0.0},
     };
     const std::vector<MethodSpec> all = method_specs();
-    const std::vector<MethodSpec> specs = {all[1], all[3], all[4], all[5]};
-    md << "| head stamps | method | fields | RMS (px) | median (px) | p99 (px) | max (px) | p99 (deg) | notes |\n"
-       << "|---|---|---:|---:|---:|---:|---:|---:|---|\n";
-    for (const Case& c : cases) {
-        Studio studio{"encoder head + pattern tracker", {encoder_head(), pattern_tracker()}, 0};
-        studio.sources[0].latency_error_ms = c.head_error_ms;
-        studio.sources[0].stamp_jitter_ms = c.head_jitter_ms;
-        const auto runs = simulate_runs(studio, truth, motion, clk, seed);
-        for (const MethodSpec& spec : specs) {
-            progress("fusion timing: " + c.label + ", " + spec.label);
-            const Scores s = score(spec, studio, motion, truth, clk, runs, {});
-            const Stats px = summarize(s.px), deg = summarize(s.deg);
-            md << "| " << c.label << " | " << spec.label << " | " << px.count << " | " << fixed(rms(s.px), 3) << " | "
-               << fixed(px.median, 3) << " | " << fixed(px.p99, 3) << " | " << fixed(px.max, 3) << " | "
-               << fixed(deg.p99, 5) << " | " << s.notes << " |\n";
+    const std::vector<MethodSpec> specs = {all[1], all[7], all[9]};
+    md << "| move | head stamps | method | fields | RMS (px) | median (px) | p99 (px) | max (px) | p99 (deg) | notes "
+          "|\n"
+       << "|---|---|---|---:|---:|---:|---:|---:|---:|---|\n";
+    for (const Motion& motion : {pan_motion(), smooth_pan_motion()}) {
+        const sim::CameraScript truth = motion.truth(clk.begin);
+        for (const Case& c : cases) {
+            Studio studio{"encoder head + pattern tracker", {encoder_head(), pattern_tracker()}, 0};
+            studio.sources[0].latency_error_ms = c.head_error_ms;
+            studio.sources[0].stamp_jitter_ms = c.head_jitter_ms;
+            const auto runs = simulate_runs(studio, truth, motion, clk, seed);
+            for (const MethodSpec& spec : specs) {
+                progress("fusion timing: " + motion.name + ", " + c.label + ", " + spec.label);
+                const Scores s = score(spec, studio, motion, truth, clk, runs, {});
+                const Stats px = summarize(s.px), deg = summarize(s.deg);
+                md << "| " << motion.name << " | " << c.label << " | " << spec.label << " | " << px.count << " | "
+                   << fixed(rms(s.px), 3) << " | " << fixed(px.median, 3) << " | " << fixed(px.p99, 3) << " | "
+                   << fixed(px.max, 3) << " | " << fixed(deg.p99, 5) << " | " << s.notes << " |\n";
+            }
         }
     }
     md << "\n";
@@ -732,7 +746,7 @@ void cost_table(std::ostream& md, std::uint64_t seed) {
     const Clocks clk = clocks();
     Motion motion = pan_motion();
     motion.repetitions = 8;
-    const sim::CameraScript truth(motion.keys, motion.period_s, clk.begin.ns);
+    const sim::CameraScript truth = motion.truth(clk.begin);
     SourceModel pedestal = encoder_head();
     pedestal.name = "pedestal";
     pedestal.rate_hz = 100.0;
@@ -824,7 +838,7 @@ void cost_table(std::ostream& md, std::uint64_t seed) {
 
 // Peak angular speed and acceleration of a move over its scored span, from the ground truth.
 std::string move_figures(const Motion& motion) {
-    const sim::CameraScript s(motion.keys, motion.period_s, 0);
+    const sim::CameraScript s = motion.truth(MonoInstant{0});
     double speed = 0.0, accel = 0.0, prev = -1.0;
     constexpr double kStep = 0.001;
     for (double t = motion.score_begin_s; t < motion.score_end_s; t += kStep) {
@@ -842,7 +856,7 @@ std::string move_figures(const Motion& motion) {
 
 void fusion_table(std::ostream& md) {
     const tracking::FusionSettings defaults;
-    const Motion steady = steady_motion(), pan = pan_motion();
+    const Motion steady = steady_motion(), pan = pan_motion(), smooth_pan = smooth_pan_motion();
     md << "## 6. Fusion at the field instant (`tracking::CameraFusion`)\n\n"
        << "Simulated studios at the sample level (no video): each source samples the ground-truth camera (a "
           "`sim::CameraScript`) at its own rate and phase, with its own noise, quantisation, stamp error (a "
@@ -871,18 +885,23 @@ void fusion_table(std::ostream& md) {
           "in all, with a 0.2 m/s dolly along y; "
        << move_figures(pan) << "; " << pan.repetitions << " runs of " << fixed(pan.run_s, 0) << " s, scored from "
        << fixed(pan.score_begin_s, 1) << " s to " << fixed(pan.score_end_s, 1)
-       << " s, ramps included). Each run draws fresh phases and noise; every method sees the same samples.\n\n";
+       << " s, ramps included; the ground truth is a cubic spline, so its acceleration steps at each key, "
+          "the hard case); **"
+       << smooth_pan.name
+       << "** (the same keys, quintic segments at rest in acceleration at every key: " << move_figures(smooth_pan)
+       << "; a pan whose torque ramps rather than steps). Each run draws fresh phases and noise; every method "
+          "sees the same samples.\n\n";
 
     md << "### Studio 1: encoder head + pattern tracker\n\n";
     const Studio studio1{"encoder head + pattern tracker", {encoder_head(), pattern_tracker()}, 0};
-    studio_table(md, studio1, {steady, pan}, {}, 101);
+    studio_table(md, studio1, {steady, pan, smooth_pan}, {}, 101);
 
     md << "### Studio 1b: the same, the pattern tracker configured to observe position and field of view only\n\n"
        << "`[source.fusion] observes = [\"position\", \"hfov\"]` on the grid source: the head, 60 times more "
           "precise in angle, alone carries the orientation; the grid still gives the position and the zoom.\n\n";
     Studio studio1b = studio1;
     studio1b.sources[1].observes = tracking::axis_position | tracking::axis_hfov;
-    studio_table(md, studio1b, {steady, pan}, {}, 101);
+    studio_table(md, studio1b, {steady, pan, smooth_pan}, {}, 101);
 
     md << "### Studio 2: magnetic + optical\n\n";
     const Studio studio2{"magnetic + optical", {magnetic(), optical()}, 1};
@@ -899,7 +918,11 @@ void fusion_table(std::ostream& md) {
 
     md << "### What a stamp error costs during the pan\n\n"
        << "Studio 1's pan with the head's stamp error varied (the pattern tracker, frame-synchronous, is exact). "
-          "At 100 deg/s, 0.5 px of a 5 deg view is 0.0013 deg, i.e. 13 us of timing error.\n\n";
+          "At 100 deg/s, 0.5 px of a 5 deg view is 0.0013 deg, i.e. 13 us of timing error: the pan goal "
+          "needs stamps good to about 10 us, and the latency goal's 0.2 ms is worth 7.7 px. With exact "
+          "stamps the rows show what the filter itself leaves: the error of interpolating 60 Hz samples "
+          "through the steps in acceleration of the cubic pan, or, on the acceleration-continuous pan, "
+          "almost nothing.\n\n";
     timing_table(md, 404);
 
     md << "### Cost with six sources\n\n"

@@ -2,8 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <string>
+#include <vector>
 
 #include "config/reader.hpp"
 
@@ -105,6 +107,36 @@ TEST(CameraScript, RateIsTheDerivativeAndIsContinuousAtKeys) {
         }
         EXPECT_NEAR(script.rate(k.t_s - 1e-9).pan_deg, script.rate(k.t_s + 1e-9).pan_deg, 1e-5) << k.t_s;
         EXPECT_NEAR(script.rate(k.t_s - 1e-9).hfov_deg, script.rate(k.t_s + 1e-9).hfov_deg, 1e-5) << k.t_s;
+    }
+}
+
+// Acceleration from the rate by central differences.
+double pan_accel(const CameraScript& s, double t, double h = 1e-6) {
+    return (s.rate(t + h).pan_deg - s.rate(t - h).pan_deg) / (2 * h);
+}
+
+TEST(CameraScript, AccelerationContinuousMoveKeepsKeysAndRatesAndSmoothsTheKeys) {
+    const std::vector<Keyframe> keys = CameraScript::default_move().keys();
+    const std::vector<Keyframe> distinct(keys.begin(), keys.end() - 1);
+    const CameraScript c1(distinct, 18.0);
+    const CameraScript c2(distinct, 18.0, 0, CameraScript::Continuity::c2);
+    double c1_jump = 0.0;
+    for (const Keyframe& k : c2.keys()) {
+        expect_same(c2.sample(k.t_s), k);
+        EXPECT_NEAR(c2.rate(k.t_s).pan_deg, c1.rate(k.t_s).pan_deg, 1e-9) << k.t_s;  // same tangents
+        if (k.t_s == 0.0 || k.t_s == c2.period_s()) {
+            continue;
+        }
+        // At a key the quintic is at rest in acceleration on both sides; the cubic is not.
+        EXPECT_NEAR(pan_accel(c2, k.t_s - 1e-4), 0.0, 0.05) << k.t_s;
+        EXPECT_NEAR(pan_accel(c2, k.t_s + 1e-4), 0.0, 0.05) << k.t_s;
+        c1_jump = std::max(c1_jump, std::abs(pan_accel(c1, k.t_s + 1e-4) - pan_accel(c1, k.t_s - 1e-4)));
+    }
+    EXPECT_GT(c1_jump, 1.0);
+    const double h = 1e-5;
+    for (double t = 0.05; t < c2.period_s(); t += 0.37) {
+        const double numeric = (c2.sample(t + h).pan_deg - c2.sample(t - h).pan_deg) / (2 * h);
+        EXPECT_NEAR(numeric, c2.rate(t).pan_deg, 1e-4) << t;
     }
 }
 
