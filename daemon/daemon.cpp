@@ -130,6 +130,11 @@ std::string describe(const Studio& studio) {
     if (!studio.simulated_devices.empty()) {
         s += ", " + std::to_string(studio.simulated_devices.size()) + " simulated device(s)";
     }
+    const render::Scene& scene = studio.render.scene;
+    s += ", scene \"" + scene.name + "\"";
+    for (std::size_t i = 0; i < scene.effects.size(); ++i) {
+        s += (i == 0 ? " with " : ", ") + std::string(render::effect_name(scene.effects[i]));
+    }
     return s;
 }
 

@@ -52,6 +52,20 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
         log::warning(std::string("genlock: ") + reference_->status().event.data());
     }
     genlock_events_ = reference_->status().events;
+    {
+        std::string passes;
+        for (const std::string& n : compositor_.pass_names()) {
+            passes += (passes.empty() ? "" : ", ") + n;
+        }
+        const render::Scene& scene = studio_.render.scene;
+        log::info("scene " + scene.name + (scene.file.empty() ? " (built in)" : " from " + scene.file) +
+                  ": background " + scene.background.type + ", effects: " + (passes.empty() ? "none" : passes));
+        for (const auto& pass : compositor_.passes()) {
+            if (const std::string d = pass->describe(); !d.empty()) {
+                log::info(std::string(pass->name()) + ": " + d);
+            }
+        }
+    }
     if (studio_.fusion.method == tracking::FusionMethod::filter) {
         fusion_ = std::make_unique<tracking::CameraFusion>(studio_.fusion.filter, studio_.fusion_sources);
     }

@@ -1,5 +1,6 @@
 #include "daemon/studio.hpp"
 
+#include <filesystem>
 #include <set>
 
 #include "config/reader.hpp"
@@ -216,7 +217,12 @@ Studio load_studio(const config::Document& doc) {
     }
 
     if (auto render = root.table("render")) {
-        s.render = render::render_settings_from(*render);
+        // A scene file is relative to the config file, as an engineer reads the config.
+        s.render = render::render_settings_from(*render, std::filesystem::path(doc.file()).parent_path().string());
+        if (s.render.keyer.type == render::KeyerType::clean_plate) {
+            // The keyer exists (tools, the bench); capturing or loading its plate does not yet.
+            render->table("keyer")->fail("type", "\"clean_plate\" needs a clean plate, which vsetd cannot capture yet");
+        }
     } else {
         s.render = render::default_render_settings();
     }

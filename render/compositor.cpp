@@ -13,19 +13,80 @@ namespace {
 // Bands of rows processed in parallel, each with its own scratch rows (allocated once).
 constexpr int kBands = 16;
 
+// The keyed live row into planar foreground and alpha rows (the general path, with passes).
+void key_row(const LinearKeyer& keyer, const float* lr, const float* lg, const float* lb, const KeyedRow& row) {
+    int i = 0;
+    for (; i + 4 <= row.width; i += 4) {
+        cv::v_float32x4 fr, fg, fb;
+        cv::v_store(row.alpha + i, keyer.key(cv::v_load(lr + i), cv::v_load(lg + i), cv::v_load(lb + i), fr, fg, fb));
+        cv::v_store(row.fg_r + i, fr);
+        cv::v_store(row.fg_g + i, fg);
+        cv::v_store(row.fg_b + i, fb);
+    }
+    for (; i < row.width; ++i) {
+        row.alpha[i] = keyer.key(lr[i], lg[i], lb[i], row.fg_r[i], row.fg_g[i], row.fg_b[i]);
+    }
+}
+
+// Premultiplied over of the row's foreground on its background, and the 8-bit matte. A pass may
+// have left alpha outside [0, 1]; it is clamped here, once.
+void over_row(const KeyedRow& row, float* orr, float* og, float* ob, std::uint8_t* m) {
+    if (row.shadow != nullptr) {
+        // The talent's shadow on the screen darkens the set behind it.
+        for (int i = 0; i < row.width; ++i) {
+            const float lit = 1.f - row.shadow[i];
+            row.bg_r[i] *= lit;
+            row.bg_g[i] *= lit;
+            row.bg_b[i] *= lit;
+        }
+    }
+    const auto over4 = [&](int i) __attribute__((always_inline)) {
+        const cv::v_float32x4 one = cv::v_setall_f32(1.f);
+        const cv::v_float32x4 a = cv::v_min(one, cv::v_max(cv::v_setzero_f32(), cv::v_load(row.alpha + i)));
+        const cv::v_float32x4 t = one - a;
+        cv::v_store(orr + i, cv::v_fma(t, cv::v_load(row.bg_r + i), cv::v_load(row.fg_r + i)));
+        cv::v_store(og + i, cv::v_fma(t, cv::v_load(row.bg_g + i), cv::v_load(row.fg_g + i)));
+        cv::v_store(ob + i, cv::v_fma(t, cv::v_load(row.bg_b + i), cv::v_load(row.fg_b + i)));
+        return cv::v_trunc(cv::v_fma(a, cv::v_setall_f32(255.f), cv::v_setall_f32(0.5f)));
+    };
+    int i = 0;
+    for (; i + 8 <= row.width; i += 8) {
+        cv::v_pack_u_store(m + i, cv::v_pack(over4(i), over4(i + 4)));
+    }
+    for (; i < row.width; ++i) {
+        const float a = std::clamp(row.alpha[i], 0.f, 1.f);
+        const float t = 1.f - a;
+        orr[i] = row.fg_r[i] + t * row.bg_r[i];
+        og[i] = row.fg_g[i] + t * row.bg_g[i];
+        ob[i] = row.fg_b[i] + t * row.bg_b[i];
+        m[i] = static_cast<std::uint8_t>(a * 255.f + 0.5f);
+    }
+}
+
 }  // namespace
 
 FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format)
-    : FieldCompositor(settings, format, make_background(settings.background)) {}
+    : FieldCompositor(settings, format, make_background(settings.scene.background)) {}
 
 FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background)
-    : format_(format), panorama_(std::move(background)), keyer_(settings.keyer, format.matrix), codec_(format.matrix) {
+    : FieldCompositor(settings, format, std::move(background), build_row_passes(settings.scene, format)) {}
+
+FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background,
+                                 RowPasses passes, const CleanPlate* clean_plate)
+    : format_(format),
+      panorama_(std::move(background)),
+      keyer_(settings.keyer, format.matrix),
+      codec_(format.matrix),
+      passes_(std::move(passes)) {
+    if (settings.keyer.type != KeyerType::linear) {
+        row_keyer_ = make_keyer(settings.keyer, format.matrix, clean_plate);
+    }
     if (format.width <= 0 || format.width % 2 != 0 || format.field_height() <= 0) {
         throw std::invalid_argument("compositor: format " + format.name + " needs an even width and rows");
     }
-    panorama_.set_map_step(settings.background.map_step);
+    panorama_.set_map_step(settings.scene.background.map_step);
     const auto w = static_cast<std::size_t>(format.width);
-    band_floats_ = 9 * w;  // 3 live rows, 3 composite rows, 3 rows of encode scratch
+    band_floats_ = (general_path() ? 14 : 9) * w;
     scratch_.assign(band_floats_ * kBands, 0.f);
     background_.create(format.field_height(), 3 * format.width, CV_32FC1);
 }
@@ -43,6 +104,9 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
 
     const MonoInstant t0 = now_monotonic();
     panorama_.render_planar(camera, format_, parity, background_);
+    for (const auto& pass : passes_) {
+        pass->begin_field(camera);
+    }
     const MonoInstant t1 = now_monotonic();
 
     out.index = live.index;
@@ -53,6 +117,7 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     matte.create(rows, width, CV_8UC1);
 
     const auto w = static_cast<std::size_t>(width);
+    const bool general = general_path();
     cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
         for (int band = bands.start; band < bands.end; ++band) {
             float* s = scratch_.data() + band_floats_ * static_cast<std::size_t>(band);
@@ -68,8 +133,25 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
             for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
                 codec_.decode(live.image.y.ptr<std::uint8_t>(r), live.image.cb.ptr<std::uint8_t>(r),
                               live.image.cr.ptr<std::uint8_t>(r), width, lr, lg, lb);
-                const float* __restrict bg = background_.ptr<float>(r);
+                float* __restrict bg = background_.ptr<float>(r);
                 std::uint8_t* __restrict m = matte.ptr<std::uint8_t>(r);
+                if (general) {
+                    KeyedRow row{r, width, s + 9 * w, s + 10 * w, s + 11 * w, s + 12 * w, bg, bg + w, bg + 2 * w};
+                    if (row_keyer_) {
+                        row.shadow = row_keyer_->has_shadow_matte() ? s + 13 * w : nullptr;
+                        row_keyer_->key_planar_row(parity, r, lr, lg, lb, width, row.fg_r, row.fg_g, row.fg_b,
+                                                   row.alpha, row.shadow);
+                    } else {
+                        key_row(keyer, lr, lg, lb, row);
+                    }
+                    for (const auto& pass : passes_) {
+                        pass->run(row);
+                    }
+                    over_row(row, orr, og, ob, m);
+                    codec_.encode(orr, og, ob, width, out.image.y.ptr<std::uint8_t>(r),
+                                  out.image.cb.ptr<std::uint8_t>(r), out.image.cr.ptr<std::uint8_t>(r), encode_scratch);
+                    continue;
+                }
                 // Four pixels: key, then premultiplied over in linear light.
                 const auto over4 = [&](int i) __attribute__((always_inline)) {
                     cv::v_float32x4 fr, fg, fb;
@@ -107,6 +189,14 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     const MonoInstant t2 = now_monotonic();
     times_.background_ns = (t1 - t0).ns;
     times_.key_composite_ns = (t2 - t1).ns;
+}
+
+std::vector<std::string> FieldCompositor::pass_names() const {
+    std::vector<std::string> names;
+    for (const auto& pass : passes_) {
+        names.emplace_back(pass->name());
+    }
+    return names;
 }
 
 }  // namespace vset::render

@@ -1,5 +1,6 @@
 // Per-field compositor: panorama background for the field's camera and parity, linear key of
-// the live field, premultiplied "over" in linear light, encode back to 4:2:2.
+// the live field, the scene's row passes (render/pipeline.hpp), premultiplied "over" in linear
+// light, encode back to 4:2:2.
 #pragma once
 
 #include <cstdint>
@@ -11,7 +12,9 @@
 #include "core/row_codec.hpp"
 #include "core/video_format.hpp"
 #include "render/keyer.hpp"
+#include "render/keyers.hpp"
 #include "render/panorama.hpp"
+#include "render/pipeline.hpp"
 #include "render/settings.hpp"
 #include "tracking/camera.hpp"
 
@@ -19,15 +22,19 @@ namespace vset::render {
 
 struct StageTimes {
     std::int64_t background_ns = 0;     // panorama render
-    std::int64_t key_composite_ns = 0;  // decode, key, over, encode
+    std::int64_t key_composite_ns = 0;  // decode, key, row passes, over, encode
 };
 
 class FieldCompositor {
 public:
-    // Builds (or loads) the background; throws on a bad image or setting.
+    // Builds (or loads) the background and the scene's passes; throws on a bad image or setting.
     FieldCompositor(const RenderSettings& settings, const VideoFormat& format);
     // Same, with an already built background (tests, tools, shared panoramas).
     FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background);
+    // Same, with the row passes given instead of built from the scene, and the clean plate the
+    // clean-plate keyer needs (read only for [render.keyer] type = "clean_plate").
+    FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background, RowPasses passes,
+                    const CleanPlate* clean_plate = nullptr);
 
     // `live.image` must be format.width x format.field_height(). Writes `out` (same index,
     // parity, interlacing and capture instant as `live`; image allocated only on first use or a
@@ -41,14 +48,24 @@ public:
     Panorama& panorama() { return panorama_; }
     const LinearKeyer& keyer() const { return keyer_; }
     const VideoFormat& format() const { return format_; }
+    // The names of the row passes built, in the order they run; empty: the fused key-and-over.
+    std::vector<std::string> pass_names() const;
+    const RowPasses& passes() const { return passes_; }
 
 private:
+    // Key into rows, run the passes, then composite; otherwise the fused linear key-and-over.
+    bool general_path() const { return row_keyer_ != nullptr || !passes_.empty(); }
+
     VideoFormat format_;
     Panorama panorama_;
     LinearKeyer keyer_;
     RowCodec codec_;
+    std::unique_ptr<Keyer> row_keyer_;  // binary or clean plate; null: the linear keyer_ (fused)
+    RowPasses passes_;
     cv::Mat background_;
-    std::vector<float> scratch_;  // per band: live R, G, B and out R, G, B rows, encode scratch
+    // Per band: live R, G, B, out R, G, B, encode scratch (3 rows); with passes or a row keyer
+    // also foreground R, G, B, alpha and shadow.
+    std::vector<float> scratch_;
     std::size_t band_floats_ = 0;
     StageTimes times_;
 };

@@ -9,8 +9,6 @@ namespace vset::render {
 
 namespace {
 
-constexpr float kMinScreenLevel = 0.02f;
-
 void validate(const KeyerSettings& s, const std::function<void(const char*, const std::string&)>& fail) {
     const float level = s.backing.g - std::max(s.backing.r, s.backing.b);
     if (!(level >= kMinScreenLevel)) {
@@ -28,37 +26,59 @@ void validate(const KeyerSettings& s, const std::function<void(const char*, cons
     if (!(s.desaturation >= 0.f && s.desaturation <= 1.f)) {
         fail("desaturation", "must be in [0, 1]");
     }
+    if (!(s.threshold > 0.f && s.threshold <= 1.f)) {
+        fail("threshold", "must be in (0, 1]: 0 would key every grey to transparent");
+    }
+    if (!(s.shadow_floor >= 0.f && s.shadow_floor <= 0.5f)) {
+        fail("shadow_floor", "must be in [0, 0.5]");
+    }
+}
+
+KeyerType keyer_type_from(const std::string& name) {
+    if (name == "binary") {
+        return KeyerType::binary;
+    }
+    if (name == "clean_plate") {
+        return KeyerType::clean_plate;
+    }
+    return KeyerType::linear;
 }
 
 }  // namespace
 
 KeyerSettings keyer_settings_from(config::Table& t) {
     KeyerSettings s;
+    s.type = keyer_type_from(t.choice("type", "linear", {"linear", "binary", "clean_plate"}));
     s.backing = t.colour("backing", s.backing);
     s.gain = static_cast<float>(t.number("gain", s.gain, 0.1, 10.0));
     s.black_clip = static_cast<float>(t.number("black_clip", s.black_clip, 0.0, 0.5));
     s.white_clip = static_cast<float>(t.number("white_clip", s.white_clip, 0.5, 1.0));
     s.spill = static_cast<float>(t.number("spill", s.spill, 0.0, 1.0));
     s.desaturation = static_cast<float>(t.number("desaturation", s.desaturation, 0.0, 1.0));
+    s.threshold = static_cast<float>(t.number("threshold", s.threshold, 0.0, 1.0));
+    s.shadow_floor = static_cast<float>(t.number("shadow_floor", s.shadow_floor, 0.0, 0.5));
     validate(s, [&](const char* key, const std::string& what) { t.fail(key, what); });
     t.finish();
     return s;
 }
 
-LinearKeyer::LinearKeyer(const KeyerSettings& s, Matrix matrix) : settings_(s), backing_(s.backing) {
+void validate_keyer_settings(const KeyerSettings& s) {
     validate(s, [](const char* key, const std::string& what) {
         throw std::invalid_argument(std::string("keyer ") + key + ": " + what);
     });
+}
+
+keying::Terms key_terms(const KeyerSettings& s, Matrix matrix) {
+    const LumaCoefficients k = luma_coefficients(matrix);
+    return keying::Terms{
+        s.white_clip, 1.f / (s.white_clip - s.black_clip), s.spill, s.desaturation, k.kr, 1.f - k.kr - k.kb, k.kb};
+}
+
+LinearKeyer::LinearKeyer(const KeyerSettings& s, Matrix matrix) : settings_(s), backing_(s.backing) {
+    validate_keyer_settings(s);
     screen_level_ = s.backing.g - std::max(s.backing.r, s.backing.b);
     gain_over_screen_ = s.gain / screen_level_;
-    black_clip_ = s.black_clip;
-    inv_clip_range_ = 1.f / (s.white_clip - s.black_clip);
-    spill_ = s.spill;
-    desaturation_ = s.desaturation;
-    const LumaCoefficients k = luma_coefficients(matrix);
-    kr_ = k.kr;
-    kb_ = k.kb;
-    kg_ = 1.f - k.kr - k.kb;
+    terms_ = key_terms(s, matrix);
 }
 
 void LinearKeyer::key_row(const float* rgb, int width, float* fg_premult, float* alpha) const {

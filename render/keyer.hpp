@@ -12,6 +12,8 @@
 // channel as the backing's (greys always; cyans for the default backing, whose B > R). Colours
 // with G < max(R, B) (skin, reds, blues) mixed with the screen read more opaque, as in every
 // colour-difference keyer.
+// KeyerSettings also configure the binary and clean-plate keyers (render/keyers.hpp), which share
+// this file's per-pixel maths (namespace keying).
 #pragma once
 
 #include <algorithm>
@@ -26,7 +28,19 @@
 
 namespace vset::render {
 
+// Which keyer pulls the matte (render::make_keyer in render/keyers.hpp builds it).
+enum class KeyerType {
+    linear,       // LinearKeyer: soft edges, semi-transparency, spill suppression (the thesis's keyer)
+    binary,       // BinaryKeyer: alpha 0 or 1 by the same colour difference (the cheap path, hard edges)
+    clean_plate,  // CleanPlateKeyer: each pixel's colour difference over a clean plate's (IBK style)
+};
+
+// Smallest G - max(R, B) (linear) that still reads as green screen: the configured backing must
+// have it, and a clean-plate pixel without it is replaced by the backing.
+inline constexpr float kMinScreenLevel = 0.02f;
+
 struct KeyerSettings {
+    KeyerType type = KeyerType::linear;
     // Linear RGB of the evenly lit backing as the camera sees it: a typical chroma-key green at
     // normal exposure (R'G'B' about 0.26, 0.68, 0.30 on a BT.709 camera).
     Rgb backing{0.08f, 0.45f, 0.10f};
@@ -35,10 +49,95 @@ struct KeyerSettings {
     float white_clip = 1.0f;    // raw alpha at or above this is fully opaque
     float spill = 1.0f;         // 0: no spill suppression, 1: G' = min(G, max(R, B))
     float desaturation = 0.5f;  // strength of the edge desaturation (0: none)
+    // Binary keyer: a pixel is screen (alpha 0) where gain * (G - max(R, B)) reaches this share of
+    // the backing's screen level, opaque below. Matte levels (black/white clip) do not apply.
+    float threshold = 0.5f;
+    // Clean-plate keyer: shadow matte values below this are sensor noise (cored to 0; values
+    // above twice it are kept exactly, a ramp between).
+    float shadow_floor = 0.02f;
 };
 
-// Reads [render.keyer]: backing = [r, g, b] (linear, 0..1, with G - max(R, B) >= 0.02), gain,
-// black_clip, white_clip, spill, desaturation. Calls finish() on the table.
+// The colour-difference maths on one value type (float, or 4 float lanes of cv::v_float32x4),
+// branch-free, shared by LinearKeyer (one backing) and CleanPlateKeyer (a backing per pixel).
+namespace keying {
+
+inline float splat(float v, float) {
+    return v;
+}
+inline cv::v_float32x4 splat(float v, const cv::v_float32x4&) {
+    return cv::v_setall_f32(v);
+}
+inline float vmax(float a, float b) {
+    return std::max(a, b);
+}
+inline float vmin(float a, float b) {
+    return std::min(a, b);
+}
+inline cv::v_float32x4 vmax(const cv::v_float32x4& a, const cv::v_float32x4& b) {
+    return cv::v_max(a, b);
+}
+inline cv::v_float32x4 vmin(const cv::v_float32x4& a, const cv::v_float32x4& b) {
+    return cv::v_min(a, b);
+}
+
+// The settings in the form the per-pixel maths uses.
+struct Terms {
+    float white_clip;
+    float inv_clip_range;  // 1 / (white_clip - black_clip)
+    float spill;
+    float desaturation;
+    float kr;  // luma weights of the video matrix
+    float kg;
+    float kb;
+};
+
+// G -= spill * max(0, G - max(R, B)).
+template <class V>
+inline V suppress_spill(V fr, V fg, V fb, float spill) {
+    return fg - splat(spill, fr) * vmax(splat(0.f, fr), fg - vmax(fr, fb));
+}
+
+// The linear keyer's formula (see the top of this file) against the backing (br, bg, bb), whose
+// gain / screen level is `gain_over_level`. Returns alpha, writes the premultiplied foreground.
+template <class V>
+inline V colour_difference_key(V r, V g, V b, V br, V bg, V bb, V gain_over_level, const Terms& k, V& fr, V& fg,
+                               V& fb) {
+    const V zero = splat(0.f, r);
+    const V one = splat(1.f, r);
+    const V d = g - vmax(r, b);
+    const V raw = one - vmin(one, vmax(zero, d * gain_over_level));
+    const V t = one - raw;
+    fr = vmax(zero, r - t * br);
+    fg = vmax(zero, g - t * bg);
+    fb = vmax(zero, b - t * bb);
+    fg = suppress_spill(fr, fg, fb, k.spill);
+    const V luma = splat(k.kr, r) * fr + splat(k.kg, r) * fg + splat(k.kb, r) * fb;
+    const V s = splat(k.desaturation, r) * t;
+    fr = fr + s * (luma - fr);
+    fg = fg + s * (luma - fg);
+    fb = fb + s * (luma - fb);
+    // (raw - black_clip) / (white_clip - black_clip) measured from the white end, so that an opaque
+    // pixel (raw 1) is exactly 1 and the screen (raw 0) exactly 0 after the clamp.
+    const V alpha = one - vmin(one, vmax(zero, (splat(k.white_clip, r) - raw) * splat(k.inv_clip_range, r)));
+    // Matte levels change opacity, not colour: rescale the premultiplied foreground.
+    const V scale = alpha / vmax(raw, splat(1e-6f, r));
+    fr = fr * scale;
+    fg = fg * scale;
+    fb = fb * scale;
+    return alpha;
+}
+
+}  // namespace keying
+
+// Throws std::invalid_argument naming the setting when `settings` are out of range (the checks
+// keyer_settings_from reports as config errors).
+void validate_keyer_settings(const KeyerSettings& settings);
+// The settings in the form the per-pixel maths uses; `matrix` picks the luma weights.
+keying::Terms key_terms(const KeyerSettings& settings, Matrix matrix);
+
+// Reads [render.keyer]: type = "linear" | "binary" | "clean_plate", backing = [r, g, b] (linear,
+// 0..1, with G - max(R, B) >= 0.02), gain, black_clip, white_clip, spill, desaturation,
+// threshold (binary, (0, 1]), shadow_floor (clean plate, 0..0.5). Calls finish() on the table.
 KeyerSettings keyer_settings_from(config::Table& keyer);
 
 class LinearKeyer {
@@ -67,50 +166,18 @@ public:
     float screen_level() const { return screen_level_; }
 
 private:
-    static float splat(float v, float) { return v; }
-    static cv::v_float32x4 splat(float v, const cv::v_float32x4&) { return cv::v_setall_f32(v); }
-    static float vmax(float a, float b) { return std::max(a, b); }
-    static float vmin(float a, float b) { return std::min(a, b); }
-    static cv::v_float32x4 vmax(const cv::v_float32x4& a, const cv::v_float32x4& b) { return cv::v_max(a, b); }
-    static cv::v_float32x4 vmin(const cv::v_float32x4& a, const cv::v_float32x4& b) { return cv::v_min(a, b); }
-
-    // The keyer on one value type (float, or 4 float lanes), branch-free.
     template <class V>
     V key_lanes(V r, V g, V b, V& fr, V& fg, V& fb) const {
-        const V zero = splat(0.f, r);
-        const V one = splat(1.f, r);
-        const V d = g - vmax(r, b);
-        const V raw = one - vmin(one, vmax(zero, d * splat(gain_over_screen_, r)));
-        const V t = one - raw;
-        fr = vmax(zero, r - t * splat(backing_.r, r));
-        fg = vmax(zero, g - t * splat(backing_.g, r));
-        fb = vmax(zero, b - t * splat(backing_.b, r));
-        fg = fg - splat(spill_, r) * vmax(zero, fg - vmax(fr, fb));
-        const V luma = splat(kr_, r) * fr + splat(kg_, r) * fg + splat(kb_, r) * fb;
-        const V s = splat(desaturation_, r) * t;
-        fr = fr + s * (luma - fr);
-        fg = fg + s * (luma - fg);
-        fb = fb + s * (luma - fb);
-        const V alpha = vmin(one, vmax(zero, (raw - splat(black_clip_, r)) * splat(inv_clip_range_, r)));
-        // Matte levels change opacity, not colour: rescale the premultiplied foreground.
-        const V k = alpha / vmax(raw, splat(1e-6f, r));
-        fr = fr * k;
-        fg = fg * k;
-        fb = fb * k;
-        return alpha;
+        using keying::splat;
+        return keying::colour_difference_key(r, g, b, splat(backing_.r, r), splat(backing_.g, r), splat(backing_.b, r),
+                                             splat(gain_over_screen_, r), terms_, fr, fg, fb);
     }
 
     KeyerSettings settings_;
     Rgb backing_;
     float screen_level_;
     float gain_over_screen_;
-    float black_clip_;
-    float inv_clip_range_;
-    float spill_;
-    float desaturation_;
-    float kr_;
-    float kg_;
-    float kb_;
+    keying::Terms terms_;
 };
 
 // The keyer as the grid tracker's matte (alpha_planar), sharing the keyer: the tracker masks

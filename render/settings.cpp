@@ -6,19 +6,16 @@ RenderSettings default_render_settings() {
     return RenderSettings{};
 }
 
-RenderSettings render_settings_from(config::Table& render) {
+RenderSettings render_settings_from(config::Table& render, const std::string& config_dir) {
     RenderSettings s;
-    if (auto bg = render.table("background")) {
-        BackgroundSettings& b = s.background;
-        b.type = bg->choice("type", b.type, {"panorama"});
-        b.image = bg->string("image", b.image);
-        b.transfer = bg->choice("transfer", "srgb", {"srgb", "bt709"}) == "bt709" ? Transfer::bt709 : Transfer::srgb;
-        b.width = static_cast<int>(bg->integer("width", b.width, 1024, 16384));
-        if (b.width % 2 != 0) {
-            bg->fail("width", "must be even (the panorama is width x width/2)");
+    const std::string scene_file = render.string("scene", "");
+    if (!scene_file.empty()) {
+        if (render.has("background")) {
+            render.fail("background", "the scene file sets the background: remove [render.background] or `scene`");
         }
-        b.map_step = static_cast<int>(bg->integer("map_step", b.map_step, 1, 64));
-        bg->finish();
+        s.scene = load_scene(resolve_path(scene_file, config_dir));
+    } else if (auto bg = render.table("background")) {
+        s.scene.background = background_settings_from(*bg);
     }
     if (auto keyer = render.table("keyer")) {
         s.keyer = keyer_settings_from(*keyer);

@@ -1,4 +1,4 @@
-// Render settings: [render.background] and [render.keyer].
+// Render settings: the daemon config's [render] table.
 #pragma once
 
 #include <string>
@@ -6,27 +6,22 @@
 #include "config/reader.hpp"
 #include "render/keyer.hpp"
 #include "render/panorama.hpp"
+#include "render/scene.hpp"
 
 namespace vset::render {
 
-struct BackgroundSettings {
-    std::string type = "panorama";       // the only background so far
-    std::string image;                   // equirectangular image file; empty: the built-in studio
-    Transfer transfer = Transfer::srgb;  // how `image` is encoded (8-bit sRGB or BT.709)
-    int width = 4096;                    // built-in panorama width (height = width / 2)
-    int map_step = 8;                    // lookup grid spacing in output pixels (1: exact)
-};
-
 struct RenderSettings {
-    BackgroundSettings background;
+    Scene scene;  // from the scene file, or the built-in set with [render.background]
     KeyerSettings keyer;
 };
 
 RenderSettings default_render_settings();
-// Reads the [render] table: its sub-tables [render.background] (type = "panorama", image = "",
-// transfer = "srgb" | "bt709", width 1024..16384 (even), map_step 1..64) and [render.keyer]
-// (see keyer_settings_from). Calls finish() on every table it reads, including `render`.
-RenderSettings render_settings_from(config::Table& render);
+// Reads the [render] table: `scene` (a scene file, relative to `config_dir`; see
+// render/scene.hpp) or the sub-table [render.background] (a scene of that background and no
+// effects; see background_settings_from), not both; and [render.keyer] (see keyer_settings_from).
+// Calls finish() on every table it reads, including `render`. The scene file is read here, so a
+// missing or broken one fails the config check.
+RenderSettings render_settings_from(config::Table& render, const std::string& config_dir = "");
 
 // Builds the configured background.
 Panorama make_background(const BackgroundSettings& settings);

@@ -19,7 +19,7 @@ vset_test(core)
 vset_test(tracking)
 vset_test(config)
 vset_test(drivers)
-vset_test(render)
+vset_test(render vset_sim)  # keyers are judged against the simulated camera's ground truth
 vset_test(sinks)
 vset_test(sim vset_render)  # the grid source tests mask the talent with the real keyer
 vset_test(daemon vset_testing)

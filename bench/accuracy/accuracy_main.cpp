@@ -365,7 +365,7 @@ void panorama_table(std::ostream& md, const render::RenderSettings& settings, re
     md << "---:|---:|---|\n";
     cv::Mat out;
     for (const int step : {1, 2, 4, 8, 16, 32}) {
-        md << "| " << step << (step == settings.background.map_step ? " (configured)" : "") << " |";
+        md << "| " << step << (step == settings.scene.background.map_step ? " (configured)" : "") << " |";
         for (const Cam& c : cams) {
             const render::LookupError e = render::measure_lookup_error(pano, c.state, format, 0, step);
             md << " " << fixed(e.max_px, 4) << " / " << fixed(e.rms_px, 4) << " |";
@@ -497,7 +497,7 @@ struct PipelineRow {
 PipelineRow run_pipeline(const VideoFormat& format, const LiveSet& live, const render::RenderSettings& base,
                          const render::Panorama& pano, int map_step, int n_fields) {
     render::RenderSettings settings = base;
-    settings.background.map_step = map_step;
+    settings.scene.background.map_step = map_step;
     // The texture is shared (cv::Mat), the lookup grid is the compositor's own.
     render::FieldCompositor comp(settings, format, pano);
     VideoField out;
@@ -724,7 +724,7 @@ int run(int argc, char** argv) {
     std::ostringstream body;
     if (opt.only.empty()) {
         progress("building the background");
-        const render::Panorama pano = render::make_background(settings.background);
+        const render::Panorama pano = render::make_background(settings.scene.background);
         pose_table(body);
         panorama_table(body, settings, pano);
         pipeline_and_keyer_tables(body, settings, scene, pano, config_name, opt.fields);

@@ -137,6 +137,25 @@ TEST_F(ConfigFiles, EveryShippedConfigPassesCheckConfig) {
     }
 }
 
+// A scene file named from [render] is read by --check-config, relative to the config file, and
+// a broken one fails the check with its own file and line.
+TEST_F(ConfigFiles, ASceneFileIsReadByCheckConfig) {
+    write("newsroom.toml", read_file(kSourceDir + "/config/scenes/example.toml"));
+    const ProcessResult ok = check_config(write("studio.toml", "[render]\nscene = \"newsroom.toml\"\n"));
+    EXPECT_EQ(ok.exit_code, 0) << ok.err;
+    EXPECT_THAT(ok.out, HasSubstr("scene \"example\" with colour_match")) << ok.out;
+
+    write("broken.toml", "[scene]\neffects = [\"colour_match\"]\n[colour]\nlive_black = [0.5, 0.5, 0.5]\n");
+    const ProcessResult bad = check_config(write("bad.toml", "[render]\nscene = \"broken.toml\"\n"));
+    EXPECT_EQ(bad.exit_code, 78);
+    EXPECT_THAT(bad.err, HasSubstr("broken.toml")) << bad.err;
+    EXPECT_THAT(bad.err, HasSubstr("live_white")) << bad.err;
+
+    const ProcessResult plate = check_config(write("plate.toml", "[render.keyer]\ntype = \"clean_plate\"\n"));
+    EXPECT_EQ(plate.exit_code, 78);
+    EXPECT_THAT(plate.err, HasSubstr("needs a clean plate")) << plate.err;
+}
+
 // The reference's commented-out blocks ("#key = ..." and "#[table]", no space after '#') are real
 // configuration: enabling every one of them at once still gives a valid config.
 TEST_F(ConfigFiles, ReferenceCommentedOutBlocksAreValidConfig) {
@@ -203,8 +222,9 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
         "noise_seed",
         // [[source]] freed-udp, [source.lens]
         "name", "bind", "port", "camera_id", "latency_ms", "sample_rate", "allowed_senders", "zoom", "hfov_deg",
-        // [render.background], [render.keyer]
-        "image", "transfer", "width", "map_step", "gain", "black_clip", "white_clip", "desaturation",
+        // [render], [render.background], [render.keyer]
+        "scene", "image", "threshold", "shadow_floor", "transfer", "width", "map_step", "gain", "black_clip",
+        "white_clip", "desaturation",
         // [[sink]]
         "content", "queue_frames", "path", "device", "pixel_format", "field",
         // [sim.move], [[sim.move.key]], [[sim.freed]]
@@ -234,9 +254,9 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
         // [grid], grid
         "squares", "square_m", "marker_m", "dictionary", "origin", "right", "down", "ink", "paper", "distortion",
         "scale", "subpixel", "max_points", "refine_iterations", "min_points", "ransac_px", "matte_max", "max_rms_px",
-        "use_matte", "grid_samples", "defocus_px", "shutter", "shutter_samples", "auto_scale",
-        "refine_full_res", "subpixel_window", "opencv_interpolation", "max_hfov_rel_sigma", "threshold_windows",
-        "aruco3", "min_marker_fraction", "roi_margin"};
+        "use_matte", "grid_samples", "defocus_px", "shutter", "shutter_samples", "auto_scale", "refine_full_res",
+        "subpixel_window", "opencv_interpolation", "max_hfov_rel_sigma", "threshold_windows", "aruco3",
+        "min_marker_fraction", "roi_margin"};
     for (const auto& k : keys) {
         const std::regex line("^#?" + k + " = ", std::regex::multiline);
         EXPECT_TRUE(std::regex_search(text, line)) << "config/vsetd.toml has no line setting '" << k << "'";

@@ -2,12 +2,15 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <functional>
 #include <vector>
 
 #include "core/colour.hpp"
+#include "render/colour_match.hpp"
 
 namespace vset::render {
 namespace {
@@ -210,7 +213,7 @@ TEST(Compositor, RendersTheBackgroundForTheFieldsParity) {
         tex.row(j).setTo(cv::Scalar(v, v, v));
     }
     RenderSettings s = default_render_settings();
-    s.background.map_step = 1;
+    s.scene.background.map_step = 1;
     FieldCompositor comp(s, f, Panorama(tex));
     tracking::CameraState cam;
     cam.hfov = 1.2;  // a texel spans a few frame lines
@@ -277,6 +280,152 @@ TEST(Compositor, SteadyStateReusesItsBuffers) {
     EXPECT_EQ(out.image.y.data, y);
     EXPECT_EQ(matte.data, m);
     EXPECT_EQ(comp.background().data, bg);
+}
+
+// A pass that only counts the rows it saw (and checks what it is given).
+class CountingPass : public RowPass {
+public:
+    std::string_view name() const override { return "counting"; }
+    void begin_field(const tracking::CameraState&) override { ++fields; }
+    void run(const KeyedRow& row) const override {
+        rows_seen.fetch_add(1);
+        for (int i = 0; i < row.width; ++i) {
+            // The keyer's alpha and a foreground no brighter than its alpha allows (premultiplied).
+            if (!(row.alpha[i] >= 0.f && row.alpha[i] <= 1.f) || row.fg_g[i] > row.alpha[i] + 1e-6f) {
+                bad.fetch_add(1);
+            }
+        }
+    }
+    int fields = 0;
+    mutable std::atomic<int> rows_seen{0};
+    mutable std::atomic<int> bad{0};
+};
+
+// A pass that removes the talent: what is left is the set.
+class ClearTalentPass : public RowPass {
+public:
+    std::string_view name() const override { return "clear"; }
+    void run(const KeyedRow& row) const override {
+        std::fill(row.alpha, row.alpha + row.width, 0.f);
+        std::fill(row.fg_r, row.fg_r + row.width, 0.f);
+        std::fill(row.fg_g, row.fg_g + row.width, 0.f);
+        std::fill(row.fg_b, row.fg_b + row.width, 0.f);
+    }
+};
+
+TEST(CompositorPipeline, ASceneWithoutEffectsBuildsNoPasses) {
+    const VideoFormat f = fmt("1080i59.94");
+    FieldCompositor comp(default_render_settings(), f, flat_background());
+    EXPECT_TRUE(comp.pass_names().empty());
+    EXPECT_TRUE(build_row_passes(Scene{}, f).empty());
+}
+
+TEST(CompositorPipeline, TheGeneralPathWithAPassThatChangesNothingEqualsTheFusedPath) {
+    const VideoFormat f = fmt("1080i59.94");
+    const RenderSettings s = default_render_settings();
+    FieldCompositor fused(s, f, flat_background());
+    RowPasses passes;
+    auto counting = std::make_unique<CountingPass>();
+    CountingPass* seen = counting.get();
+    passes.push_back(std::move(counting));
+    FieldCompositor general(s, f, flat_background(), std::move(passes));
+    ASSERT_EQ(general.pass_names(), std::vector<std::string>{"counting"});
+    const VideoField live = live_field(f, 1, squares(s.keyer));
+    VideoField a, b;
+    cv::Mat ma, mb;
+    fused.process(live, any_camera(), a, ma);
+    general.process(live, any_camera(), b, mb);
+    EXPECT_EQ(seen->fields, 1);
+    EXPECT_EQ(seen->rows_seen.load(), f.field_height());
+    EXPECT_EQ(seen->bad.load(), 0);
+    EXPECT_EQ(cv::norm(a.image.y, b.image.y, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(a.image.cb, b.image.cb, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(a.image.cr, b.image.cr, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(ma, mb, cv::NORM_INF), 0.0);
+}
+
+TEST(CompositorPipeline, APassActsBeforeTheComposite) {
+    const VideoFormat f = fmt("720p59.94");
+    const RenderSettings s = default_render_settings();
+    RowPasses passes;
+    passes.push_back(std::make_unique<ClearTalentPass>());
+    FieldCompositor comp(s, f, flat_background(), std::move(passes));
+    const VideoField live = live_field(f, 0, squares(s.keyer));
+    VideoField out;
+    cv::Mat matte;
+    comp.process(live, any_camera(), out, matte);
+    EXPECT_EQ(cv::countNonZero(matte), 0);
+    // Every pixel is the flat set: the skin square is gone.
+    const ColourCodec codec(f.matrix);
+    std::vector<float> rgb(3 * static_cast<std::size_t>(f.width));
+    codec.decode_row(out.image.y.ptr<std::uint8_t>(200), out.image.cb.ptr<std::uint8_t>(200),
+                     out.image.cr.ptr<std::uint8_t>(200), f.width, rgb.data());
+    for (int c : {10, 500, 1100}) {
+        for (int k = 0; k < 3; ++k) {
+            EXPECT_NEAR(rgb[3 * static_cast<std::size_t>(c) + static_cast<std::size_t>(k)], kBg[k], 0.01f) << c;
+        }
+    }
+}
+
+TEST(CompositorPipeline, AColourMatchSceneMapsTheOpaqueTalentOntoTheSetsReferences) {
+    const VideoFormat f = fmt("720p59.94");
+    RenderSettings s = default_render_settings();
+    // The camera sees the set's white 10 % warmer and its black lifted; the map undoes exactly that.
+    const ColourReferences refs{{0.02f, 0.02f, 0.02f}, {0.99f, 0.9f, 0.81f}, {0.f, 0.f, 0.f}, {0.9f, 0.9f, 0.9f}};
+    s.scene.effects = {Effect::colour_match};
+    s.scene.colour = refs;
+    FieldCompositor comp(s, f, flat_background());
+    ASSERT_EQ(comp.pass_names(), std::vector<std::string>{"colour_match"});
+    const VideoField live = live_field(f, 0, squares(s.keyer));
+    VideoField out;
+    cv::Mat matte;
+    comp.process(live, any_camera(), out, matte);
+    const ColourCodec codec(f.matrix);
+    std::vector<float> in(3 * static_cast<std::size_t>(f.width)), got(in.size());
+    codec.decode_row(live.image.y.ptr<std::uint8_t>(200), live.image.cb.ptr<std::uint8_t>(200),
+                     live.image.cr.ptr<std::uint8_t>(200), f.width, in.data());
+    codec.decode_row(out.image.y.ptr<std::uint8_t>(200), out.image.cb.ptr<std::uint8_t>(200),
+                     out.image.cr.ptr<std::uint8_t>(200), f.width, got.data());
+    const ColourMatch match(refs);
+    // Inside the opaque skin square (the keyer leaves skin as it is): the matched colour. 8-bit
+    // 4:2:2 in and out: within a few codes.
+    for (int c : {450, 600, 750}) {
+        const auto i = 3 * static_cast<std::size_t>(c);
+        const Rgb want = match.map(Rgb{in[i], in[i + 1], in[i + 2]});
+        EXPECT_NEAR(got[i], want.r, 0.01f) << c;
+        EXPECT_NEAR(got[i + 1], want.g, 0.01f) << c;
+        EXPECT_NEAR(got[i + 2], want.b, 0.01f) << c;
+        EXPECT_GT(std::abs(got[i] - in[i]), 0.02f) << "the map must have changed the skin";
+    }
+    // The set is untouched.
+    for (int k = 0; k < 3; ++k) {
+        EXPECT_NEAR(got[static_cast<std::size_t>(30 + k)], kBg[k], 0.01f);
+    }
+}
+
+TEST(CompositorPipeline, TheBinaryKeyerCutsTheMatteToZeroOrOne) {
+    const VideoFormat f = fmt("720p59.94");
+    RenderSettings s = default_render_settings();
+    s.keyer.type = KeyerType::binary;
+    FieldCompositor comp(s, f, flat_background());
+    const VideoField live = live_field(f, 0, squares(s.keyer));
+    VideoField out;
+    cv::Mat matte;
+    comp.process(live, any_camera(), out, matte);
+    const cv::Mat partial = (matte > 0) & (matte < 255);
+    EXPECT_EQ(cv::countNonZero(partial), 0);
+    EXPECT_EQ(matte.at<std::uint8_t>(200, 600), 255);  // skin
+    EXPECT_EQ(matte.at<std::uint8_t>(20, 20), 0);      // screen
+    // The half-transparent grey has half the screen's colour difference: at the default threshold
+    // (0.5 of the screen level) it is on the cut; either way it is all or nothing.
+    const std::uint8_t grey = matte.at<std::uint8_t>(200, 1200);
+    EXPECT_TRUE(grey == 0 || grey == 255);
+}
+
+TEST(CompositorPipeline, TheCleanPlateKeyerNeedsAPlate) {
+    RenderSettings s = default_render_settings();
+    s.keyer.type = KeyerType::clean_plate;
+    EXPECT_THROW(FieldCompositor(s, fmt("720p59.94"), flat_background()), std::invalid_argument);
 }
 
 }  // namespace

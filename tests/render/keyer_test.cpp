@@ -4,8 +4,10 @@
 
 #include <cmath>
 #include <random>
+#include <string>
 #include <vector>
 
+#include "config/reader.hpp"
 #include "core/colour.hpp"
 #include "core/row_codec.hpp"
 
@@ -216,6 +218,89 @@ TEST(Keyer, VectorAndScalarAgree) {
             ASSERT_NEAR(vr[i], s.r, 1e-6f);
             ASSERT_NEAR(vg[i], s.g, 1e-6f);
             ASSERT_NEAR(vb[i], s.b, 1e-6f);
+        }
+    }
+}
+
+KeyerSettings parse_keyer(const std::string& body) {
+    auto doc = config::Document::parse_string("[render.keyer]\n" + body, "test.toml");
+    auto keyer = doc->root().table("render")->table("keyer");
+    EXPECT_TRUE(keyer.has_value());
+    return keyer_settings_from(*keyer);
+}
+
+// The config error of `body`, or an empty one if it parses.
+config::ConfigError parse_error(const std::string& body) {
+    try {
+        parse_keyer(body);
+    } catch (const config::ConfigError& e) {
+        return e;
+    }
+    ADD_FAILURE() << "accepted: " << body;
+    return config::ConfigError("", 0, 0, "", "");
+}
+
+TEST(KeyerSettings, TypeAndItsSettingsDefaultToTheLinearKeyer) {
+    const KeyerSettings d = parse_keyer("");
+    EXPECT_EQ(d.type, KeyerType::linear);
+    EXPECT_FLOAT_EQ(d.threshold, 0.5f);
+    EXPECT_FLOAT_EQ(d.shadow_floor, 0.02f);
+    EXPECT_EQ(KeyerSettings{}.type, KeyerType::linear);
+    EXPECT_EQ(parse_keyer("type = \"linear\"\n").type, KeyerType::linear);
+    const KeyerSettings b = parse_keyer("type = \"binary\"\nthreshold = 0.35\n");
+    EXPECT_EQ(b.type, KeyerType::binary);
+    EXPECT_FLOAT_EQ(b.threshold, 0.35f);
+    const KeyerSettings c = parse_keyer("type = \"clean_plate\"\nshadow_floor = 0.05\ngain = 1.2\n");
+    EXPECT_EQ(c.type, KeyerType::clean_plate);
+    EXPECT_FLOAT_EQ(c.shadow_floor, 0.05f);
+    EXPECT_FLOAT_EQ(c.gain, 1.2f);
+    EXPECT_FLOAT_EQ(parse_keyer("threshold = 1\nshadow_floor = 0\n").threshold, 1.f);
+    EXPECT_FLOAT_EQ(parse_keyer("shadow_floor = 0.5\n").shadow_floor, 0.5f);
+}
+
+TEST(KeyerSettings, RejectsAnUnknownTypeAndOutOfRangeValuesNamingTheKey) {
+    const config::ConfigError type = parse_error("type = \"chroma\"\n");
+    EXPECT_EQ(type.key, "render.keyer.type");
+    EXPECT_EQ(type.line, 2);
+    EXPECT_NE(type.what_expected.find("\"linear\", \"binary\", \"clean_plate\""), std::string::npos)
+        << type.what_expected;
+    EXPECT_NE(type.what_expected.find("chroma"), std::string::npos);
+    EXPECT_EQ(parse_error("type = 2\n").key, "render.keyer.type");
+    EXPECT_EQ(parse_error("type = \"Binary\"\n").key, "render.keyer.type");  // names are exact
+    EXPECT_EQ(parse_error("threshold = 0\n").key, "render.keyer.threshold");
+    EXPECT_NE(parse_error("threshold = 0\n").what_expected.find("(0, 1]"), std::string::npos);
+    EXPECT_EQ(parse_error("threshold = 1.5\n").key, "render.keyer.threshold");
+    EXPECT_EQ(parse_error("threshold = -0.2\n").key, "render.keyer.threshold");
+    EXPECT_EQ(parse_error("shadow_floor = 0.6\n").key, "render.keyer.shadow_floor");
+    EXPECT_EQ(parse_error("shadow_floor = -0.01\n").key, "render.keyer.shadow_floor");
+    EXPECT_EQ(parse_error("shadow_floor = \"low\"\n").key, "render.keyer.shadow_floor");
+    EXPECT_EQ(parse_error("treshold = 0.5\n").key, "render.keyer.treshold");  // unknown key
+    // The same checks guard settings built in code.
+    KeyerSettings s;
+    s.threshold = 0.f;
+    EXPECT_THROW(validate_keyer_settings(s), std::invalid_argument);
+    s = KeyerSettings{};
+    s.shadow_floor = 0.7f;
+    EXPECT_THROW(validate_keyer_settings(s), std::invalid_argument);
+    EXPECT_NO_THROW(validate_keyer_settings(KeyerSettings{}));
+}
+
+TEST(Keyer, OpaqueAndScreenAreExactAtTheMatteLevels) {
+    // The matte levels map raw 1 to exactly 1 and raw 0 to exactly 0 (a field of solid talent is
+    // 255 in the matte and its foreground colour is untouched).
+    for (const float black_clip : {0.f, 0.01f, 0.1f}) {
+        for (const float white_clip : {0.9f, 1.f}) {
+            KeyerSettings s;
+            s.black_clip = black_clip;
+            s.white_clip = white_clip;
+            const LinearKeyer k(s);
+            const Keyed skin = key(k, 0.45f, 0.26f, 0.19f);
+            EXPECT_EQ(skin.alpha, 1.f);
+            EXPECT_EQ(skin.r, 0.45f);
+            EXPECT_EQ(skin.g, 0.26f);
+            EXPECT_EQ(skin.b, 0.19f);
+            EXPECT_EQ(key(k, 0.f, 0.f, 0.f).alpha, 1.f);
+            EXPECT_EQ(key(k, s.backing.r, s.backing.g, s.backing.b).alpha, 0.f);
         }
     }
 }

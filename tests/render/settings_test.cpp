@@ -18,11 +18,11 @@ RenderSettings parse(const std::string& text) {
 TEST(RenderSettings, DefaultsWhenTablesAreAbsent) {
     const RenderSettings s = parse("[render]\n");
     const RenderSettings d = default_render_settings();
-    EXPECT_EQ(s.background.type, "panorama");
-    EXPECT_TRUE(s.background.image.empty());
-    EXPECT_EQ(s.background.width, 4096);
-    EXPECT_EQ(s.background.map_step, 8);
-    EXPECT_EQ(s.background.width, d.background.width);
+    EXPECT_EQ(s.scene.background.type, "panorama");
+    EXPECT_TRUE(s.scene.background.image.empty());
+    EXPECT_EQ(s.scene.background.width, 4096);
+    EXPECT_EQ(s.scene.background.map_step, 8);
+    EXPECT_EQ(s.scene.background.width, d.scene.background.width);
     EXPECT_FLOAT_EQ(s.keyer.backing.g, d.keyer.backing.g);
     EXPECT_FLOAT_EQ(s.keyer.gain, 1.f);
 }
@@ -44,10 +44,10 @@ white_clip = 0.95
 spill = 0.7
 desaturation = 0.25
 )");
-    EXPECT_EQ(s.background.image, "/srv/sets/studio.png");
-    EXPECT_EQ(s.background.transfer, Transfer::bt709);
-    EXPECT_EQ(s.background.width, 2048);
-    EXPECT_EQ(s.background.map_step, 4);
+    EXPECT_EQ(s.scene.background.image, "/srv/sets/studio.png");
+    EXPECT_EQ(s.scene.background.transfer, Transfer::bt709);
+    EXPECT_EQ(s.scene.background.width, 2048);
+    EXPECT_EQ(s.scene.background.map_step, 4);
     EXPECT_FLOAT_EQ(s.keyer.backing.r, 0.1f);
     EXPECT_FLOAT_EQ(s.keyer.backing.g, 0.5f);
     EXPECT_FLOAT_EQ(s.keyer.backing.b, 0.12f);

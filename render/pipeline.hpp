@@ -1,0 +1,56 @@
+// The per-field pipeline's optional stages, built from the scene.
+//
+// FieldCompositor runs: background -> key -> [row passes] -> over -> encode. The row passes
+// are what the scene's effects need; each works on one field row of the keyed live element
+// (premultiplied foreground and alpha) and the set behind it, in linear light, before they
+// are composited. A scene without effects builds none, and the compositor then runs its fused
+// key-and-over loop: an effect that is not asked for is never constructed and costs nothing.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/video_format.hpp"
+#include "render/scene.hpp"
+#include "tracking/camera.hpp"
+
+namespace vset::render {
+
+// One field row, planar: all pointers hold `width` floats and are writable.
+struct KeyedRow {
+    int row = 0;  // field row
+    int width = 0;
+    float* fg_r = nullptr;  // premultiplied live foreground
+    float* fg_g = nullptr;
+    float* fg_b = nullptr;
+    float* alpha = nullptr;
+    float* bg_r = nullptr;  // the set behind the talent
+    float* bg_g = nullptr;
+    float* bg_b = nullptr;
+    // The shadow the talent casts on the screen, from a keyer that separates it (the clean-plate
+    // keyer), else null: the composite is fg + (1 - alpha) * (1 - shadow) * bg.
+    float* shadow = nullptr;
+};
+
+class RowPass {
+public:
+    virtual ~RowPass() = default;
+    // The effect's name (render::effect_name), for logs and the status.
+    virtual std::string_view name() const = 0;
+    // What the pass found in its settings worth a line in the journal at start; may be empty.
+    virtual std::string describe() const { return {}; }
+    // Once per field, before any row and never concurrently with run().
+    virtual void begin_field(const tracking::CameraState& camera) { static_cast<void>(camera); }
+    // One row; called from several threads at once for different rows.
+    virtual void run(const KeyedRow& row) const = 0;
+};
+
+using RowPasses = std::vector<std::unique_ptr<RowPass>>;
+
+// The passes `scene` asks for, in pipeline order; none for a scene without effects. Throws
+// std::invalid_argument when an effect cannot be built from what the scene gives it.
+RowPasses build_row_passes(const Scene& scene, const VideoFormat& format);
+
+}  // namespace vset::render

@@ -1,0 +1,115 @@
+#include "render/scene.hpp"
+
+#include <algorithm>
+#include <filesystem>
+
+namespace vset::render {
+
+BackgroundSettings background_settings_from(config::Table& bg) {
+    BackgroundSettings b;
+    b.type = bg.choice("type", b.type, {"panorama"});
+    b.image = bg.string("image", b.image);
+    b.transfer = bg.choice("transfer", "srgb", {"srgb", "bt709"}) == "bt709" ? Transfer::bt709 : Transfer::srgb;
+    b.width = static_cast<int>(bg.integer("width", b.width, 1024, 16384));
+    if (b.width % 2 != 0) {
+        bg.fail("width", "must be even (the panorama is width x width/2)");
+    }
+    b.map_step = static_cast<int>(bg.integer("map_step", b.map_step, 1, 64));
+    bg.finish();
+    return b;
+}
+
+std::string_view effect_name(Effect e) {
+    switch (e) {
+        case Effect::colour_match:
+            return "colour_match";
+    }
+    return "unknown";
+}
+
+const std::vector<Effect>& all_effects() {
+    static const std::vector<Effect> effects = {Effect::colour_match};
+    return effects;
+}
+
+bool Scene::wants(Effect e) const {
+    return std::find(effects.begin(), effects.end(), e) != effects.end();
+}
+
+std::string resolve_path(const std::string& path, const std::string& base_dir) {
+    if (path.empty() || base_dir.empty() || std::filesystem::path(path).is_absolute()) {
+        return path;
+    }
+    return (std::filesystem::path(base_dir) / path).lexically_normal().string();
+}
+
+Scene scene_from(config::Table& root, const std::string& base_dir, const std::string& default_name) {
+    Scene s;
+    s.name = default_name;
+    if (auto scene = root.table("scene")) {
+        s.name = scene->string("name", s.name);
+        if (s.name.empty()) {
+            scene->fail("name", "must not be empty");
+        }
+        std::vector<bool> asked(all_effects().size(), false);
+        for (const std::string& name : scene->strings("effects", 16)) {
+            const auto& all = all_effects();
+            const auto it = std::find_if(all.begin(), all.end(), [&](Effect e) { return effect_name(e) == name; });
+            if (it == all.end()) {
+                std::string known;
+                for (Effect e : all) {
+                    known += (known.empty() ? "" : ", ") + std::string(effect_name(e));
+                }
+                scene->fail("effects", "unknown effect \"" + name + "\" (known: " + known + ")");
+            }
+            const auto index = static_cast<std::size_t>(it - all.begin());
+            if (asked[index]) {
+                scene->fail("effects", "\"" + name + "\" is listed twice");
+            }
+            asked[index] = true;
+        }
+        // Pipeline order, whatever the order of the list.
+        for (std::size_t i = 0; i < asked.size(); ++i) {
+            if (asked[i]) {
+                s.effects.push_back(all_effects()[i]);
+            }
+        }
+        scene->finish();
+    }
+    if (auto bg = root.table("background")) {
+        s.background = background_settings_from(*bg);
+        s.background.image = resolve_path(s.background.image, base_dir);
+    }
+    if (auto colour = root.table("colour")) {
+        // Linear RGB; a tone-mapped set white may exceed 1.
+        const auto rgb = [&](const char* key) {
+            const auto v = colour->triple(key, {0.0, 0.0, 0.0}, 0.0, 16.0);
+            if (!colour->has(key)) {
+                colour->fail(key, "is required: linear RGB [r, g, b] of the reference");
+            }
+            return Rgb{static_cast<float>(v[0]), static_cast<float>(v[1]), static_cast<float>(v[2])};
+        };
+        ColourReferences refs{rgb("live_black"), rgb("live_white"), rgb("set_black"), rgb("set_white")};
+        if (const ReferenceCheck check = check_references(refs); !check.ok()) {
+            colour->fail(check.reference, check.message(refs));
+        }
+        colour->finish();
+        s.colour = refs;
+    }
+    if (s.wants(Effect::colour_match) && !s.colour) {
+        root.fail("colour", "the scene asks for colour_match: it needs a [colour] table with the references");
+    }
+    root.finish();
+    return s;
+}
+
+Scene load_scene(const std::string& path) {
+    const auto doc = config::Document::parse_file(path);
+    config::Table root = doc->root();
+    const std::filesystem::path p(path);
+    Scene s = scene_from(root, p.parent_path().string(), p.stem().string());
+    s.file = path;
+    return s;
+}
+
+}  // namespace vset::render

@@ -1,0 +1,71 @@
+// A scene: the virtual set, the effects it asks for and what they need. Read from a scene file
+// named in the daemon config (`[render] scene = "sets/newsroom.toml"`).
+//
+// The daemon builds its per-field pipeline from the scene: an effect the scene does not list is
+// never constructed, so a plain set pays for nothing but the background and the key.
+//
+// A scene file:
+//   [scene]
+//   name = "newsroom"                 # for logs; default: the file name without extension
+//   effects = ["colour_match"]        # default none; each at most once
+//   [background]                      # the keys of the daemon config's [render.background]
+//   image = "newsroom.png"            # relative paths are relative to the scene file
+//   [colour]                          # colour_match: the black and white references, linear RGB
+//   live_black = [0.03, 0.025, 0.04]  # ... see config/scenes/example.toml
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "config/reader.hpp"
+#include "render/colour_match.hpp"
+#include "render/panorama.hpp"
+
+namespace vset::render {
+
+struct BackgroundSettings {
+    std::string type = "panorama";       // the only background so far
+    std::string image;                   // equirectangular image file; empty: the built-in studio
+    Transfer transfer = Transfer::srgb;  // how `image` is encoded (8-bit sRGB or BT.709)
+    int width = 4096;                    // built-in panorama width (height = width / 2)
+    int map_step = 8;                    // lookup grid spacing in output pixels (1: exact)
+};
+
+// Reads a background table: type = "panorama", image = "", transfer = "srgb" | "bt709", width
+// 1024..16384 (even), map_step 1..64. Calls finish().
+BackgroundSettings background_settings_from(config::Table& bg);
+
+enum class Effect : std::uint8_t {
+    colour_match,  // the live element's black and white points from the scene's references
+};
+
+// The name used in scene files and logs.
+std::string_view effect_name(Effect e);
+// Every effect, in the order the pipeline runs them.
+const std::vector<Effect>& all_effects();
+
+struct Scene {
+    std::string name = "default";  // the built-in set when no scene file is configured
+    std::string file;              // the scene file; empty for the built-in set
+    std::vector<Effect> effects;   // what the scene asks for, each once, in pipeline order
+    BackgroundSettings background;
+    // [colour]: what the camera sees of the black and white references and what the set gives
+    // there (colour_match needs it).
+    std::optional<ColourReferences> colour;
+
+    bool wants(Effect e) const;
+};
+
+// Reads a parsed scene file's root ([scene], [background]); relative paths are resolved against
+// `base_dir`; `default_name` names a scene without [scene] name. Calls finish() on every table.
+Scene scene_from(config::Table& root, const std::string& base_dir, const std::string& default_name);
+// Parses and reads a scene file; every problem is a config::ConfigError naming file, key and line.
+Scene load_scene(const std::string& path);
+
+// `path` against `base_dir` unless it is absolute or base_dir is empty.
+std::string resolve_path(const std::string& path, const std::string& base_dir);
+
+}  // namespace vset::render
