@@ -105,7 +105,7 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     const MonoInstant t0 = now_monotonic();
     panorama_.render_planar(camera, format_, parity, background_);
     for (const auto& pass : passes_) {
-        pass->begin_field(camera);
+        pass->begin_field(camera, parity, previous_matte_);
     }
     const MonoInstant t1 = now_monotonic();
 
@@ -186,6 +186,9 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
             }
         }
     });
+    if (!passes_.empty()) {
+        matte.copyTo(previous_matte_);  // for the passes of the next field (allocated once)
+    }
     const MonoInstant t2 = now_monotonic();
     times_.background_ns = (t1 - t0).ns;
     times_.key_composite_ns = (t2 - t1).ns;

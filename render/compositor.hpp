@@ -63,6 +63,7 @@ private:
     std::unique_ptr<Keyer> row_keyer_;  // binary or clean plate; null: the linear keyer_ (fused)
     RowPasses passes_;
     cv::Mat background_;
+    cv::Mat previous_matte_;  // the last field's matte, for passes that cast it (the shadow)
     // Per band: live R, G, B, out R, G, B, encode scratch (3 rows); with passes or a row keyer
     // also foreground R, G, B, alpha and shadow.
     std::vector<float> scratch_;

@@ -4,6 +4,7 @@
 #include <stdexcept>
 
 #include "render/colour_match.hpp"
+#include "render/shadow.hpp"
 
 namespace vset::render {
 
@@ -40,6 +41,13 @@ std::unique_ptr<RowPass> make_colour_match(const Scene& scene, const VideoFormat
     return std::make_unique<ColourMatchPass>(*scene.colour);
 }
 
+std::unique_ptr<RowPass> make_shadow(const Scene& scene, const VideoFormat& format) {
+    if (!scene.shadow) {
+        throw std::invalid_argument("scene " + scene.name + ": shadow needs the [shadow] light");
+    }
+    return std::make_unique<ShadowPass>(*scene.shadow, scene.talent, format);
+}
+
 using Factory = std::unique_ptr<RowPass> (*)(const Scene& scene, const VideoFormat& format);
 
 struct Registered {
@@ -49,6 +57,7 @@ struct Registered {
 
 // One entry per effect that works on keyed rows, in pipeline order.
 const Registered kRowPasses[] = {
+    {Effect::shadow, make_shadow},
     {Effect::colour_match, make_colour_match},
 };
 

@@ -12,6 +12,8 @@
 #include <string_view>
 #include <vector>
 
+#include <opencv2/core.hpp>
+
 #include "core/video_format.hpp"
 #include "render/scene.hpp"
 #include "tracking/camera.hpp"
@@ -41,8 +43,15 @@ public:
     virtual std::string_view name() const = 0;
     // What the pass found in its settings worth a line in the journal at start; may be empty.
     virtual std::string describe() const { return {}; }
-    // Once per field, before any row and never concurrently with run().
-    virtual void begin_field(const tracking::CameraState& camera) { static_cast<void>(camera); }
+    // Once per field, before any row and never concurrently with run(): the field's camera, its
+    // parity (0 for progressive formats) and the matte the compositor wrote for the field before
+    // (CV_8UC1 at the field raster, 255 = opaque; empty before the first), for passes that need
+    // the whole matte before any row is composited (the shadow: one field late by design).
+    virtual void begin_field(const tracking::CameraState& camera, int parity, const cv::Mat& previous_matte) {
+        static_cast<void>(camera);
+        static_cast<void>(parity);
+        static_cast<void>(previous_matte);
+    }
     // One row; called from several threads at once for different rows.
     virtual void run(const KeyedRow& row) const = 0;
 };

@@ -21,6 +21,8 @@ BackgroundSettings background_settings_from(config::Table& bg) {
 
 std::string_view effect_name(Effect e) {
     switch (e) {
+        case Effect::shadow:
+            return "shadow";
         case Effect::colour_match:
             return "colour_match";
     }
@@ -28,7 +30,8 @@ std::string_view effect_name(Effect e) {
 }
 
 const std::vector<Effect>& all_effects() {
-    static const std::vector<Effect> effects = {Effect::colour_match};
+    // The thesis's order: shadows on the set, then the live element.
+    static const std::vector<Effect> effects = {Effect::shadow, Effect::colour_match};
     return effects;
 }
 
@@ -95,6 +98,15 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
         }
         colour->finish();
         s.colour = refs;
+    }
+    if (auto talent = root.table("talent")) {
+        s.talent = talent_settings_from(*talent);
+    }
+    if (auto shadow = root.table("shadow")) {
+        s.shadow = shadow_settings_from(*shadow);
+    }
+    if (s.wants(Effect::shadow) && !s.shadow) {
+        root.fail("shadow", "the scene asks for shadow: it needs a [shadow] table with the light");
     }
     if (s.wants(Effect::colour_match) && !s.colour) {
         root.fail("colour", "the scene asks for colour_match: it needs a [colour] table with the references");

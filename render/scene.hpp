@@ -12,6 +12,8 @@
 //   image = "newsroom.png"            # relative paths are relative to the scene file
 //   [colour]                          # colour_match: the black and white references, linear RGB
 //   live_black = [0.03, 0.025, 0.04]  # ... see config/scenes/example.toml
+//   [talent]                          # the video polygon: where the talent stands
+//   [shadow]                          # shadow: the light
 #pragma once
 
 #include <cstdint>
@@ -23,6 +25,7 @@
 #include "config/reader.hpp"
 #include "render/colour_match.hpp"
 #include "render/panorama.hpp"
+#include "render/shadow_settings.hpp"
 
 namespace vset::render {
 
@@ -39,6 +42,7 @@ struct BackgroundSettings {
 BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {
+    shadow,        // the talent's silhouette cast on the floor by the scene's light (negative light)
     colour_match,  // the live element's black and white points from the scene's references
 };
 
@@ -55,6 +59,10 @@ struct Scene {
     // [colour]: what the camera sees of the black and white references and what the set gives
     // there (colour_match needs it).
     std::optional<ColourReferences> colour;
+    // [talent]: where the talent stands, the video polygon (shadow needs it; defaults otherwise).
+    TalentSettings talent;
+    // [shadow]: the light and how its shadow looks (shadow needs it).
+    std::optional<ShadowSettings> shadow;
 
     bool wants(Effect e) const;
 };

@@ -2,7 +2,7 @@
 // measured here in one run on one machine, against the simulator's ground truth, and printed as
 // Markdown (stdout, and --output FILE). Nothing in the tables is hard-coded: rerun to refresh.
 //
-//   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion]
+//   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion|keyers|effects]
 //
 // --config: the studio config whose [render] section is measured (default: the built-in
 // simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000);
@@ -486,6 +486,7 @@ LiveSet render_live(const VideoFormat& format, const sim::SceneSettings& scene, 
 
 struct PipelineRow {
     std::string format;
+    std::string variant;  // an effect or keyer beyond the configured pipeline; empty: as configured
     int map_step = 0;
     Stats total_ns;
     Stats background_ns;
@@ -493,6 +494,30 @@ struct PipelineRow {
     double budget_ns = 0.0;
     std::size_t over_budget = 0;  // fields that took longer than one field period
 };
+
+// The configured pipeline with one thing added or changed, labelled for the table.
+std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(const render::RenderSettings& base) {
+    std::vector<std::pair<std::string, render::RenderSettings>> out;
+    render::RenderSettings colour = base;
+    colour.scene.effects = {render::Effect::colour_match};
+    colour.scene.colour = render::ColourReferences{
+        {0.03f, 0.025f, 0.04f}, {0.85f, 0.80f, 0.70f}, {0.01f, 0.012f, 0.008f}, {0.90f, 0.88f, 0.86f}};
+    out.emplace_back("+ colour_match (the example scene's references)", colour);
+    render::ShadowSettings light;
+    light.light_direction = {0.6, -1.0, -1.1};  // the example scene's
+    render::RenderSettings shadow = base;
+    shadow.scene.effects = {render::Effect::shadow};
+    shadow.scene.shadow = light;
+    out.emplace_back("+ shadow (the example scene's light)", shadow);
+    render::RenderSettings both = colour;
+    both.scene.effects = {render::Effect::shadow, render::Effect::colour_match};
+    both.scene.shadow = light;
+    out.emplace_back("+ shadow + colour_match", both);
+    render::RenderSettings binary = base;
+    binary.keyer.type = render::KeyerType::binary;
+    out.emplace_back("binary keyer", binary);
+    return out;
+}
 
 PipelineRow run_pipeline(const VideoFormat& format, const LiveSet& live, const render::RenderSettings& base,
                          const render::Panorama& pano, int map_step, int n_fields) {
@@ -551,6 +576,14 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
             rows.push_back(run_pipeline(format, live, settings, pano, step, n_fields));
         }
         if (main_format) {
+            // What each effect and keyer costs on top: the scene asks, the pass is built.
+            for (const auto& [label, variant] : pipeline_variants(settings)) {
+                progress(std::string("pipeline ") + name + ", " + label);
+                rows.push_back(run_pipeline(format, live, variant, pano, settings.scene.background.map_step, n_fields));
+                rows.back().variant = label;
+            }
+        }
+        if (main_format) {
             live_1080 = std::move(live);
         }
     }
@@ -566,19 +599,23 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
        << " fields per row after 20 warm-up, wall time of each call (steady clock), OpenCV pool of "
        << cv::getNumThreads()
        << " threads, nothing else running in the process (in the daemon the simulated camera and the sinks "
-          "also take CPU). Budget: one field period.\n\n"
+          "also take CPU). Budget: one field period. Rows with an effect or another keyer after the format: the "
+          "configured 1080i59.94 pipeline with only that change (a scene asking for the effect builds its pass; "
+          "without one the compositor runs its fused key-and-over loop).\n\n"
        << "| format | map_step | fields | median (ms) | p90 (ms) | p99 (ms) | p99.9 (ms) | max (ms) | background "
           "median (ms) | key+composite median (ms) | median / budget | fields over budget | notes |\n"
        << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
     for (const PipelineRow& r : rows) {
-        std::string notes = r.format == "1080i59.94" && r.map_step == 8 ? "the daemon's default configuration" : "";
+        std::string notes = r.format == "1080i59.94" && r.map_step == 8 && r.variant.empty()
+                                ? "the daemon's default configuration"
+                                : "";
         if (r.total_ns.p99 > r.budget_ns) {
             notes += std::string(notes.empty() ? "" : "; ") + "p99 over the field budget";
         }
-        md << "| " << r.format << " | " << r.map_step << (r.map_step == 8 ? " (default)" : "") << " | "
-           << r.total_ns.count << " | " << ms(r.total_ns.median) << " | " << ms(r.total_ns.p90) << " | "
-           << ms(r.total_ns.p99) << " | " << ms(r.total_ns.p999) << " | " << ms(r.total_ns.max) << " | "
-           << ms(r.background_ns.median) << " | " << ms(r.key_ns.median) << " | "
+        md << "| " << r.format << (r.variant.empty() ? "" : ", " + r.variant) << " | " << r.map_step
+           << (r.map_step == 8 ? " (default)" : "") << " | " << r.total_ns.count << " | " << ms(r.total_ns.median)
+           << " | " << ms(r.total_ns.p90) << " | " << ms(r.total_ns.p99) << " | " << ms(r.total_ns.p999) << " | "
+           << ms(r.total_ns.max) << " | " << ms(r.background_ns.median) << " | " << ms(r.key_ns.median) << " | "
            << fixed(100.0 * r.total_ns.median / r.budget_ns, 0) << "% of " << ms(r.budget_ns) << " ms | "
            << r.over_budget << " | " << notes << " |\n";
     }
@@ -685,11 +722,12 @@ Options parse_options(int argc, char** argv) {
             }
         } else if (a == "--only") {
             o.only = value();
-            if (o.only != "fusion") {
-                throw std::invalid_argument("--only takes: fusion");
+            if (o.only != "fusion" && o.only != "keyers" && o.only != "effects") {
+                throw std::invalid_argument("--only takes: fusion, keyers, effects");
             }
         } else if (a == "--help" || a == "-h") {
-            std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion]\n";
+            std::cout
+                << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion|keyers|effects]\n";
             std::exit(0);
         } else {
             throw std::invalid_argument("unknown argument '" + a + "' (try --help)");
@@ -730,7 +768,15 @@ int run(int argc, char** argv) {
         pipeline_and_keyer_tables(body, settings, scene, pano, config_name, opt.fields);
         grid_table(body);
     }
-    fusion_table(body);
+    if (opt.only.empty() || opt.only == "fusion") {
+        fusion_table(body);
+    }
+    if (opt.only.empty() || opt.only == "keyers") {
+        keyer_table(body, scene, settings.keyer);
+    }
+    if (opt.only.empty() || opt.only == "effects") {
+        effects_table(body, scene);
+    }
 
     const double seconds = elapsed_ns(start, SteadyClock::now()) * 1e-9;
     const CpuTimes cpu_after = cpu_times();

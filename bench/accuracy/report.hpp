@@ -10,6 +10,13 @@
 
 #include <glm/gtc/quaternion.hpp>
 
+namespace vset::sim {
+struct SceneSettings;
+}
+namespace vset::render {
+struct KeyerSettings;
+}
+
 namespace vset::bench {
 
 using SteadyClock = std::chrono::steady_clock;
@@ -50,5 +57,9 @@ void progress(const std::string& what);
 void grid_table(std::ostream& md);
 // Section 6: fusion of tracking sources at the field instant (bench/accuracy/fusion_table.cpp).
 void fusion_table(std::ostream& md);
+// Section 7: the keyers side by side, and FFmpeg's chromakey (bench/accuracy/keyer_table.cpp).
+void keyer_table(std::ostream& md, const sim::SceneSettings& scene, const render::KeyerSettings& configured);
+// Section 8: the scene effects' quality knobs against their cost (bench/accuracy/effects_table.cpp).
+void effects_table(std::ostream& md, const sim::SceneSettings& scene);
 
 }  // namespace vset::bench

@@ -143,7 +143,7 @@ TEST_F(ConfigFiles, ASceneFileIsReadByCheckConfig) {
     write("newsroom.toml", read_file(kSourceDir + "/config/scenes/example.toml"));
     const ProcessResult ok = check_config(write("studio.toml", "[render]\nscene = \"newsroom.toml\"\n"));
     EXPECT_EQ(ok.exit_code, 0) << ok.err;
-    EXPECT_THAT(ok.out, HasSubstr("scene \"example\" with colour_match")) << ok.out;
+    EXPECT_THAT(ok.out, HasSubstr("scene \"example\" with shadow, colour_match")) << ok.out;
 
     write("broken.toml", "[scene]\neffects = [\"colour_match\"]\n[colour]\nlive_black = [0.5, 0.5, 0.5]\n");
     const ProcessResult bad = check_config(write("bad.toml", "[render]\nscene = \"broken.toml\"\n"));

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <string>
 
+#include "render/pipeline.hpp"
 #include "render/settings.hpp"
 
 namespace vset::render {
@@ -78,7 +79,7 @@ TEST(Scene, RejectsUnknownRepeatedEffectsAndUnknownKeys) {
         parse("[scene]\neffects = [\"lens_flare\"]\n");
         FAIL() << "accepted an unknown effect";
     } catch (const config::ConfigError& e) {
-        EXPECT_NE(std::string(e.what()).find("unknown effect \"lens_flare\" (known: colour_match"), std::string::npos)
+        EXPECT_NE(std::string(e.what()).find("unknown effect \"lens_flare\" (known: shadow, colour_match)"), std::string::npos)
             << e.what();
     }
     EXPECT_THROW(parse("[scene]\neffects = [\"colour_match\", \"colour_match\"]\n"), config::ConfigError);
@@ -136,7 +137,32 @@ TEST(Scene, TheExampleSceneFileReads) {
     const Scene s = load_scene(std::string(VSET_SOURCE_DIR) + "/config/scenes/example.toml");
     EXPECT_EQ(s.name, "example");
     EXPECT_TRUE(s.wants(Effect::colour_match));
+    EXPECT_TRUE(s.wants(Effect::shadow));
     EXPECT_TRUE(s.colour.has_value());
+    ASSERT_TRUE(s.shadow.has_value());
+    EXPECT_DOUBLE_EQ(s.shadow->light_direction.x, 0.6);
+    EXPECT_DOUBLE_EQ(s.talent.position.y, 3.5);
+    // Pipeline order, whatever the order in the file.
+    ASSERT_EQ(s.effects.size(), 2u);
+    EXPECT_EQ(s.effects[0], Effect::shadow);
+    EXPECT_EQ(s.effects[1], Effect::colour_match);
+}
+
+TEST(Scene, ShadowNeedsItsLightAndReadsTheTalent) {
+    EXPECT_THROW(parse("[scene]\neffects = [\"shadow\"]\n"), config::ConfigError);
+    const Scene s = parse(
+        "[scene]\neffects = [\"shadow\"]\n[shadow]\nlight_direction = [0, 0, -1]\nstrength = 0.3\n[talent]\nposition "
+        "= [1.0, 4.0]\nheight_m = 1.7\n");
+    ASSERT_TRUE(s.shadow.has_value());
+    EXPECT_DOUBLE_EQ(s.shadow->strength, 0.3);
+    EXPECT_DOUBLE_EQ(s.talent.position.x, 1.0);
+    EXPECT_DOUBLE_EQ(s.talent.height_m, 1.7);
+    // A light that does not point down casts no shadow on the floor: refused on the key.
+    EXPECT_THROW(parse("[shadow]\nlight_direction = [1, 0, 0]\n"), config::ConfigError);
+    const RowPasses passes = build_row_passes(s, *find_format("720p59.94"));
+    ASSERT_EQ(passes.size(), 1u);
+    EXPECT_EQ(passes[0]->name(), "shadow");
+    EXPECT_NE(passes[0]->describe().find("90.0 deg above the floor"), std::string::npos) << passes[0]->describe();
 }
 
 TEST_F(SceneFiles, TheDaemonConfigNamesASceneFileRelativeToItself) {
