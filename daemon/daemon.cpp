@@ -96,8 +96,8 @@ void print_summary(const Studio& studio, const FieldStats& st, Duration elapsed)
 }
 
 void print_latency(FieldLoop& loop) {
-    std::printf("  genlock: %s\n  fusion: %s\n", describe(loop.reference().status()).c_str(),
-                loop.fusion_status().c_str());
+    std::printf("  genlock: %s\n  fusion: %s\n  %s\n", describe(loop.reference().status()).c_str(),
+                loop.fusion_status().c_str(), loop.budget_status().c_str());
     if (!loop.latency()) {
         std::fflush(stdout);
         return;

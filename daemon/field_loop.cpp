@@ -46,7 +46,10 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
       reference_(
           make_field_reference(field_grid(studio.format, studio.timing.video_delay_fields), studio.timing.reference)),
       poses_(kPoseHistory),
-      compositor_(studio.render, studio.format) {
+      compositor_(studio.render, studio.format),
+      ladder_(render::quality_ladder(studio.render)),
+      governor_(studio.render.budget, Duration::from_seconds(1.0 / studio.format.field_rate().value()),
+                static_cast<int>(ladder_.size())) {
     // A PTP clock without a TAI offset says so in its first event; the first read overwrites it.
     if (reference_->status().events > 0) {
         log::warning(std::string("genlock: ") + reference_->status().event.data());
@@ -65,6 +68,13 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
                 log::info(std::string(pass->name()) + ": " + d);
             }
         }
+        std::string rungs;
+        for (std::size_t i = 1; i < ladder_.size(); ++i) {
+            rungs += (i > 1 ? ", " : "") + ladder_[i].name;
+        }
+        log::info("field budget: p99 under " + ms(governor_.budget()) + " ms" +
+                  (studio_.render.budget.enabled ? "" : " (governor off)") +
+                  (rungs.empty() ? ", nothing to give up" : ", giving up in turn: " + rungs));
     }
     if (studio_.fusion.method == tracking::FusionMethod::filter) {
         fusion_ = std::make_unique<tracking::CameraFusion>(studio_.fusion.filter, studio_.fusion_sources);
@@ -237,6 +247,14 @@ void FieldLoop::log_fusion_changes() {
     log::info("fusion: " + fusion_status());
 }
 
+std::string FieldLoop::budget_status() const {
+    const int level = governor_.level();
+    return "field budget " + ms(governor_.budget()) + " ms" + (studio_.render.budget.enabled ? "" : " (governor off)") +
+           ": quality level " + std::to_string(level) + " of " + std::to_string(ladder_.size() - 1) + " (" +
+           ladder_[static_cast<std::size_t>(level)].name + "), " + std::to_string(governor_.steps_down()) +
+           " step(s) down, " + std::to_string(governor_.steps_up()) + " up";
+}
+
 std::string FieldLoop::fusion_status() const {
     if (!fusion_) {
         return "single source";
@@ -362,6 +380,13 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     stats_.late += late ? 1 : 0;
     stats_.cost.record(cost);
     ++stats_.delivered;
+    if (const render::FieldBudgetGovernor::Decision d = governor_.record(cost); d.changed) {
+        // Between fields: the next one renders at the new level.
+        const render::QualityLevel& q = ladder_[static_cast<std::size_t>(d.level)];
+        compositor_.set_quality(q);
+        const std::string why = "p99 " + ms(d.p99) + " ms against the budget of " + ms(governor_.budget()) + " ms";
+        log::notice("field budget: " + why + ": quality level " + std::to_string(d.level) + " (" + q.name + ")");
+    }
     if (stats_.first_index < 0) {
         stats_.first_index = index;
     }

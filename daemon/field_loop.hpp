@@ -52,6 +52,8 @@ public:
     std::string status_line() const;
     // Which sources drive which axis, and which are degraded (filter), as of the last field.
     std::string fusion_status() const;
+    // The field budget: the quality level rendered at and how often it moved.
+    std::string budget_status() const;
     const tracking::CameraFusion* fusion() const { return fusion_.get(); }
     const FieldReference& reference() const { return *reference_; }
     LatencyMonitor* latency() { return latency_.get(); }
@@ -88,6 +90,8 @@ private:
     sinks::PublishedCamera published_;
     std::vector<tracking::TrackingSample> drained_;
     render::FieldCompositor compositor_;
+    std::vector<render::QualityLevel> ladder_;  // the field budget's quality levels
+    render::FieldBudgetGovernor governor_;
     VideoField live_;
     VideoField out_;
     cv::Mat matte_;

@@ -194,6 +194,15 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     times_.key_composite_ns = (t2 - t1).ns;
 }
 
+void FieldCompositor::set_quality(const QualityLevel& level) {
+    panorama_.set_map_step(level.map_step);
+    for (auto& pass : passes_) {
+        if (auto changed = pass->at_quality(level)) {
+            pass = std::move(changed);
+        }
+    }
+}
+
 std::vector<std::string> FieldCompositor::pass_names() const {
     std::vector<std::string> names;
     for (const auto& pass : passes_) {

@@ -51,6 +51,9 @@ public:
     // The names of the row passes built, in the order they run; empty: the fused key-and-over.
     std::vector<std::string> pass_names() const;
     const RowPasses& passes() const { return passes_; }
+    // Renders from the next field on at `level` of the field budget's ladder (between fields:
+    // a pass that changes is rebuilt here, so this may allocate).
+    void set_quality(const QualityLevel& level);
 
 private:
     // Key into rows, run the passes, then composite; otherwise the fused linear key-and-over.

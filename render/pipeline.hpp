@@ -15,6 +15,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/video_format.hpp"
+#include "render/governor.hpp"
 #include "render/scene.hpp"
 #include "tracking/camera.hpp"
 
@@ -54,6 +55,12 @@ public:
     }
     // One row; called from several threads at once for different rows.
     virtual void run(const KeyedRow& row) const = 0;
+    // This pass at another rung of the field budget's quality ladder (render/governor.hpp), built
+    // between fields; null when the level changes nothing of this pass.
+    virtual std::unique_ptr<RowPass> at_quality(const QualityLevel& level) const {
+        static_cast<void>(level);
+        return nullptr;
+    }
 };
 
 using RowPasses = std::vector<std::unique_ptr<RowPass>>;

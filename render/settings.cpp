@@ -20,6 +20,9 @@ RenderSettings render_settings_from(config::Table& render, const std::string& co
     if (auto keyer = render.table("keyer")) {
         s.keyer = keyer_settings_from(*keyer);
     }
+    if (auto budget = render.table("budget")) {
+        s.budget = budget_settings_from(*budget);
+    }
     render.finish();
     return s;
 }

@@ -4,6 +4,7 @@
 #include <string>
 
 #include "config/reader.hpp"
+#include "render/governor.hpp"
 #include "render/keyer.hpp"
 #include "render/panorama.hpp"
 #include "render/scene.hpp"
@@ -13,12 +14,14 @@ namespace vset::render {
 struct RenderSettings {
     Scene scene;  // from the scene file, or the built-in set with [render.background]
     KeyerSettings keyer;
+    BudgetSettings budget;  // [render.budget]: the field budget's governor
 };
 
 RenderSettings default_render_settings();
 // Reads the [render] table: `scene` (a scene file, relative to `config_dir`; see
 // render/scene.hpp) or the sub-table [render.background] (a scene of that background and no
-// effects; see background_settings_from), not both; and [render.keyer] (see keyer_settings_from).
+// effects; see background_settings_from), not both; [render.keyer] (see keyer_settings_from) and
+// [render.budget] (see budget_settings_from).
 // Calls finish() on every table it reads, including `render`. The scene file is read here, so a
 // missing or broken one fails the config check.
 RenderSettings render_settings_from(config::Table& render, const std::string& config_dir = "");

@@ -253,6 +253,16 @@ ShadowPass::ShadowPass(const ShadowSettings& shadow, const TalentSettings& talen
     }
 }
 
+std::unique_ptr<RowPass> ShadowPass::at_quality(const QualityLevel& level) const {
+    if (level.shadow_resolution == shadow_.resolution && level.shadow_levels == shadow_.levels) {
+        return nullptr;
+    }
+    ShadowSettings s = shadow_;
+    s.resolution = level.shadow_resolution;
+    s.levels = level.shadow_levels;
+    return std::make_unique<ShadowPass>(s, talent_, format_);
+}
+
 std::string ShadowPass::describe() const {
     const glm::dvec3 l = glm::normalize(shadow_.light_direction);
     char buf[200];

@@ -32,6 +32,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -82,6 +83,7 @@ public:
 
     std::string_view name() const override { return "shadow"; }
     std::string describe() const override;
+    std::unique_ptr<RowPass> at_quality(const QualityLevel& level) const override;
 
     // The matte the next begin_field casts: CV_8UC1 at the field raster, 255 = opaque, keyed with
     // the camera and parity of the last begin_field (before the first: those of the next one).

@@ -186,6 +186,7 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
                                               "[source.lens]",
                                               "[render.background]",
                                               "[render.keyer]",
+                                              "[render.budget]",
                                               "[[sink]]",
                                               "[sim.move]",
                                               "[[sim.move.key]]",
@@ -223,8 +224,8 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
         // [[source]] freed-udp, [source.lens]
         "name", "bind", "port", "camera_id", "latency_ms", "sample_rate", "allowed_senders", "zoom", "hfov_deg",
         // [render], [render.background], [render.keyer]
-        "scene", "image", "threshold", "shadow_floor", "transfer", "width", "map_step", "gain", "black_clip",
-        "white_clip", "desaturation",
+        "scene", "image", "threshold", "shadow_floor", "enabled", "share", "window_fields", "headroom", "settle_fields",
+        "transfer", "width", "map_step", "gain", "black_clip", "white_clip", "desaturation",
         // [[sink]]
         "content", "queue_frames", "path", "device", "pixel_format", "field",
         // [sim.move], [[sim.move.key]], [[sim.freed]]

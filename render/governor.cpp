@@ -1,0 +1,95 @@
+#include "render/governor.hpp"
+
+#include <algorithm>
+#include <stdexcept>
+
+#include "render/settings.hpp"
+
+namespace vset::render {
+
+BudgetSettings budget_settings_from(config::Table& t) {
+    BudgetSettings s;
+    s.enabled = t.boolean("enabled", s.enabled);
+    s.share = t.number("share", s.share, 0.1, 1.0);
+    s.window_fields = static_cast<int>(t.integer("window_fields", s.window_fields, 20, 10000));
+    s.headroom = t.number("headroom", s.headroom, 0.1, 0.95);
+    s.settle_fields = static_cast<int>(t.integer("settle_fields", s.settle_fields, 0, 1'000'000));
+    t.finish();
+    return s;
+}
+
+std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
+    const bool shadow = settings.scene.wants(Effect::shadow) && settings.scene.shadow.has_value();
+    QualityLevel q{"as configured", settings.scene.background.map_step, shadow ? settings.scene.shadow->resolution : 0,
+                   shadow ? settings.scene.shadow->levels : 0};
+    std::vector<QualityLevel> ladder{q};
+    const auto push = [&](const std::string& name) {
+        q.name = name;
+        ladder.push_back(q);
+    };
+    // Cheapest loss first (accuracy table, sections 2 and 8): the shadow's levels cost most and
+    // lose least beyond 2; the panorama grid loses little up to 32; the shadow's resolution last.
+    if (shadow && q.shadow_levels > 2) {
+        q.shadow_levels = 2;
+        push("shadow levels 2");
+    }
+    if (q.map_step < 16) {
+        q.map_step = 16;
+        push("map_step 16");
+    }
+    if (shadow && q.shadow_resolution < 8) {
+        q.shadow_resolution = std::min(8, q.shadow_resolution * 2);
+        push("shadow resolution 1/" + std::to_string(q.shadow_resolution));
+    }
+    if (q.map_step < 32) {
+        q.map_step = 32;
+        push("map_step 32");
+    }
+    if (shadow && q.shadow_levels > 1) {
+        q.shadow_levels = 1;
+        push("shadow levels 1");
+    }
+    return ladder;
+}
+
+FieldBudgetGovernor::FieldBudgetGovernor(const BudgetSettings& settings, Duration field_period, int levels)
+    : settings_(settings),
+      budget_{static_cast<std::int64_t>(static_cast<double>(field_period.ns) * settings.share)},
+      levels_(levels),
+      // 50 us bins up to four field periods: a p99 resolved well inside the budget.
+      window_(Duration{50'000}, Duration{4 * std::max<std::int64_t>(field_period.ns, 1'000'000)}) {
+    if (levels < 1) {
+        throw std::invalid_argument("budget governor: the quality ladder needs a level");
+    }
+}
+
+FieldBudgetGovernor::Decision FieldBudgetGovernor::record(Duration render_time) {
+    Decision d;
+    ++at_level_;
+    window_.record(render_time);
+    if (!settings_.enabled || ++in_window_ < settings_.window_fields) {
+        d.level = level_;
+        return d;
+    }
+    const Duration p99 = window_.percentile(99.0);
+    window_.clear();
+    in_window_ = 0;
+    if (p99 > budget_ && level_ + 1 < levels_) {
+        ++level_;
+        ++steps_down_;
+        d.changed = true;
+    } else if (level_ > 0 && at_level_ >= settings_.settle_fields &&
+               static_cast<double>(p99.ns) < settings_.headroom * static_cast<double>(budget_.ns)) {
+        --level_;
+        ++steps_up_;
+        d.changed = true;
+    }
+    if (d.changed) {
+        at_level_ = 0;
+        d.p99 = p99;
+    }
+    d.level = level_;
+    return d;
+}
+
+}  // namespace vset::render

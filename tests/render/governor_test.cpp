@@ -1,0 +1,147 @@
+#include "render/governor.hpp"
+
+#include <gtest/gtest.h>
+
+#include "render/compositor.hpp"
+#include "render/settings.hpp"
+#include "render/shadow.hpp"
+
+namespace vset::render {
+namespace {
+
+constexpr Duration kPeriod{16'683'350};  // 1080i59.94
+
+BudgetSettings quick() {
+    BudgetSettings b;
+    b.window_fields = 20;
+    b.settle_fields = 60;
+    return b;
+}
+
+// Feeds `n` fields of `cost`; returns the decisions that changed the level.
+std::vector<FieldBudgetGovernor::Decision> feed(FieldBudgetGovernor& g, int n, Duration cost) {
+    std::vector<FieldBudgetGovernor::Decision> changes;
+    for (int i = 0; i < n; ++i) {
+        const auto d = g.record(cost);
+        if (d.changed) {
+            changes.push_back(d);
+        }
+    }
+    return changes;
+}
+
+TEST(FieldBudgetGovernor, StepsDownOneLevelPerWindowWhileOverBudgetAndStopsAtTheBottom) {
+    FieldBudgetGovernor g(quick(), kPeriod, 3);
+    EXPECT_EQ(g.budget().ns, static_cast<std::int64_t>(kPeriod.ns * 0.8));
+    EXPECT_TRUE(feed(g, 19, Duration::from_ms(15.0)).empty());  // a window is not full yet
+    const auto first = feed(g, 1, Duration::from_ms(15.0));
+    ASSERT_EQ(first.size(), 1u);
+    EXPECT_EQ(first[0].level, 1);
+    EXPECT_GE(first[0].p99.ms(), 15.0);
+    EXPECT_EQ(feed(g, 20, Duration::from_ms(15.0)).size(), 1u);
+    EXPECT_EQ(g.level(), 2);
+    EXPECT_TRUE(feed(g, 200, Duration::from_ms(15.0)).empty());  // no level 3
+    EXPECT_EQ(g.steps_down(), 2u);
+}
+
+TEST(FieldBudgetGovernor, ARareSlowFieldBelowTheP99DoesNotMoveIt) {
+    // 1 slow field in 200: under the 99th percentile of a 200-field window.
+    BudgetSettings b = quick();
+    b.window_fields = 200;
+    FieldBudgetGovernor wide(b, kPeriod, 3);
+    for (int i = 0; i < 2000; ++i) {
+        wide.record(i % 200 == 7 ? Duration::from_ms(30.0) : Duration::from_ms(8.0));
+    }
+    EXPECT_EQ(wide.level(), 0);
+    EXPECT_EQ(wide.steps_down(), 0u);
+}
+
+TEST(FieldBudgetGovernor, StepsBackUpOnlyWithHeadroomAndAfterSettling) {
+    FieldBudgetGovernor g(quick(), kPeriod, 3);
+    feed(g, 40, Duration::from_ms(15.0));
+    ASSERT_EQ(g.level(), 2);
+    // Just under the budget but not under the headroom (0.6 of it): stays.
+    EXPECT_TRUE(feed(g, 400, Duration::from_ms(12.0)).empty());
+    // Well under: back up one level after settle_fields at the level, then the next.
+    const auto ups = feed(g, 200, Duration::from_ms(4.0));
+    ASSERT_EQ(ups.size(), 2u);
+    EXPECT_EQ(ups[0].level, 1);
+    EXPECT_EQ(ups[1].level, 0);
+    EXPECT_EQ(g.steps_up(), 2u);
+    EXPECT_TRUE(feed(g, 200, Duration::from_ms(4.0)).empty());  // never above level 0
+}
+
+TEST(FieldBudgetGovernor, OffItNeverMoves) {
+    BudgetSettings b = quick();
+    b.enabled = false;
+    FieldBudgetGovernor g(b, kPeriod, 4);
+    EXPECT_TRUE(feed(g, 1000, Duration::from_ms(40.0)).empty());
+    EXPECT_EQ(g.level(), 0);
+    EXPECT_THROW(FieldBudgetGovernor(quick(), kPeriod, 0), std::invalid_argument);
+}
+
+TEST(QualityLadder, APlainSceneGivesUpOnlyThePanoramaGridAndAShadowSceneItsShadowToo) {
+    RenderSettings plain = default_render_settings();
+    const auto ladder = quality_ladder(plain);
+    ASSERT_EQ(ladder.size(), 3u);
+    EXPECT_EQ(ladder[0].map_step, 8);
+    EXPECT_EQ(ladder[1].map_step, 16);
+    EXPECT_EQ(ladder[2].map_step, 32);
+
+    RenderSettings shadowed = plain;
+    shadowed.scene.effects = {Effect::shadow};
+    shadowed.scene.shadow = ShadowSettings{};
+    const auto rungs = quality_ladder(shadowed);
+    ASSERT_EQ(rungs.size(), 6u);
+    EXPECT_EQ(rungs[1].shadow_levels, 2);
+    EXPECT_EQ(rungs[2].map_step, 16);
+    EXPECT_EQ(rungs[3].shadow_resolution, 8);
+    EXPECT_EQ(rungs[5].shadow_levels, 1);
+    // Each rung gives up something: no two are the same.
+    for (std::size_t i = 1; i < rungs.size(); ++i) {
+        const bool same = rungs[i].map_step == rungs[i - 1].map_step &&
+                          rungs[i].shadow_resolution == rungs[i - 1].shadow_resolution &&
+                          rungs[i].shadow_levels == rungs[i - 1].shadow_levels;
+        EXPECT_FALSE(same) << i;
+    }
+}
+
+TEST(QualityLadder, TheCompositorAppliesALevelToTheGridAndRebuildsTheShadow) {
+    RenderSettings s = default_render_settings();
+    s.scene.effects = {Effect::shadow};
+    s.scene.shadow = ShadowSettings{};
+    s.scene.shadow->light_direction = {0.6, -1.0, -1.1};
+    cv::Mat tex(64, 128, CV_32FC3, cv::Scalar(0.2, 0.2, 0.2));
+    FieldCompositor comp(s, *find_format("720p59.94"), Panorama(tex));
+    const auto ladder = quality_ladder(s);
+    comp.set_quality(ladder[3]);
+    EXPECT_EQ(comp.panorama().map_step(), 16);
+    const auto* shadow = dynamic_cast<const ShadowPass*>(comp.passes().at(0).get());
+    ASSERT_NE(shadow, nullptr);
+    EXPECT_EQ(shadow->settings().resolution, 8);
+    EXPECT_EQ(shadow->settings().levels, 2);
+    comp.set_quality(ladder[0]);
+    shadow = dynamic_cast<const ShadowPass*>(comp.passes().at(0).get());
+    EXPECT_EQ(shadow->settings().resolution, 4);
+    EXPECT_EQ(comp.panorama().map_step(), 8);
+}
+
+TEST(BudgetSettings, ReadsAndRejects) {
+    const auto parse = [](const std::string& text) {
+        const auto doc = config::Document::parse_string(text, "t.toml");
+        auto root = doc->root();
+        auto r = root.table("render");
+        return render_settings_from(*r).budget;
+    };
+    const BudgetSettings b = parse("[render.budget]\nshare = 0.7\nwindow_fields = 60\nenabled = false\n");
+    EXPECT_DOUBLE_EQ(b.share, 0.7);
+    EXPECT_EQ(b.window_fields, 60);
+    EXPECT_FALSE(b.enabled);
+    EXPECT_TRUE(parse("[render]\n").enabled);
+    EXPECT_THROW(parse("[render.budget]\nshare = 1.5\n"), config::ConfigError);
+    EXPECT_THROW(parse("[render.budget]\nheadroom = 1.0\n"), config::ConfigError);
+    EXPECT_THROW(parse("[render.budget]\nwindow = 10\n"), config::ConfigError);
+}
+
+}  // namespace
+}  // namespace vset::render
