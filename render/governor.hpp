@@ -22,7 +22,7 @@ namespace vset::render {
 struct RenderSettings;
 
 struct BudgetSettings {
-    bool enabled = true;
+    bool enabled = false;     // opt-in for now (see the README)
     double share = 0.8;       // of the field period: the p99 render time to stay under
     int window_fields = 120;  // fields per measurement (about 2 s at 59.94)
     double headroom = 0.6;    // step back up when the window's p99 is under headroom * budget

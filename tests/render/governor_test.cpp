@@ -13,6 +13,7 @@ constexpr Duration kPeriod{16'683'350};  // 1080i59.94
 
 BudgetSettings quick() {
     BudgetSettings b;
+    b.enabled = true;
     b.window_fields = 20;
     b.settle_fields = 60;
     return b;
@@ -133,11 +134,11 @@ TEST(BudgetSettings, ReadsAndRejects) {
         auto r = root.table("render");
         return render_settings_from(*r).budget;
     };
-    const BudgetSettings b = parse("[render.budget]\nshare = 0.7\nwindow_fields = 60\nenabled = false\n");
+    const BudgetSettings b = parse("[render.budget]\nshare = 0.7\nwindow_fields = 60\nenabled = true\n");
     EXPECT_DOUBLE_EQ(b.share, 0.7);
     EXPECT_EQ(b.window_fields, 60);
-    EXPECT_FALSE(b.enabled);
-    EXPECT_TRUE(parse("[render]\n").enabled);
+    EXPECT_TRUE(b.enabled);
+    EXPECT_FALSE(parse("[render]\n").enabled);
     EXPECT_THROW(parse("[render.budget]\nshare = 1.5\n"), config::ConfigError);
     EXPECT_THROW(parse("[render.budget]\nheadroom = 1.0\n"), config::ConfigError);
     EXPECT_THROW(parse("[render.budget]\nwindow = 10\n"), config::ConfigError);
