@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <type_traits>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Core>
@@ -19,12 +20,31 @@ constexpr int kMaxMeas = 3;
 // Fixed capacity, run-time size: Eigen keeps these on the stack, so nothing allocates.
 using Mat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxDim, kMaxDim>;
 using Vec = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxDim, 1>;
-using HMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxMeas, kMaxDim>;
 using KMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxDim, kMaxMeas>;
 using SMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, kMaxMeas, kMaxMeas>;
 using MVec = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxMeas, 1>;
 using Vec3 = Eigen::Vector3d;
 using Mat3 = Eigen::Matrix3d;
+
+// The hot kernels are templates on the block's dimension D (and its axis count A, the
+// measurement's dimension M), instantiated for the sizes that occur (with_size(), with_layout(),
+// with_rows()), so Eigen unrolls and vectorises the small products; Eigen::Dynamic is the
+// run-time sized fallback. Temporaries keep a fixed capacity either way (no allocation).
+template <int N>
+constexpr int kCapacity = N == Eigen::Dynamic ? kMaxDim : N;
+template <int R, int C>
+using Sized = Eigen::Matrix<double, R, C, Eigen::ColMajor, kCapacity<R>, kCapacity<C>>;
+// A covariance held in a Mat (column-major, leading dimension its size), seen at size D.
+template <int D>
+Eigen::Map<Eigen::Matrix<double, D, D>> square(Mat& P) {
+    return {P.data(), P.rows(), P.cols()};
+}
+template <int D>
+Eigen::Map<const Eigen::Matrix<double, D, D>> square(const Mat& P) {
+    return {P.data(), P.rows(), P.cols()};
+}
+template <int N>
+using Constant = std::integral_constant<int, N>;
 
 Vec3 to_eigen(const glm::dvec3& v) {
     return {v.x, v.y, v.z};
@@ -56,8 +76,8 @@ Vec3 log_rotation(glm::dquat q) {
     return v * (2.0 * std::atan2(s, q.w) / s);
 }
 
-Mat3 rotation_matrix(const Vec3& rotvec) {
-    const glm::dmat3 m = glm::mat3_cast(exp_rotation(rotvec));
+Mat3 rotation_matrix(const glm::dquat& q) {
+    const glm::dmat3 m = glm::mat3_cast(q);
     Mat3 r;
     for (int c = 0; c < 3; ++c) {
         for (int rr = 0; rr < 3; ++rr) {
@@ -95,6 +115,24 @@ double chi2_quantile(double p, int k) {
     return k * c * c * c;
 }
 
+// Which state components a measurement sees. Every H here selects: row r has a 1 at column
+// axis[r] and, for a drifting source, another at bias[r] (-1: none). So P H' is a sum of columns
+// of P and H P H' of rows of P H', with no product formed.
+struct Selection {
+    int rows = 0;
+    std::array<int, kMaxMeas> axis{};
+    std::array<int, kMaxMeas> bias{-1, -1, -1};
+};
+
+// The F of one propagation over dt: per axis x' = A x + dt rate (+ dt^2/2 accel), rate' = rate
+// (+ dt accel), biases decaying by `decay`; A is the rotation over the interval for a rotational
+// block (world-frame errors turn with the camera), else the identity.
+struct Transition {
+    double dt = 0.0;
+    Mat3 rotation = Mat3::Identity();
+    std::array<double, CameraFusion::kMaxDrifting> decay{1.0, 1.0};
+};
+
 // One kinematic block of the state: `axes` components (3: a rotation or a position; 1: a lens
 // axis), their rate, with order 3 their acceleration, and a bias of `axes` components per
 // drifting source. The error state is laid out [x, rate, (accel,) bias_0, bias_1, ...].
@@ -118,9 +156,79 @@ struct Block {
     double q_scale = 1.0;
     double nis_mean = 1.0;
 
+    // What the sample of this snapshot did to the block, kept for the smoother: it runs
+    // backwards over these steps with the filter's own F, H, K and innovations (the modified
+    // Bryson-Frazier form), so most of its steps need no propagation or factorisation.
+    enum class Step : std::uint8_t {
+        untouched,   // the sample does not observe this block
+        propagated,  // brought to the sample's instant (`transition`), the measurement gated out
+        updated,     // propagated and updated (`seen`, `gain`, `weighted_innovation`)
+        restarted,   // started afresh (or its covariance repaired): nothing before it is linked
+    };
+    Step step = Step::untouched;
+    bool loosened = false;  // propagated by the second look, with the loosest process noise
+    Transition transition;
+    Selection seen;            // H
+    KMat gain;                 // K = P H' S^-1
+    MVec weighted_innovation;  // S^-1 r
+
     int dim() const { return axes * (order + biases); }
     int bias_at(int k) const { return axes * (order + k); }
 };
+
+// Calls f(Constant<D>) with a block's dimension as a compile-time constant where it is one that
+// occurs (a lens axis: 2; a rotation or position with constant velocity or acceleration and up
+// to two bias sets: 6, 9, 12 or 15), else with the run-time sized fallback.
+template <typename F>
+void with_size(int dim, F&& f) {
+    static_assert(kMaxDim == 15, "the sizes below cover every block up to kMaxDim");
+    switch (dim) {
+        case 2:
+            f(Constant<2>{});
+            return;
+        case 6:
+            f(Constant<6>{});
+            return;
+        case 9:
+            f(Constant<9>{});
+            return;
+        case 12:
+            f(Constant<12>{});
+            return;
+        case 15:
+            f(Constant<15>{});
+            return;
+        default:
+            f(Constant<Eigen::Dynamic>{});
+            return;
+    }
+}
+
+// The same with the axis count A too (1 for the size-2 lens axes, else 3).
+template <typename F>
+void with_layout(const Block& b, F&& f) {
+    with_size(b.dim(), [&](auto d) {
+        constexpr int D = decltype(d)::value;
+        constexpr int A = D == 2 ? 1 : (D == Eigen::Dynamic ? Eigen::Dynamic : 3);
+        if (A == Eigen::Dynamic || A == b.axes) {
+            f(d, Constant<A>{});
+        } else {
+            f(Constant<Eigen::Dynamic>{}, Constant<Eigen::Dynamic>{});
+        }
+    });
+}
+
+// Likewise for a measurement's dimension (a pose axis 3; a height or a lens axis 1).
+template <typename F>
+void with_rows(int rows, F&& f) {
+    if (rows == 3) {
+        f(Constant<3>{});
+    } else if (rows == 1) {
+        f(Constant<1>{});
+    } else {
+        f(Constant<Eigen::Dynamic>{});
+    }
+}
 
 // Everything the filter knows after one sample.
 struct State {
@@ -139,63 +247,61 @@ struct BlockNoise {
     std::array<double, CameraFusion::kMaxDrifting> bias_tau_s{60.0, 60.0};
 };
 
-void symmetrise(Mat& P) {
-    for (Eigen::Index r = 0; r < P.rows(); ++r) {
-        for (Eigen::Index c = r + 1; c < P.cols(); ++c) {
-            const double v = 0.5 * (P(r, c) + P(c, r));
-            P(r, c) = v;
-            P(c, r) = v;
-        }
-    }
+// P <- (P + P') / 2, the same to the last bit for (r, c) and (c, r).
+template <typename Matrix>
+void symmetrise(Matrix&& P) {
+    using Plain = typename std::remove_reference_t<Matrix>::PlainObject;
+    const Sized<Plain::RowsAtCompileTime, Plain::ColsAtCompileTime> transposed = P.transpose();
+    P = 0.5 * (P + transposed);
 }
 
-// Propagates a block's nominal state and covariance by dt >= 0 (F P F^T + Q, with F's structure
-// used: only the x and rate rows and columns change).
-void propagate(Block& b, Duration dt_d, const BlockNoise& noise) {
-    const double dt = dt_d.seconds();
-    b.t = b.t + dt_d;
-    if (!(dt > 0.0)) {
-        return;
+// The rotation over dt at the mean angular velocity of the interval.
+Vec3 rotation_step(const Block& b, double dt) {
+    return (b.order == 3 ? b.rate + 0.5 * dt * b.accel : b.rate) * dt;
+}
+
+// The F that propagate() applies over dt from block b (the turn of a rotational block given).
+Transition transition_of(const Block& b, double dt, const BlockNoise& noise, const glm::dquat& turn) {
+    Transition tr;
+    tr.dt = dt;
+    if (b.rotational) {
+        tr.rotation = rotation_matrix(turn);
     }
+    for (int k = 0; k < b.biases; ++k) {
+        const auto kk = static_cast<std::size_t>(k);
+        tr.decay[kk] = std::exp(-dt / noise.bias_tau_s[kk]);
+    }
+    return tr;
+}
+
+// F P F' + Q, with F's structure used: only the x and rate rows and columns change, and only the
+// rotation (3 x 3) needs a product.
+template <int D, int A>
+void propagate_covariance(Block& b, const Transition& tr, const BlockNoise& noise, bool symmetric) {
+    auto P = square<D>(b.P);
     const int a = b.axes;
     const bool ca = b.order == 3;
+    const double dt = tr.dt;
     const double h = 0.5 * dt * dt;
-    Mat3 A = Mat3::Identity();
-    if (b.rotational) {
-        // The rotation over dt at the mean angular velocity of the interval.
-        const Vec3 step = (ca ? b.rate + 0.5 * dt * b.accel : b.rate) * dt;
-        b.q = glm::normalize(exp_rotation(step) * b.q);
-        A = rotation_matrix(step);  // world-frame errors turn with the camera
-    } else {
-        b.x.head(a) += b.rate.head(a) * dt;
-        if (ca) {
-            b.x.head(a) += b.accel.head(a) * h;
-        }
-    }
-    if (ca) {
-        b.rate.head(a) += b.accel.head(a) * dt;
-    }
     // Rows, then columns: x' = A x + dt rate (+ dt^2/2 accel); rate' = rate (+ dt accel). The
-    // row blocks do not overlap, so each step reads rows the earlier steps left alone; only the
-    // rotation (3 x 3, fixed size) needs a product.
-    Mat& P = b.P;
+    // row blocks do not overlap, so each step reads rows the earlier steps left alone.
     if (b.rotational) {
-        const Eigen::Matrix<double, 3, Eigen::Dynamic, 0, 3, kMaxDim> rows = A.lazyProduct(P.topRows<3>());
-        P.topRows<3>() = rows;
+        const Sized<3, D> rows = tr.rotation.lazyProduct(P.template topRows<3>());
+        P.template topRows<3>() = rows;
     }
-    P.topRows(a) += dt * P.middleRows(a, a);
+    P.template topRows<A>(a) += dt * P.template middleRows<A>(a, a);
     if (ca) {
-        P.topRows(a) += h * P.middleRows(2 * a, a);
-        P.middleRows(a, a) += dt * P.middleRows(2 * a, a);
+        P.template topRows<A>(a) += h * P.template middleRows<A>(2 * a, a);
+        P.template middleRows<A>(a, a) += dt * P.template middleRows<A>(2 * a, a);
     }
     if (b.rotational) {
-        const Eigen::Matrix<double, Eigen::Dynamic, 3, 0, kMaxDim, 3> cols = P.leftCols<3>().lazyProduct(A.transpose());
-        P.leftCols<3>() = cols;
+        const Sized<D, 3> cols = P.template leftCols<3>().lazyProduct(tr.rotation.transpose());
+        P.template leftCols<3>() = cols;
     }
-    P.leftCols(a) += dt * P.middleCols(a, a);
+    P.template leftCols<A>(a) += dt * P.template middleCols<A>(a, a);
     if (ca) {
-        P.leftCols(a) += h * P.middleCols(2 * a, a);
-        P.middleCols(a, a) += dt * P.middleCols(2 * a, a);
+        P.template leftCols<A>(a) += h * P.template middleCols<A>(2 * a, a);
+        P.template middleCols<A>(a, a) += dt * P.template middleCols<A>(2 * a, a);
     }
     // The discretised white noise, per axis: order 2 q [dt^3/3 dt^2/2; dt^2/2 dt]; order 3 the
     // white-jerk matrix.
@@ -225,34 +331,79 @@ void propagate(Block& b, Duration dt_d, const BlockNoise& noise) {
     // Gauss-Markov biases: decay towards zero, bounded variance.
     for (int k = 0; k < b.biases; ++k) {
         const auto kk = static_cast<std::size_t>(k);
-        const double phi = std::exp(-dt / noise.bias_tau_s[kk]);
+        const double phi = tr.decay[kk];
         const double qb = noise.bias_ss[kk] * noise.bias_ss[kk] * (1.0 - phi * phi);
         const int first = b.bias_at(k);
-        P.middleRows(first, a) *= phi;
-        P.middleCols(first, a) *= phi;
+        P.template middleRows<A>(first, a) *= phi;
+        P.template middleCols<A>(first, a) *= phi;
         for (int i = first; i < first + a; ++i) {
             P(i, i) += qb;
         }
-        b.bias[kk] *= phi;
     }
-    symmetrise(P);
+    if (symmetric) {
+        symmetrise(P);
+    }
 }
 
-// F' y for the F of propagate() over dt from block b (the smoother's gain applied to a vector).
-Vec transition_transposed_times(const Block& b, double dt, const BlockNoise& noise, const Vec& y) {
+// Propagates a block's nominal state and covariance by dt >= 0, and records the F it used.
+// The covariance comes out symmetric to the last bit only when `symmetric` (an update that
+// follows symmetrises anyway).
+void propagate(Block& b, Duration dt_d, const BlockNoise& noise, bool symmetric = true) {
+    const double dt = dt_d.seconds();
+    b.t = b.t + dt_d;
+    if (!(dt > 0.0)) {
+        return;
+    }
     const int a = b.axes;
     const bool ca = b.order == 3;
-    Vec out = y;
+    const double h = 0.5 * dt * dt;
+    glm::dquat turn(1.0, 0.0, 0.0, 0.0);
     if (b.rotational) {
-        out.head(3) = rotation_matrix((ca ? b.rate + 0.5 * dt * b.accel : b.rate) * dt).transpose() * y.head(3);
+        turn = exp_rotation(rotation_step(b, dt));
+        b.q = glm::normalize(turn * b.q);
+    } else {
+        b.x.head(a) += b.rate.head(a) * dt;
+        if (ca) {
+            b.x.head(a) += b.accel.head(a) * h;
+        }
     }
-    out.segment(a, a) += dt * y.head(a);
     if (ca) {
-        out.segment(2 * a, a) += 0.5 * dt * dt * y.head(a) + dt * y.segment(a, a);
+        b.rate.head(a) += b.accel.head(a) * dt;
+    }
+    b.transition = transition_of(b, dt, noise, turn);
+    for (int k = 0; k < b.biases; ++k) {
+        b.bias[static_cast<std::size_t>(k)] *= b.transition.decay[static_cast<std::size_t>(k)];
+    }
+    with_layout(b, [&](auto d, auto axes) {
+        propagate_covariance<decltype(d)::value, decltype(axes)::value>(b, b.transition, noise, symmetric);
+    });
+}
+
+template <int D, int A>
+void transition_transposed_times_sized(const Block& b, const Transition& tr, const Vec& yv, Vec& outv) {
+    const int a = b.axes;
+    const double dt = tr.dt;
+    const Eigen::Map<const Eigen::Matrix<double, D, 1>> y(yv.data(), yv.size());
+    Eigen::Map<Eigen::Matrix<double, D, 1>> out(outv.data(), outv.size());
+    out = y;
+    if (b.rotational) {
+        out.template head<3>() = tr.rotation.transpose() * y.template head<3>();
+    }
+    out.template segment<A>(a, a) += dt * y.template head<A>(a);
+    if (b.order == 3) {
+        out.template segment<A>(2 * a, a) += 0.5 * dt * dt * y.template head<A>(a) + dt * y.template segment<A>(a, a);
     }
     for (int k = 0; k < b.biases; ++k) {
-        out.segment(b.bias_at(k), a) *= std::exp(-dt / noise.bias_tau_s[static_cast<std::size_t>(k)]);
+        out.template segment<A>(b.bias_at(k), a) *= tr.decay[static_cast<std::size_t>(k)];
     }
+}
+
+// F' y for a transition of a block with b's layout (the smoother's step back in time).
+Vec transition_transposed_times(const Block& b, const Transition& tr, const Vec& y) {
+    Vec out(y.size());
+    with_layout(b, [&](auto d, auto axes) {
+        transition_transposed_times_sized<decltype(d)::value, decltype(axes)::value>(b, tr, y, out);
+    });
     return out;
 }
 
@@ -276,6 +427,57 @@ Vec difference(const Block& to, const Block& from) {
     return d;
 }
 
+// P v for a block's covariance, at the block's compile-time size.
+Vec multiply(const Mat& P, const Vec& v) {
+    Vec out(P.rows());
+    with_size(static_cast<int>(P.rows()), [&](auto d) {
+        constexpr int D = decltype(d)::value;
+        Eigen::Map<Eigen::Matrix<double, D, 1>>(out.data(), out.size()).noalias() =
+            square<D>(P).lazyProduct(Eigen::Map<const Eigen::Matrix<double, D, 1>>(v.data(), v.size()));
+    });
+    return out;
+}
+
+// y = P^-1 v by Cholesky; false when P is not positive definite.
+bool solve_covariance(const Mat& P, const Vec& v, Vec& y) {
+    bool ok = false;
+    with_size(static_cast<int>(P.rows()), [&](auto d) {
+        constexpr int D = decltype(d)::value;
+        const Eigen::LLT<Sized<D, D>> llt(square<D>(P));
+        ok = llt.info() == Eigen::Success;
+        if (ok) {
+            y = llt.solve(v);
+        }
+    });
+    return ok;
+}
+
+// The smoother's adjoint before an update from the one after it: (I - K H)' lambda + H' S^-1 r,
+// with the H, K and S^-1 r the update kept.
+Vec adjoint_before_update(const Block& updated, const Vec& lambda) {
+    Vec before = lambda;
+    with_size(updated.dim(), [&](auto d) {
+        with_rows(updated.seen.rows, [&](auto rows) {
+            constexpr int D = decltype(d)::value;
+            constexpr int M = decltype(rows)::value;
+            const Eigen::Map<const Eigen::Matrix<double, D, M>> K(updated.gain.data(), updated.gain.rows(),
+                                                                  updated.gain.cols());
+            const Eigen::Map<const Eigen::Matrix<double, M, 1>> w(updated.weighted_innovation.data(),
+                                                                  updated.weighted_innovation.size());
+            const Sized<M, 1> u =
+                w - K.transpose() * Eigen::Map<const Eigen::Matrix<double, D, 1>>(lambda.data(), lambda.size());
+            for (int r = 0; r < updated.seen.rows; ++r) {
+                const auto ri = static_cast<std::size_t>(r);
+                before(updated.seen.axis[ri]) += u(r);
+                if (updated.seen.bias[ri] >= 0) {
+                    before(updated.seen.bias[ri]) += u(r);
+                }
+            }
+        });
+    });
+    return before;
+}
+
 // Moves the nominal state by an error vector (multiplicative for the rotation).
 void inject(Block& b, const Vec& dx) {
     const int a = b.axes;
@@ -293,75 +495,137 @@ void inject(Block& b, const Vec& dx) {
     }
 }
 
-bool diagonal_sane(const Mat& P) {
-    for (int i = 0; i < P.rows(); ++i) {
-        if (!(P(i, i) > 0.0) || !std::isfinite(P(i, i))) {
-            return false;
-        }
-    }
-    return P.allFinite();
-}
-
 // One measurement of a block: residual r (measured minus predicted, in the error space of the
-// measurement), its Jacobian H and noise R; mahalanobis2() adds P H' and the factorised S for
-// the update.
+// measurement), the components it sees (H) and its noise R; mahalanobis2() adds P H', S, S^-1
+// and S^-1 r for the update.
 struct Measurement {
+    Selection h;
     MVec r;
-    HMat H;
     SMat R;
+    // Filled by mahalanobis2():
     KMat PHt;
     SMat S;
-    Eigen::LDLT<SMat> S_factor;
+    SMat S_inv;
+    MVec S_inv_r;
 };
 
-// The products with H skip its zeros: every H here selects a few state components (an axis
-// and its source's bias), so P H' is a sum of columns of P and H P H' of rows of P H'.
-void multiply_by_ht(const Mat& P, const HMat& H, KMat& out) {
-    out.setZero(P.rows(), H.rows());
-    for (Eigen::Index c = 0; c < H.cols(); ++c) {
-        for (Eigen::Index r = 0; r < H.rows(); ++r) {
-            if (H(r, c) != 0.0) {
-                out.col(r) += H(r, c) * P.col(c);
-            }
-        }
-    }
+// x * 0 is 0 for every finite x and NaN for an infinite or NaN one: one vectorised sum instead
+// of a test per element.
+template <int D>
+bool all_finite(const Eigen::Map<const Eigen::Matrix<double, D, D>>& P) {
+    return (P.array() * 0.0).sum() == 0.0;
 }
 
-// Mahalanobis distance squared of a measurement against a block; fills m.PHt and m.S.
-double mahalanobis2(const Block& b, Measurement& m) {
-    multiply_by_ht(b.P, m.H, m.PHt);
-    m.S = m.R;
-    for (Eigen::Index c = 0; c < m.H.cols(); ++c) {
-        for (Eigen::Index r = 0; r < m.H.rows(); ++r) {
-            if (m.H(r, c) != 0.0) {
-                m.S.row(r) += m.H(r, c) * m.PHt.row(c);
-            }
+// Positive, finite variances and finite covariances.
+bool covariance_sane(const Mat& Pm) {
+    bool sane = true;
+    with_size(static_cast<int>(Pm.rows()), [&](auto d) {
+        const auto P = square<decltype(d)::value>(Pm);
+        for (Eigen::Index i = 0; i < P.rows(); ++i) {
+            sane = sane && P(i, i) > 0.0 && std::isfinite(P(i, i));
+        }
+        sane = sane && all_finite(P);
+    });
+    return sane;
+}
+
+// mahalanobis2() at compile-time sizes.
+template <int D, int M>
+double mahalanobis2_sized(const Mat& Pm, Measurement& m) {
+    const auto P = square<D>(Pm);
+    const Eigen::Index d = Pm.rows();
+    const int rows = m.h.rows;
+    m.PHt.resize(d, rows);
+    Eigen::Map<Eigen::Matrix<double, D, M>> PHt(m.PHt.data(), d, rows);
+    for (int r = 0; r < rows; ++r) {
+        const auto i = static_cast<std::size_t>(r);
+        PHt.col(r) = P.col(m.h.axis[i]);
+        if (m.h.bias[i] >= 0) {
+            PHt.col(r) += P.col(m.h.bias[i]);
         }
     }
-    m.S_factor.compute(m.S);
-    if (m.S_factor.info() != Eigen::Success) {
+    Sized<M, M> S = m.R;
+    for (int r = 0; r < rows; ++r) {
+        const auto i = static_cast<std::size_t>(r);
+        S.row(r) += PHt.row(m.h.axis[i]);
+        if (m.h.bias[i] >= 0) {
+            S.row(r) += PHt.row(m.h.bias[i]);
+        }
+    }
+    m.S.resize(rows, rows);
+    Eigen::Map<Eigen::Matrix<double, M, M>>(m.S.data(), rows, rows) = S;
+    const Eigen::LDLT<Sized<M, M>> factor(S);
+    if (factor.info() != Eigen::Success) {
         return std::numeric_limits<double>::infinity();
     }
-    const MVec y = m.S_factor.solve(m.r);
-    const double d2 = m.r.dot(y);
+    // S^-1 column by column, for S^-1 r here and the gain P H' S^-1 of the update: Eigen solves a
+    // matrix right-hand side with its blocked, packing solver, far slower at these sizes.
+    Sized<M, M> S_inv(rows, rows);
+    for (int c = 0; c < rows; ++c) {
+        S_inv.col(c) = factor.solve(Sized<M, 1>::Unit(rows, c));
+    }
+    m.S_inv.resize(rows, rows);
+    Eigen::Map<Eigen::Matrix<double, M, M>>(m.S_inv.data(), rows, rows) = S_inv;
+    const Sized<M, 1> residual = m.r;
+    const Sized<M, 1> y = S_inv.lazyProduct(residual);
+    m.S_inv_r.resize(rows);
+    Eigen::Map<Eigen::Matrix<double, M, 1>>(m.S_inv_r.data(), rows) = y;
+    const double d2 = residual.dot(y);
     return std::isfinite(d2) && d2 >= 0.0 ? d2 : std::numeric_limits<double>::infinity();
 }
 
-// Kalman update in Joseph form, expanded (P - K H P - P H' K' + K S K', exact for any K), as
-// P - K (P H')' + (K S - P H') K', then symmetrised. Returns false when the covariance had to
-// be repaired. Needs mahalanobis2() on the same block and measurement first.
+// Mahalanobis distance squared of a measurement against a block (infinite when S is not
+// factorisable); fills the rest of m for the update.
+double mahalanobis2(const Block& b, Measurement& m) {
+    double d2 = 0.0;
+    with_size(b.dim(), [&](auto d) {
+        with_rows(m.h.rows,
+                  [&](auto rows) { d2 = mahalanobis2_sized<decltype(d)::value, decltype(rows)::value>(b.P, m); });
+    });
+    return d2;
+}
+
+// The gain K = P H' S^-1 (into `gain`), the correction K r (into `dx`) and the covariance update
+// in Joseph form,
+// P - K H P - P H' K' + K S K', symmetrised, as sym(P + (K S - 2 P H') K'): one product, the
+// symmetrising (needed anyway) supplying the transposed half.
+template <int D, int M>
+void gain_and_joseph_update(Mat& Pm, KMat& gain, const Measurement& m, Vec& dx) {
+    auto P = square<D>(Pm);
+    const Eigen::Index d = Pm.rows();
+    const Eigen::Index rows = m.h.rows;
+    const Eigen::Map<const Eigen::Matrix<double, D, M>> PHt(m.PHt.data(), d, rows);
+    const Eigen::Map<const Eigen::Matrix<double, M, M>> S(m.S.data(), rows, rows);
+    const Eigen::Map<const Eigen::Matrix<double, M, M>> S_inv(m.S_inv.data(), rows, rows);
+    gain.resize(d, rows);
+    Eigen::Map<Eigen::Matrix<double, D, M>> K(gain.data(), d, rows);
+    K.noalias() = PHt.lazyProduct(S_inv);
+    dx.resize(d);
+    Eigen::Map<Eigen::Matrix<double, D, 1>>(dx.data(), d).noalias() =
+        K * Eigen::Map<const Eigen::Matrix<double, M, 1>>(m.r.data(), rows);
+    const Sized<D, M> G = K.lazyProduct(S) - 2.0 * PHt;
+    P.noalias() += G.lazyProduct(K.transpose());
+    symmetrise(P);
+}
+
+// Kalman update, the covariance in Joseph form (exact for any K). Returns false when the
+// covariance had to be repaired. Needs mahalanobis2() on the same block and measurement first.
+// Keeps H, K and S^-1 r in the block for the smoother.
 bool kalman_update(Block& b, const Measurement& m) {
-    const KMat K = m.S_factor.solve(m.PHt.transpose()).transpose();
-    const Vec dx = K * m.r;
-    const KMat KS_minus_PHt = K.lazyProduct(m.S) - m.PHt;
-    b.P.noalias() -= K.lazyProduct(m.PHt.transpose());
-    b.P.noalias() += KS_minus_PHt.lazyProduct(K.transpose());
-    symmetrise(b.P);
+    b.seen = m.h;
+    b.weighted_innovation = m.S_inv_r;
+    b.step = Block::Step::updated;
+    Vec dx;
+    with_size(b.dim(), [&](auto d) {
+        with_rows(m.h.rows, [&](auto rows) {
+            gain_and_joseph_update<decltype(d)::value, decltype(rows)::value>(b.P, b.gain, m, dx);
+        });
+    });
     if (!dx.allFinite()) {
         return false;
     }
     inject(b, dx);
-    return diagonal_sane(b.P);
+    return covariance_sane(b.P);
 }
 
 // Adaptive process noise (Sage-Husa in spirit): innovations larger than the filter expects raise
@@ -452,19 +716,27 @@ struct CameraFusion::Impl {
         return lo;
     }
 
-    static void propagate_to(Block& b, MonoInstant t, const BlockNoise& noise) {
+    static void propagate_to(Block& b, MonoInstant t, const BlockNoise& noise, bool symmetric = true) {
         if (b.initialised && t > b.t) {
-            propagate(b, t - b.t, noise);
+            propagate(b, t - b.t, noise, symmetric);
         }
     }
+    // propagate_to() for a sample: the step the smoother will run back over (F = I when the
+    // block is already at t).
+    static void advance(Block& b, MonoInstant t, const BlockNoise& noise) {
+        b.step = Block::Step::propagated;
+        b.loosened = false;
+        b.transition = Transition{};
+        propagate_to(b, t, noise, false);  // apply() symmetrises it if no update follows
+    }
 
-    // Folds entry 0 (applied) into the base state.
-    void fold_oldest() {
-        base = snap(0);
-        base_until = entry(0).s.t;
-        head = ring(1);
-        --size;
-        --applied;
+    // Folds entries [0, n) (applied) into the base state: one copy, the state after the last.
+    void fold_oldest(std::size_t n = 1) {
+        base = snap(n - 1);
+        base_until = entry(n - 1).s.t;
+        head = ring(n);
+        size -= n;
+        applied -= n;
     }
 
     void smooth(State& st, std::size_t k, MonoInstant t) const;
@@ -472,9 +744,10 @@ struct CameraFusion::Impl {
     void apply_pending(CameraFusion& f) {
         for (std::size_t i = applied; i < size; ++i) {
             State& st = snap(i);
-            st = before(i);
+            const State& prior = before(i);
+            st = prior;
             Entry& e = entry(i);
-            const bool accepted = apply(f, st, e);
+            const bool accepted = apply(f, st, prior, e);
             FusionSourceStatus& ss = f.status_[e.source];
             if (!e.counted) {
                 e.counted = true;
@@ -521,9 +794,24 @@ struct CameraFusion::Impl {
         return false;
     }
 
-    // Applies entry e to state st (already the state before it). True when accepted (a restart
-    // from the sample counts as accepted).
-    bool apply(CameraFusion& f, State& st, const Entry& e) {
+    // Applies entry e to state st (already a copy of `prior`, the state before it). True when
+    // accepted (a restart from the sample counts as accepted).
+    bool apply(CameraFusion& f, State& st, const State& prior, const Entry& e) {
+        const std::array<Block*, 4> blocks = {&st.rot, &st.pos, &st.hfov, &st.focus};
+        for (Block* b : blocks) {
+            b->step = Block::Step::untouched;
+        }
+        const bool accepted = measure(f, st, prior, e);
+        for (Block* b : blocks) {
+            if (b->step == Block::Step::propagated) {  // the gate refused it: no update symmetrised it
+                with_size(b->dim(), [&](auto d) { symmetrise(square<decltype(d)::value>(b->P)); });
+            }
+        }
+        return accepted;
+    }
+
+    // apply() without the bookkeeping of the steps.
+    bool measure(CameraFusion& f, State& st, const State& prior, const Entry& e) {
         const TrackingSample& s = e.s;
         const FusionSourceSettings& src = f.sources_[e.source];
         const int slot = bias_slot[e.source];
@@ -561,25 +849,23 @@ struct CameraFusion::Impl {
         double d2 = 0.0;
         double d2_rot = 0.0;
         double d2_pos = 0.0;
-        // Kept for a second look with looser process noise (adaptive noise only).
-        const bool adaptive = owner.settings_.adaptive_noise_max > 1.0;
-        Block rot_before;
-        Block pos_before;
-        if (adaptive) {
-            rot_before = st.rot;
-            pos_before = st.pos;
-        }
+        // Which components a pose measurement sees: `rows` axes from `first`, and the source's bias.
+        const auto select = [&](const Block& b, int rows, int first) {
+            Selection h;
+            h.rows = rows;
+            for (int r = 0; r < rows; ++r) {
+                const auto i = static_cast<std::size_t>(r);
+                h.axis[i] = first + r;
+                h.bias[i] = slot >= 0 ? b.bias_at(slot) + first + r : -1;
+            }
+            return h;
+        };
         int m_dim = 0;
         if (has_rot && !rot_fresh) {
             Block& b = st.rot;
-            propagate_to(b, s.t, rot_noise);
-            mr.H = HMat::Zero(3, b.dim());
-            mr.H.leftCols(3).setIdentity();
-            Vec3 bias = Vec3::Zero();
-            if (slot >= 0) {
-                mr.H.block(0, b.bias_at(slot), 3, 3).setIdentity();
-                bias = b.bias[static_cast<std::size_t>(slot)];
-            }
+            advance(b, s.t, rot_noise);
+            mr.h = select(b, 3, 0);
+            const Vec3 bias = slot >= 0 ? b.bias[static_cast<std::size_t>(slot)] : Vec3::Zero();
             // Measured = exp(bias) * q: the residual is measured minus predicted, in world axes.
             mr.r = log_rotation(q_meas * glm::inverse(exp_rotation(bias) * b.q));
             mr.R = SMat::Identity(3, 3) * rot_var;
@@ -596,15 +882,11 @@ struct CameraFusion::Impl {
         }
         if (has_trans && !pos_fresh) {
             Block& b = st.pos;
-            propagate_to(b, s.t, pos_noise);
+            advance(b, s.t, pos_noise);
             const Vec3 bias = slot >= 0 ? b.bias[static_cast<std::size_t>(slot)] : Vec3::Zero();
             const Vec3 pred = b.x + bias;
             if (has_pos) {
-                mp.H = HMat::Zero(3, b.dim());
-                mp.H.leftCols(3).setIdentity();
-                if (slot >= 0) {
-                    mp.H.block(0, b.bias_at(slot), 3, 3).setIdentity();
-                }
+                mp.h = select(b, 3, 0);
                 mp.r = p_meas - pred;
                 mp.R = SMat::Identity(3, 3) * pos_var;
                 if (own_cov) {
@@ -615,11 +897,7 @@ struct CameraFusion::Impl {
                     }
                 }
             } else {
-                mp.H = HMat::Zero(1, b.dim());
-                mp.H(0, 2) = 1.0;
-                if (slot >= 0) {
-                    mp.H(0, b.bias_at(slot) + 2) = 1.0;
-                }
+                mp.h = select(b, 1, 2);  // z
                 mp.r = MVec::Constant(1, p_meas.z() - pred.z());
                 mp.R = SMat::Constant(1, 1, own_cov ? cov(5, 5) : pos_var);
             }
@@ -639,7 +917,8 @@ struct CameraFusion::Impl {
                 }
                 b = before_b;
                 b.q_scale = max_scale;
-                propagate_to(b, s.t, noise);
+                advance(b, s.t, noise);
+                b.loosened = true;
                 if (&b == &st.rot) {
                     const Vec3 bias = slot >= 0 ? b.bias[static_cast<std::size_t>(slot)] : Vec3::Zero();
                     m.r = log_rotation(q_meas * glm::inverse(exp_rotation(bias) * b.q));
@@ -654,8 +933,8 @@ struct CameraFusion::Impl {
                 }
                 return mahalanobis2(b, m);
             };
-            d2_rot = loosen(st.rot, rot_before, rot_noise, mr, has_rot && !rot_fresh);
-            d2_pos = loosen(st.pos, pos_before, pos_noise, mp, has_trans && !pos_fresh);
+            d2_rot = loosen(st.rot, prior.rot, rot_noise, mr, has_rot && !rot_fresh);
+            d2_pos = loosen(st.pos, prior.pos, pos_noise, mp, has_trans && !pos_fresh);
             d2 = d2_rot + d2_pos;
         }
         if (m_dim > 0) {
@@ -726,10 +1005,10 @@ struct CameraFusion::Impl {
                 lens_accepted = true;
                 return;
             }
-            propagate_to(b, s.t, noise);
+            advance(b, s.t, noise);
             Measurement m;
-            m.H = HMat::Zero(1, 2);
-            m.H(0, 0) = 1.0;
+            m.h.rows = 1;
+            m.h.axis[0] = 0;
             m.r = MVec::Constant(1, value - b.x(0));
             m.R = SMat::Constant(1, 1, var);
             if (mahalanobis2(b, m) <= gate[1]) {
@@ -779,6 +1058,7 @@ struct CameraFusion::Impl {
         b.initialised = true;
         b.q_scale = 1.0;
         b.nis_mean = 1.0;
+        b.step = Block::Step::restarted;
         f.counters_.restarts += count ? 1 : 0;
     }
 
@@ -790,6 +1070,7 @@ struct CameraFusion::Impl {
             P(i, i) = std::isfinite(v) && v > 0.0 ? v : 1.0;
         }
         b.P = P;
+        b.step = Block::Step::restarted;  // the smoother does not reach back past a repair
         ++f.counters_.covariance_repairs;
     }
 };
@@ -939,8 +1220,12 @@ FusedCamera CameraFusion::evaluate(MonoInstant t) {
     // Fold what is older than the history into the base, so a re-run never reaches further back.
     if (m.size > 0) {
         const MonoInstant horizon = m.entry(m.size - 1).s.t - settings_.history;
-        while (m.size > 1 && m.entry(0).s.t < horizon) {
-            m.fold_oldest();
+        std::size_t old = 0;
+        while (old + 1 < m.size && m.entry(old).s.t < horizon) {
+            ++old;
+        }
+        if (old > 0) {
+            m.fold_oldest(old);
         }
     }
 
@@ -1038,48 +1323,79 @@ FusedCamera CameraFusion::evaluate(MonoInstant t) {
 void CameraFusion::Impl::smooth(State& st, std::size_t k, MonoInstant t) const {
     // Rauch-Tung-Striebel over each block's own updates after t. The nodes are the causal
     // estimate at t (already in st) and the posterior after each later sample that updated the
-    // block; backwards, each node is pulled towards its smoothed successor.
+    // block; backwards, each node is pulled towards its smoothed successor:
+    //   x_s = x_post + P_post F' y,  y = P_prior^-1 (x_s' - x_prior)
+    // with x_prior, P_prior the successor's prior re-propagated from this node. Only the mean is
+    // carried; the covariance reported stays the causal one, an upper bound of the smoothed one.
+    //
+    // Where that prior is the one the filter itself updated (a node and its successor with
+    // nothing between), y needs no factorisation: it is the modified Bryson-Frazier adjoint
+    //   y = (I - K H)' lambda + H' S^-1 r,  lambda = F' y of the successor,
+    // from the H, K, S^-1 r and F the filter kept (the same y, exactly for the linear blocks and
+    // to second order in the corrections on the rotation). The other steps re-propagate and
+    // factorise the prior as the formula says: the first node's, whose prior comes from t rather
+    // than from the filter's sample before t, and the rare one after a restart or repair, a prior
+    // from the second look's loosest model, or a sample between that the gate refused or that
+    // shares an instant.
     const auto run = [&](Block State::*member, const BlockNoise& noise) {
         Block& at_t = st.*member;
         if (!at_t.initialised || at_t.t != t) {
             return;  // not at t (held before the history or bounded): nothing to smooth
         }
-        std::array<const Block*, 64> nodes{};
+        constexpr std::size_t kMaxNodes = 64;
+        std::array<const Block*, kMaxNodes> nodes{};
+        std::array<bool, kMaxNodes> filtered_prior{};  // node j's prior is the filter's own
         std::size_t count = 0;
         MonoInstant last = t;
+        // The first node's prior is re-propagated from t. For a linear block that is the filter's
+        // own (F and Q compose exactly over the split interval); the rotation's F turns with the
+        // rate at its start, so there the two agree only to first order and the first step takes
+        // the covariance form.
+        bool touched_between = at_t.rotational;
         const MonoInstant until = t + owner.settings_.smoothing_window;
-        for (std::size_t i = k; i < size && count < nodes.size() && entry(i).s.t <= until; ++i) {
+        for (std::size_t i = k; i < size && count < kMaxNodes && entry(i).s.t <= until; ++i) {
             const Block& b = snap(i).*member;
             if (b.initialised && b.updated > last && b.t == b.updated) {
+                filtered_prior[count] = b.step == Block::Step::updated && !b.loosened && !touched_between;
                 nodes[count++] = &b;
                 last = b.updated;
+                touched_between = false;
+            } else if (b.step != Block::Step::untouched) {
+                touched_between = true;
             }
         }
         if (count == 0) {
             return;
         }
-        // Only the smoothed mean is carried: x_s = x_post + P_post F' P_prior^-1 (x_s' - x_prior),
-        // one factorisation and a vector solve per node. The covariance reported stays the causal
-        // one, an upper bound of the smoothed one, so no matrix gain is ever formed.
-        Block xs = *nodes[count - 1];  // the smoothed successor, starting from the newest posterior
+        // lambda at node j: its smoothed mean is node_j + P_j lambda (zero at the newest node).
+        Vec lambda = Vec::Zero(at_t.dim());
         for (std::size_t j = count; j-- > 0;) {
-            const Block& post = j == 0 ? at_t : *nodes[j - 1];
-            Block prior = post;
-            const Duration dt = nodes[j]->t - post.t;
-            propagate(prior, dt, noise);
-            Eigen::LLT<Mat> llt(prior.P);
-            if (llt.info() != Eigen::Success) {
+            const Block& node = *nodes[j];
+            const Block& previous = j == 0 ? at_t : *nodes[j - 1];
+            if (filtered_prior[j]) {
+                const Vec before_update = adjoint_before_update(node, lambda);
+                // The filter propagated the first node from its sample before t; from t it is the
+                // same motion over the rest of the interval (a linear block: no turn).
+                const glm::dquat no_turn(1.0, 0.0, 0.0, 0.0);
+                lambda = transition_transposed_times(
+                    previous, j == 0 ? transition_of(at_t, (node.t - t).seconds(), noise, no_turn) : node.transition,
+                    before_update);
+                continue;
+            }
+            Vec y;
+            Block smoothed = node;
+            inject(smoothed, multiply(node.P, lambda));
+            Block prior = previous;
+            propagate(prior, node.t - previous.t, noise);
+            if (!solve_covariance(prior.P, difference(smoothed, prior), y)) {
                 return;  // keep the causal estimate
             }
-            const Vec y = llt.solve(difference(xs, prior));
-            const Vec dx = post.P * transition_transposed_times(post, dt.seconds(), noise, y);
-            xs = post;
-            inject(xs, dx);
+            lambda = transition_transposed_times(previous, prior.transition, y);
         }
-        const MonoInstant keep_updated = at_t.updated;
-        at_t = xs;
-        at_t.t = t;
-        at_t.updated = keep_updated;
+        const Vec dx = multiply(at_t.P, lambda);
+        if (dx.allFinite()) {
+            inject(at_t, dx);
+        }
     };
     run(&State::rot, rot_noise);
     run(&State::pos, pos_noise);

@@ -1,8 +1,10 @@
 #include "tracking/fusion.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdlib>
+#include <numbers>
 #include <random>
 #include <vector>
 
@@ -505,6 +507,311 @@ TEST(Fusion, SmoothingReducesJitterOnASteadyShotWithTheVideoDelay) {
         }
     }
     EXPECT_LT(e_smooth, 0.8 * e_causal);
+}
+
+// Ground truth for the smoother: one axis of CameraFusion's linear blocks (constant velocity and,
+// with N == 3, a Gauss-Markov bias that a drifting source adds to its reports), filtered and then
+// smoothed in covariance form, x_s = x + P F' (F P F' + Q)^-1 (x_s' - F x), written out here
+// independently of the filter's adjoint form.
+template <std::size_t N>
+class AxisReference {
+public:
+    using Vector = std::array<double, N>;
+    using Matrix = std::array<Vector, N>;
+    struct Observation {
+        std::int64_t t_ns;
+        double z;
+        double variance;
+        bool biased;  // z = x + bias
+    };
+
+    AxisReference(double accel_density, double bias_sigma, double bias_tau_s, Vector initial_variance)
+        : q_(accel_density * accel_density),
+          bias_sigma_(bias_sigma),
+          bias_tau_(bias_tau_s),
+          initial_variance_(initial_variance) {}
+
+    // The estimate of x at t from the observations (in any order) up to t + window: causal, or
+    // smoothed over the updates after t. Observations whose normalised innovation squared exceeds
+    // `gate` are refused, as the filter's gate would.
+    double at(std::vector<Observation> obs, std::int64_t t_ns, std::int64_t window_ns, bool smoothed,
+              double gate) const {
+        std::stable_sort(obs.begin(), obs.end(), [](const auto& a, const auto& b) { return a.t_ns < b.t_ns; });
+        struct Node {
+            std::int64_t t_ns;
+            Vector x;
+            Matrix P;
+        };
+        std::vector<Node> nodes;
+        Vector x{};
+        x[0] = obs.front().z;
+        Matrix P{};
+        for (std::size_t i = 0; i < N; ++i) {
+            P[i][i] = initial_variance_[i];
+        }
+        P[0][0] = obs.front().variance;
+        nodes.push_back({obs.front().t_ns, x, P});
+        for (std::size_t k = 1; k < obs.size() && obs[k].t_ns <= t_ns + window_ns; ++k) {
+            const Observation& o = obs[k];
+            Node n = predict(nodes.back(), o.t_ns);
+            const double hx = n.x[0] + (o.biased ? n.x[N - 1] : 0.0);
+            Vector pht{};  // P H'
+            for (std::size_t i = 0; i < N; ++i) {
+                pht[i] = n.P[i][0] + (o.biased ? n.P[i][N - 1] : 0.0);
+            }
+            const double s = pht[0] + (o.biased ? pht[N - 1] : 0.0) + o.variance;
+            const double r = o.z - hx;
+            if (r * r / s > gate) {
+                continue;
+            }
+            for (std::size_t i = 0; i < N; ++i) {
+                n.x[i] += pht[i] / s * r;
+                for (std::size_t j = 0; j < N; ++j) {
+                    n.P[i][j] -= pht[i] * pht[j] / s;
+                }
+            }
+            nodes.push_back(n);
+        }
+        std::size_t last = 0;  // the newest node at or before t
+        while (last + 1 < nodes.size() && nodes[last + 1].t_ns <= t_ns) {
+            ++last;
+        }
+        const Node at_t = predict(nodes[last], t_ns);
+        if (!smoothed || last + 1 == nodes.size()) {
+            return at_t.x[0];
+        }
+        std::vector<Node> chain = {at_t};
+        chain.insert(chain.end(), nodes.begin() + static_cast<std::ptrdiff_t>(last) + 1, nodes.end());
+        Vector xs = chain.back().x;
+        for (std::size_t j = chain.size() - 1; j-- > 0;) {
+            const Node prior = predict(chain[j], chain[j + 1].t_ns);
+            const Matrix gain = multiply(multiply(chain[j].P, transpose(transition(chain[j + 1].t_ns - chain[j].t_ns))),
+                                         inverse(prior.P));
+            Vector next = chain[j].x;
+            for (std::size_t i = 0; i < N; ++i) {
+                for (std::size_t c = 0; c < N; ++c) {
+                    next[i] += gain[i][c] * (xs[c] - prior.x[c]);
+                }
+            }
+            xs = next;
+        }
+        return xs[0];
+    }
+
+private:
+    Matrix transition(std::int64_t dt_ns) const {
+        const double dt = static_cast<double>(dt_ns) * 1e-9;
+        Matrix F{};
+        F[0][0] = F[1][1] = 1.0;
+        F[0][1] = dt;
+        if (N == 3) {
+            F[2][2] = std::exp(-dt / bias_tau_);
+        }
+        return F;
+    }
+    template <typename Node>
+    Node predict(Node n, std::int64_t t_ns) const {
+        const double dt = static_cast<double>(t_ns - n.t_ns) * 1e-9;
+        const Matrix F = transition(t_ns - n.t_ns);
+        Vector x{};
+        for (std::size_t i = 0; i < N; ++i) {
+            for (std::size_t j = 0; j < N; ++j) {
+                x[i] += F[i][j] * n.x[j];
+            }
+        }
+        Matrix P = multiply(multiply(F, n.P), transpose(F));
+        P[0][0] += q_ * dt * dt * dt / 3.0;
+        P[0][1] += q_ * dt * dt / 2.0;
+        P[1][0] += q_ * dt * dt / 2.0;
+        P[1][1] += q_ * dt;
+        if (N == 3) {
+            P[2][2] += bias_sigma_ * bias_sigma_ * (1.0 - F[2][2] * F[2][2]);
+        }
+        return {t_ns, x, P};
+    }
+    static Matrix multiply(const Matrix& a, const Matrix& b) {
+        Matrix c{};
+        for (std::size_t i = 0; i < N; ++i) {
+            for (std::size_t j = 0; j < N; ++j) {
+                for (std::size_t k = 0; k < N; ++k) {
+                    c[i][j] += a[i][k] * b[k][j];
+                }
+            }
+        }
+        return c;
+    }
+    static Matrix transpose(const Matrix& a) {
+        Matrix t{};
+        for (std::size_t i = 0; i < N; ++i) {
+            for (std::size_t j = 0; j < N; ++j) {
+                t[i][j] = a[j][i];
+            }
+        }
+        return t;
+    }
+    // Gauss-Jordan with partial pivoting.
+    static Matrix inverse(Matrix a) {
+        Matrix inv{};
+        for (std::size_t i = 0; i < N; ++i) {
+            inv[i][i] = 1.0;
+        }
+        for (std::size_t c = 0; c < N; ++c) {
+            std::size_t pivot = c;
+            for (std::size_t r = c + 1; r < N; ++r) {
+                pivot = std::abs(a[r][c]) > std::abs(a[pivot][c]) ? r : pivot;
+            }
+            std::swap(a[c], a[pivot]);
+            std::swap(inv[c], inv[pivot]);
+            const double d = a[c][c];
+            for (std::size_t j = 0; j < N; ++j) {
+                a[c][j] /= d;
+                inv[c][j] /= d;
+            }
+            for (std::size_t r = 0; r < N; ++r) {
+                if (r != c) {
+                    const double f = a[r][c];
+                    for (std::size_t j = 0; j < N; ++j) {
+                        a[r][j] -= f * a[c][j];
+                        inv[r][j] -= f * inv[c][j];
+                    }
+                }
+            }
+        }
+        return inv;
+    }
+
+    double q_;
+    double bias_sigma_;
+    double bias_tau_;
+    Vector initial_variance_;
+};
+
+// A sample, when it arrives.
+struct Arrival {
+    std::int64_t received_ns;
+    std::size_t source;
+    TrackingSample sample;
+};
+
+std::vector<Arrival> in_arrival_order(std::vector<Arrival> a) {
+    std::stable_sort(a.begin(), a.end(),
+                     [](const Arrival& x, const Arrival& y) { return x.received_ns < y.received_ns; });
+    return a;
+}
+
+// Noise of at most 1.5 sigma: no honest sample comes near the gate, so the reference and the
+// filter refuse exactly the outliers.
+double bounded_noise(std::mt19937_64& rng, double sigma) {
+    return std::uniform_real_distribution<double>(-1.5 * sigma, 1.5 * sigma)(rng);
+}
+
+TEST(Fusion, SmoothedFieldOfViewEqualsTheCovarianceFormSmoother) {
+    // Two lens sources of different noise and rate, the coarse one arriving 15 ms late (the
+    // filter re-runs) and once wildly wrong (gated: the smoother steps over it).
+    FusionSourceSettings fine = source("fine", axis_hfov);
+    fine.hfov_sigma_deg = 0.01;
+    FusionSourceSettings coarse = source("coarse", axis_hfov);
+    coarse.hfov_sigma_deg = 0.03;
+    std::mt19937_64 rng(11);
+    std::vector<Arrival> arrivals;
+    std::vector<AxisReference<2>::Observation> observations;
+    const auto zoom = [](std::int64_t t) { return 0.5 + 0.05 * std::sin(std::numbers::pi * t * 1e-9); };
+    for (int k = 0; k < 120; ++k) {
+        const std::int64_t t = k * 16'683'333 + 2 * kMs;
+        const double z = zoom(t) + bounded_noise(rng, deg_to_rad(fine.hfov_sigma_deg));
+        arrivals.push_back({t + kMs, 0, sample_at(t, {}, {0.0, 0.0, 1.5}, z)});
+        observations.push_back({t, z, std::pow(deg_to_rad(fine.hfov_sigma_deg), 2), false});
+    }
+    for (int k = 0; k < 200; ++k) {
+        const std::int64_t t = k * 10 * kMs + 5 * kMs;
+        const bool outlier = k == 120;
+        const double z = zoom(t) + bounded_noise(rng, deg_to_rad(coarse.hfov_sigma_deg)) + (outlier ? 0.02 : 0.0);
+        arrivals.push_back({t + 15 * kMs, 1, sample_at(t, {}, {0.0, 0.0, 1.5}, z)});
+        if (!outlier) {
+            observations.push_back({t, z, std::pow(deg_to_rad(coarse.hfov_sigma_deg), 2), false});
+        }
+    }
+    arrivals = in_arrival_order(arrivals);
+    FusionSettings smooth;
+    smooth.smoothing = true;
+    CameraFusion smoothed(smooth, {fine, coarse});
+    CameraFusion causal({}, {fine, coarse});
+    const AxisReference<2> reference(deg_to_rad(smooth.hfov_accel_deg), 0.0, 1.0,
+                                     {0.0, std::pow(deg_to_rad(fine.hfov_sigma_deg), 2) * 100.0 + 1e-6});
+    constexpr double kGate = 15.0;  // the filter's 1-dof gate at 0.9999; no sample comes near it
+    double largest_correction = 0.0;
+    int compared = 0;
+    for (const Arrival& a : arrivals) {
+        smoothed.add(a.source, a.sample);
+        causal.add(a.source, a.sample);
+        // Two fields and more behind the newest arrival: every sample of the window is in.
+        const std::int64_t t = a.received_ns - 45 * kMs;
+        if (t < 100 * kMs) {
+            continue;
+        }
+        const double fused_smoothed = smoothed.evaluate(MonoInstant{t}).camera.hfov;
+        const double fused_causal = causal.evaluate(MonoInstant{t}).camera.hfov;
+        EXPECT_NEAR(fused_causal, reference.at(observations, t, smooth.smoothing_window.ns, false, kGate), 1e-12) << t;
+        EXPECT_NEAR(fused_smoothed, reference.at(observations, t, smooth.smoothing_window.ns, true, kGate), 1e-12) << t;
+        largest_correction = std::max(largest_correction, std::abs(fused_smoothed - fused_causal));
+        ++compared;
+    }
+    EXPECT_GT(compared, 250);
+    EXPECT_GT(largest_correction, 1e-5);  // the smoother did move the estimate
+    EXPECT_GT(smoothed.counters().reruns, 50u);
+    EXPECT_EQ(smoothed.source_status(1).gated, 1u);
+}
+
+TEST(Fusion, SmoothedPositionWithADriftingSourceEqualsTheCovarianceFormSmoother) {
+    // An optical tracker and a drifting magnetic one 5 mm off on x (its bias estimated beside the
+    // position), both late by different amounts.
+    FusionSourceSettings optical = source("optical", axis_position, 0.01, 0.001);
+    FusionSourceSettings magnetic = source("magnetic", axis_position, 0.05, 0.002);
+    magnetic.drifting = true;
+    std::mt19937_64 rng(12);
+    std::vector<Arrival> arrivals;
+    std::vector<AxisReference<3>::Observation> observations;
+    const auto x_at = [](std::int64_t t) { return 0.3 + 0.2 * t * 1e-9 + 0.01 * std::sin(3.0 * t * 1e-9); };
+    const auto add = [&](std::size_t src, std::int64_t t, std::int64_t late, double sigma, double bias) {
+        const double x = x_at(t) + bias + bounded_noise(rng, sigma);
+        arrivals.push_back({t + late, src, sample_at(t, {}, {x, -2.0, 1.5})});
+        observations.push_back({t, x, sigma * sigma, src == 1});
+    };
+    for (int k = 0; k < 150; ++k) {
+        add(0, k * 8'333'333 + kMs, 4 * kMs, optical.position_sigma_m, 0.0);
+    }
+    for (int k = 0; k < 120; ++k) {
+        add(1, k * 10 * kMs + 3 * kMs, 8 * kMs, magnetic.position_sigma_m, 0.005);
+    }
+    arrivals = in_arrival_order(arrivals);
+    FusionSettings smooth;
+    smooth.smoothing = true;
+    CameraFusion smoothed(smooth, {optical, magnetic});
+    CameraFusion causal({}, {optical, magnetic});
+    const double tau = magnetic.bias_time_constant.seconds();
+    const AxisReference<3> reference(smooth.linear_accel_m, magnetic.bias_walk_m * std::sqrt(tau / 2.0), tau,
+                                     {0.0, 1.0, 0.01});
+    constexpr double kGate = 1e9;  // 1.5-sigma noise: nothing is gated (the filter's gate is 3-dof)
+    double largest_correction = 0.0;
+    int compared = 0;
+    for (const Arrival& a : arrivals) {
+        smoothed.add(a.source, a.sample);
+        causal.add(a.source, a.sample);
+        const std::int64_t t = a.received_ns - 40 * kMs;
+        if (t < 100 * kMs) {
+            continue;
+        }
+        const double fused_smoothed = smoothed.evaluate(MonoInstant{t}).camera.pose.position.x;
+        const double fused_causal = causal.evaluate(MonoInstant{t}).camera.pose.position.x;
+        EXPECT_NEAR(fused_causal, reference.at(observations, t, smooth.smoothing_window.ns, false, kGate), 1e-12) << t;
+        EXPECT_NEAR(fused_smoothed, reference.at(observations, t, smooth.smoothing_window.ns, true, kGate), 1e-12) << t;
+        largest_correction = std::max(largest_correction, std::abs(fused_smoothed - fused_causal));
+        ++compared;
+    }
+    EXPECT_GT(compared, 200);
+    EXPECT_GT(largest_correction, 1e-5);
+    EXPECT_GT(smoothed.counters().reruns, 20u);
+    EXPECT_EQ(smoothed.source_status(0).gated + smoothed.source_status(1).gated, 0u);
 }
 
 TEST(Fusion, LostAndNonFiniteSamplesAreCountedNotApplied) {
