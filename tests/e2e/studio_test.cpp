@@ -314,7 +314,9 @@ void keyed_alpha_matches_the_ground_truth(const StudioRun& run) {
             }
         }
     }
-    ASSERT_GE(fields, 100u);
+    // About 170 on a quiet machine; a busy core elsewhere makes the loop reuse more fields (about
+    // 50 with one spinning process). Thirty fields are 31 M pixels, plenty for the means below.
+    ASSERT_GE(fields, 30u);
     const double mae = sum_all / n_all;
     const double mae_edge = n_edge ? sum_edge / n_edge : 0.0;
     const double mae_solid = sum_solid / n_solid;
