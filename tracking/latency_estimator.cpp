@@ -361,10 +361,19 @@ std::optional<LatencyEstimate> LatencyEstimator::compute(const char** why_not) {
     // at the coarse peak. The update uses the wide-baseline derivative and nothing quadratic in
     // the interpolated source velocity: the noise variance of a linear interpolation changes with
     // the fractional lag, so maximising rho(tau) itself is pulled towards grid points or midpoints.
+    // The slope of the fit's score is scale sum a_true . a, estimated as sum a_ref . a with the
+    // reference's own wide-baseline derivative: its noise is independent of the source's, so the
+    // sum is unbiased. sum |a|^2 would add the source's derivative noise squared: with a noisy
+    // source (a magnetic tracker's 0.1 degree) that is many times the motion's, so the steps came
+    // out that much too short (no convergence) and sigma that much too small.
     const double baseline_s = static_cast<double>(2 * H) * cfg.step.seconds();
+    const auto h = static_cast<std::size_t>(H);
+    auto ref_accel_ok = [&](std::size_t k) {
+        return k >= h && k + h < n_grid && ref_vel_.valid[k - h] && ref_vel_.valid[k + h];
+    };
     struct Fit {
         double score = 0.0;      // sum e . a
-        double curvature = 0.0;  // sum |a|^2
+        double curvature = 0.0;  // sum a_ref . a: the score's slope, scale sum |a_true|^2
         double rs = 0.0, rr = 0.0, ss = 0.0;
     };
     auto fit_at = [&](double f, double scale, bool keep_accel) {
@@ -373,7 +382,7 @@ std::optional<LatencyEstimate> LatencyEstimator::compute(const char** why_not) {
             if (keep_accel) {
                 accel_[k] = glm::dvec3(0.0);
             }
-            if (!fine_ok(k)) {
+            if (!fine_ok(k) || !ref_accel_ok(k)) {
                 continue;
             }
             const double x = static_cast<double>(k + static_cast<std::size_t>(lead + centre_lag)) + f;
@@ -385,7 +394,7 @@ std::optional<LatencyEstimate> LatencyEstimator::compute(const char** why_not) {
                 accel_[k] = a;
             }
             fit.score += s_k;
-            fit.curvature += glm::dot(a, a);
+            fit.curvature += glm::dot((wr[k + h] - wr[k - h]) / baseline_s, a);
             fit.rs += glm::dot(wr[k], b);
             fit.rr += glm::dot(wr[k], wr[k]);
             fit.ss += glm::dot(b, b);
@@ -398,7 +407,7 @@ std::optional<LatencyEstimate> LatencyEstimator::compute(const char** why_not) {
     bool converged = false;
     for (int i = 0; i < kMaxIterations && !converged; ++i) {
         const Fit fit = fit_at(f, scale, false);
-        const double delta = fit.score / (scale * fit.curvature) / cfg.step.seconds();
+        const double delta = fit.score / fit.curvature / cfg.step.seconds();
         if (!std::isfinite(delta)) {
             break;
         }
@@ -497,7 +506,7 @@ std::optional<LatencyEstimate> LatencyEstimator::compute(const char** why_not) {
         variance = z_variance(true);  // the flat window is not guaranteed positive; Bartlett is
     }
     variance /= std::max(0.5, 1.0 - spacing_steps / static_cast<double>(2 * half_window + 1));
-    const double sigma_s = std::sqrt(std::max(variance, 0.0)) / (std::abs(scale) * curvature);
+    const double sigma_s = std::sqrt(std::max(variance, 0.0)) / std::abs(curvature);
     if (!std::isfinite(sigma_s)) {
         *why_not = "degenerate fit";
         return std::nullopt;

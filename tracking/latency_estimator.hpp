@@ -23,7 +23,10 @@
 //     coarse peak, with the source velocity linearly interpolated between grid points and its
 //     derivative taken over the same baseline. (Maximising rho(tau) itself would be biased: the
 //     noise variance of a linear interpolation changes with the fractional lag, and near the top
-//     rho is so flat that this ripple, not the motion, would place the peak.)
+//     rho is so flat that this ripple, not the motion, would place the peak.) The fit's slope is
+//     taken against the reference's own derivative, whose noise is independent of the source's:
+//     with the source's derivative squared, a noisy source (a magnetic tracker's 0.1 degree)
+//     made the steps many times too short and sigma many times too small.
 //  4. Uncertainty: the curvature of that fit and the noise in its residual, measured on the data.
 //     To first order the fit's score is sum_j c_j . p_j, with p the orientation residual
 //     (reference against shifted source, a moving average removed) and c the fit's weights; p's
@@ -37,8 +40,10 @@
 // pan-fast-and-stop (worst single window 0.15 ms, a 50 Hz source), for 50 Hz to 1 kHz sources;
 // RMS of error / sigma 1.0-1.2 (1.45 at 1 kHz with 0.3 ms jitter, where reordered stamps are
 // dropped). A 59.94 Hz source with 1 ms of stamp jitter: RMS 0.06 ms on pans, 0.14 ms on
-// pan-fast-and-stop (sigma says so: use a longer window there). About 5-7 ms per estimate() on
-// a 10 s window; about 10 ns per add_*().
+// pan-fast-and-stop (sigma says so: use a longer window there). A 100 Hz source with 0.1 degree
+// of noise (a magnetic tracker): 0.07 ms RMS on pans, sigma about twice that (cautious). The
+// accuracy table's section 6 has the window against the error for the studio's sources. About
+// 5-7 ms per estimate() on a 10 s window; about 10 ns per add_*().
 //
 // Threading: add_reference()/add_source() are called from the field loop thread; each appends to
 // a ring allocated at construction under a mutex held only for the append (no allocation, no

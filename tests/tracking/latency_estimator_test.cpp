@@ -219,6 +219,30 @@ TEST(LatencyEstimator, SigmaIsHonestOverManyRuns) {
     EXPECT_LT(sum_z2 / runs, 2.5);
 }
 
+TEST(LatencyEstimator, ANoisyMagneticTrackerConvergesWithAnHonestSigma) {
+    // 0.1 degree of noise at 100 Hz: the source's velocity derivative is mostly noise. The fit's
+    // slope must come from the reference's derivative (an independent noise), else the steps are
+    // far too short (no convergence in the iterations allowed) and sigma far too small.
+    Stream src = encoder(100.0, 18.0);
+    src.noise_deg = 0.1;
+    src.jitter_ms = 0.1;
+    double sum_z2 = 0.0;
+    const int runs = 12;
+    for (int seed = 0; seed < runs; ++seed) {
+        const Outcome r = simulate(sines, grid_reference(), src, 300 + static_cast<std::uint64_t>(seed));
+        ASSERT_TRUE(r.estimate.has_value()) << r.why_not;
+        const double error_ms = r.estimate->latency.ms() - 18.0;
+        EXPECT_LT(std::abs(error_ms), 0.5);  // noise-limited: 0.07 ms RMS over 10 s of this move
+        const double z = error_ms / r.estimate->sigma.ms();
+        EXPECT_LT(std::abs(z), 4.0);
+        sum_z2 += z * z;
+    }
+    // Sigma is honest or cautious: on this move it comes out about twice the scatter (errors
+    // 0.07 ms RMS, sigma 0.13 ms), which only delays an `apply`. Before the fix it did not converge.
+    EXPECT_GT(sum_z2 / runs, 0.08);
+    EXPECT_LT(sum_z2 / runs, 2.5);
+}
+
 TEST(LatencyEstimator, MountOffsetAndScaleErrorDoNotBias) {
     Stream src = encoder(100.0, 15.0);
     src.mount = orientation_from_ptr({deg_to_rad(0.3), deg_to_rad(-0.2), deg_to_rad(0.1)});
@@ -394,16 +418,21 @@ TEST(LatencyEstimator, EstimatesWhileTheFieldLoopFeeds) {
     // Feeding on one thread while another estimates: the rings wrap during the snapshots.
     LatencyEstimator est;
     std::atomic<bool> done{false};
+    std::atomic<bool> estimating{false};
     std::thread field_loop([&] {
+        while (!estimating) {  // on a busy machine the feeding could otherwise end before any estimate
+            std::this_thread::yield();
+        }
         feed(est, true, sines, grid_reference(), 0.0, 30.0, 1);
         feed(est, false, sines, encoder(100.0, 23.4), 0.0, 30.0, 2);
         done = true;
     });
     int calls = 0;
-    while (!done) {
+    do {
+        estimating = true;
         (void)est.estimate();
         ++calls;
-    }
+    } while (!done);
     field_loop.join();
     EXPECT_GT(calls, 0);
     const Outcome r = estimate_now(est);
