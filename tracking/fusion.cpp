@@ -509,6 +509,15 @@ struct Measurement {
     MVec S_inv_r;
 };
 
+// A sample stamped dt off reads the motion over dt: with dt ~ N(0, jitter_s^2) its noise gains
+// jitter_s^2 w w', w the predicted rate of the axes it measures (rank one: along the motion).
+template <typename Rate>
+void add_stamp_jitter(SMat& R, const Rate& w, double jitter_s) {
+    if (jitter_s > 0.0) {
+        R.noalias() += (jitter_s * jitter_s) * (w * w.transpose());
+    }
+}
+
 // x * 0 is 0 for every finite x and NaN for an infinite or NaN one: one vectorised sum instead
 // of a test per element.
 template <int D>
@@ -830,6 +839,7 @@ struct CameraFusion::Impl {
         const auto cov = [&](int r, int c) { return (*s.covariance)[static_cast<std::size_t>(r * 6 + c)]; };
         const double rot_var = std::pow(deg_to_rad(src.orientation_sigma_deg), 2);
         const double pos_var = src.position_sigma_m * src.position_sigma_m;
+        const double jitter_s = src.stamp_jitter.seconds();
 
         // The sample's verdict is its pose's where it has one (a lens reading that agrees must not
         // hide a pose that does not), else its lens axes'.
@@ -876,6 +886,7 @@ struct CameraFusion::Impl {
                     }
                 }
             }
+            add_stamp_jitter(mr.R, b.rate.head(3), jitter_s);
             d2_rot = mahalanobis2(b, mr);
             d2 += d2_rot;
             m_dim += 3;
@@ -896,10 +907,12 @@ struct CameraFusion::Impl {
                         }
                     }
                 }
+                add_stamp_jitter(mp.R, b.rate.head(3), jitter_s);
             } else {
                 mp.h = select(b, 1, 2);  // z
                 mp.r = MVec::Constant(1, p_meas.z() - pred.z());
                 mp.R = SMat::Constant(1, 1, own_cov ? cov(5, 5) : pos_var);
+                add_stamp_jitter(mp.R, b.rate.segment(2, 1), jitter_s);
             }
             d2_pos = mahalanobis2(b, mp);
             d2 += d2_pos;
@@ -1011,6 +1024,7 @@ struct CameraFusion::Impl {
             m.h.axis[0] = 0;
             m.r = MVec::Constant(1, value - b.x(0));
             m.R = SMat::Constant(1, 1, var);
+            add_stamp_jitter(m.R, b.rate.head(1), jitter_s);
             if (mahalanobis2(b, m) <= gate[1]) {
                 if (!kalman_update(b, m)) {
                     repair(f, b);

@@ -74,6 +74,11 @@ struct FusionSourceSettings {
     double focus_sigma_m = 0.05;
     // Use the sample's own covariance and hfov sigma when it has them (the pattern tracker).
     bool use_sample_covariance = true;
+    // One sigma of the error in the sample's instant (receive-stamp jitter, a device clock's
+    // noise). A sample stamped dt late reads the camera's motion over dt: the filter adds
+    // sigma^2 w w' (w the predicted rate of each axis) to its noise, so at speed it averages a
+    // precise but jittery source over several samples instead of following each one.
+    Duration stamp_jitter{0};
     // A drifting 6-DoF tracker: bias states that wander by about this many degrees / metres per
     // square-root second, as first-order Gauss-Markov processes with this time constant (so the
     // bias of a tracker no other source corrects stays bounded, and so does its covariance).

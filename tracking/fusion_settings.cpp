@@ -56,6 +56,7 @@ FusionSourceSettings fusion_source_settings_from(config::Table& t, FusionSourceS
     s.hfov_sigma_deg = t.number("hfov_sigma_deg", s.hfov_sigma_deg, 1e-7, 90.0);
     s.focus_sigma_m = t.number("focus_sigma_m", s.focus_sigma_m, 1e-7, 1000.0);
     s.use_sample_covariance = t.boolean("use_sample_covariance", s.use_sample_covariance);
+    s.stamp_jitter = Duration::from_ms(t.number("stamp_jitter_ms", s.stamp_jitter.ms(), 0.0, 100.0));
     s.drifting = t.boolean("drifting", s.drifting);
     s.bias_walk_deg = t.number("bias_walk_deg", s.bias_walk_deg, 1e-7, 10.0);
     s.bias_walk_m = t.number("bias_walk_m", s.bias_walk_m, 1e-7, 1.0);

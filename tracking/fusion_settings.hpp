@@ -17,6 +17,7 @@
 // [source.fusion] (every key optional; defaults per driver, see `vsetd --list-drivers`):
 //   observes = ["orientation", "position", "height", "hfov", "focus"]
 //   orientation_sigma_deg, position_sigma_m, hfov_sigma_deg, focus_sigma_m
+//   stamp_jitter_ms = 0          one sigma of the samples' timing error (noise along the motion)
 //   use_sample_covariance = true, drifting, bias_walk_deg, bias_walk_m, bias_time_constant_s,
 //   stale_after_ms = 250, reject_limit = 8
 #pragma once

@@ -9,7 +9,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <map>
 #include <memory>
+#include <optional>
 #include <ostream>
 #include <random>
 #include <string>
@@ -24,6 +26,7 @@
 #include "tracking/camera.hpp"
 #include "tracking/fusion.hpp"
 #include "tracking/fusion_settings.hpp"
+#include "tracking/latency_estimator.hpp"
 #include "tracking/pose_buffer.hpp"
 #include "tracking/sample.hpp"
 
@@ -207,10 +210,13 @@ std::string describe(const SourceModel& m) {
     return s;
 }
 
-// What the source's commissioning would configure: its true noise, and a bias walk that matches
-// the simulated drift over a run of `run_s`.
-tracking::FusionSourceSettings fusion_source(const SourceModel& m, double run_s) {
+// What the source's commissioning would configure: its true noise, a bias walk that matches the
+// simulated drift over a run of `run_s`, and with `stamp_jitter` its true stamp jitter.
+tracking::FusionSourceSettings fusion_source(const SourceModel& m, double run_s, bool stamp_jitter) {
     tracking::FusionSourceSettings f;
+    if (stamp_jitter) {
+        f.stamp_jitter = Duration{std::llround(m.stamp_jitter_ms * 1e6)};
+    }
     f.name = m.name;
     f.observes = m.observes;
     const double angle_q = m.encoder ? kFreedAngleStepDeg / std::sqrt(12.0) : 0.0;
@@ -503,6 +509,7 @@ struct MethodSpec {
     // Constant acceleration (white jerk of this density, deg/s^2 per sqrt s) instead of velocity.
     double angular_jerk_deg = 0.0;
     double adaptive_noise_max = 1.0;  // adaptive process noise up to this many times (1: off)
+    bool stamp_jitter = false;        // each source's stamp_jitter_ms configured as simulated
 };
 
 std::vector<MethodSpec> method_specs() {
@@ -535,6 +542,8 @@ std::vector<MethodSpec> method_specs() {
          "smoothing_window_ms = 100", false, 100.0, 300.0, 100.0},
         {"filter, daemon defaults, best single source only", MethodSpec::filter, q, true,
          "what the other source adds or costs", true, 25.0, 300.0, 100.0},
+        {"filter, daemon defaults, stamp jitter modelled", MethodSpec::filter, q, true,
+         "each source's stamp_jitter_ms as simulated", false, 25.0, 300.0, 100.0, true},
         {"filter, constant velocity, angular_accel_deg " + fixed(q / 100.0, 0), MethodSpec::filter, q / 100.0, false,
          ""},
         {"filter, constant velocity, angular_accel_deg " + fixed(q / 100.0, 0) + ", smoothing", MethodSpec::filter,
@@ -570,11 +579,11 @@ std::unique_ptr<Method> make_method(const MethodSpec& spec, const Studio& studio
     settings.adaptive_noise_max = spec.adaptive_noise_max;
     std::vector<tracking::FusionSourceSettings> sources;
     if (spec.single_source) {
-        sources.push_back(fusion_source(studio.sources[studio.best_single], run_s));
+        sources.push_back(fusion_source(studio.sources[studio.best_single], run_s, spec.stamp_jitter));
         return std::make_unique<FusionMethod>(settings, std::move(sources), studio.best_single);
     }
     for (const SourceModel& m : studio.sources) {
-        sources.push_back(fusion_source(m, run_s));
+        sources.push_back(fusion_source(m, run_s, spec.stamp_jitter));
     }
     return std::make_unique<FusionMethod>(settings, std::move(sources));
 }
@@ -717,7 +726,7 @@ void timing_table(std::ostream& md, std::uint64_t seed) {
         {"error +0.20 ms, no jitter (the latency goal's bound)", 0.20, 0.0},
     };
     const std::vector<MethodSpec> all = method_specs();
-    const std::vector<MethodSpec> specs = {all[1], all[7], all[9]};
+    const std::vector<MethodSpec> specs = {all[1], all[7], all[9], all[15]};
     md << "| move | head stamps | method | fields | RMS (px) | median (px) | p99 (px) | max (px) | p99 (deg) | notes "
           "|\n"
        << "|---|---|---|---:|---:|---:|---:|---:|---:|---|\n";
@@ -795,7 +804,7 @@ void cost_table(std::ostream& md, std::uint64_t seed) {
             settings.smoothing = c.smoothing;
             std::vector<tracking::FusionSourceSettings> sources;
             for (const SourceModel& m : studio.sources) {
-                sources.push_back(fusion_source(m, motion.run_s));
+                sources.push_back(fusion_source(m, motion.run_s, false));
             }
             FusionMethod method(settings, std::move(sources));
             std::size_t next = 0;
@@ -850,6 +859,93 @@ std::string move_figures(const Motion& motion) {
         prev = w;
     }
     return "peak " + fixed(speed, 1) + " deg/s, peak angular acceleration " + fixed(accel, 0) + " deg/s^2";
+}
+
+// An operator's move for the latency estimator, which needs motion all through its window: keys
+// every 0.7-1.3 s at pans a random walk apart (25 deg per key, one sigma) and tilts within +-8
+// deg, acceleration continuous. The script's loop is never reached.
+Motion operator_motion(double run_s, std::uint64_t seed) {
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> spacing(0.7, 1.3), tilt(-8.0, 8.0);
+    std::vector<sim::Keyframe> keys;
+    double pan = 0.0;
+    for (double t = 0.0; t < run_s + 2.0; t += spacing(rng)) {
+        sim::Keyframe k = key_at(t, pan);
+        k.tilt_deg = tilt(rng);
+        keys.push_back(k);
+        pan += gauss(rng, 25.0);
+    }
+    Motion m{"operator's move", keys, keys.back().t_s + 10.0, run_s, 0.0, run_s, 1};
+    m.continuity = sim::CameraScript::Continuity::c2;
+    return m;
+}
+
+// Latency estimation (tracking::LatencyEstimator, what the daemon's [latency] runs): each source
+// against the pattern tracker, its configured latency wrong by a known amount; the estimate's
+// error against the window it correlates over.
+void latency_table(std::ostream& md, std::uint64_t seed) {
+    const Clocks clk = clocks();
+    constexpr double kTruthMs = 25.0;  // how late the source's samples are stamped
+    constexpr int kRuns = 24;
+    md << "| source | window (s) | runs | estimated | RMS error (ms) | p95 abs error (ms) | max abs error (ms) | mean "
+          "sigma (ms) | RMS error / sigma | estimate() median (ms) | p99 (ms) | notes |\n"
+       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
+    for (SourceModel src : {encoder_head(), optical(), magnetic()}) {
+        src.latency_error_ms += kTruthMs;
+        src.drift_deg = 0.0;  // a drifting bias turns slowly: it does not change the velocity
+        for (const double window_s : {5.0, 10.0, 20.0}) {
+            progress("latency estimation: " + src.name + ", window " + fixed(window_s, 0) + " s");
+            tracking::LatencyEstimatorSettings settings;
+            settings.window = Duration::from_seconds(window_s);
+            std::vector<double> errors, abs_errors, sigmas, normalised, times;
+            std::map<std::string, int> refused;  // why_not, counted
+            for (int run = 0; run < kRuns; ++run) {
+                const std::uint64_t run_seed = seed + static_cast<std::uint64_t>(run) * 7919u;
+                const Motion motion = operator_motion(window_s + 1.0, run_seed);
+                const Studio studio{"latency", {pattern_tracker(), src}, 0};
+                const auto arrivals = simulate(studio, motion.truth(clk.begin), motion, clk, run_seed);
+                tracking::LatencyEstimator estimator(settings);
+                for (const Arrival& a : arrivals) {
+                    if (a.sample.lost != nullptr) {
+                        continue;
+                    }
+                    if (a.source == 0) {
+                        estimator.add_reference(a.sample.t, a.sample.pose.orientation);
+                    } else {
+                        estimator.add_source(a.sample.t, a.sample.pose.orientation);
+                    }
+                }
+                const auto t0 = SteadyClock::now();
+                const char* why_not = nullptr;
+                const std::optional<tracking::LatencyEstimate> e = estimator.estimate(&why_not);
+                times.push_back(elapsed_ns(t0, SteadyClock::now()) * 1e-6);
+                if (!e) {
+                    ++refused[why_not != nullptr ? why_not : "no estimate"];
+                    continue;
+                }
+                const double error = e->latency.ms() - src.latency_error_ms;
+                errors.push_back(error);
+                abs_errors.push_back(std::abs(error));
+                sigmas.push_back(e->sigma.ms());
+                normalised.push_back(error / e->sigma.ms());
+            }
+            std::sort(abs_errors.begin(), abs_errors.end());
+            const Stats a = summarize(abs_errors), t = summarize(times);
+            double sigma_sum = 0.0;
+            for (const double v : sigmas) {
+                sigma_sum += v;
+            }
+            md << "| " << src.name << " | " << fixed(window_s, 0) << " | " << kRuns << " | " << errors.size() << " | "
+               << fixed(rms(errors), 3) << " | " << fixed(percentile_sorted(abs_errors, 95.0), 3) << " | "
+               << fixed(a.max, 3) << " | " << fixed(sigmas.empty() ? 0.0 : sigma_sum / sigmas.size(), 3) << " | "
+               << fixed(rms(normalised), 2) << " | " << fixed(t.median, 2) << " | " << fixed(t.p99, 2) << " | ";
+            for (const auto& [why, count] : refused) {
+                md << "no estimate in " << count << " runs: " << why << "; ";
+            }
+            md << " |\n";
+        }
+    }
+    md << "\n";
 }
 
 }  // namespace
@@ -933,6 +1029,19 @@ void fusion_table(std::ostream& md) {
           "evaluate() applies what is pending, re-runs for late samples and answers), so the work of a sample "
           "shows in evaluate().\n\n";
     cost_table(md, 505);
+
+    md << "### Latency estimation against the pattern tracker\n\n"
+       << "`[latency]` (daemon/latency_monitor.hpp, tracking/latency_estimator.hpp): each source's angular "
+          "velocity cross-correlated with the frame-synchronous pattern tracker's, over the newest `window_s` "
+          "(default 10 s). The source is configured 25 ms too early (its samples are stamped 25 ms after their "
+          "instant, on top of the stamp error and jitter described above); the pattern tracker (" +
+              fixed(pattern_tracker().orientation_noise_deg, 3) +
+              " deg, 2 % lost) is the reference. Each run is a fresh operator's move (pans a random walk of 25 "
+              "deg per key every 0.7-1.3 s, tilts within +-8 deg, acceleration continuous) and fresh noise. "
+              "Error: the estimate minus the truth (25 ms plus the source's own latency error); sigma: the "
+              "estimator's own uncertainty. The goal: within 0.2 ms of truth after estimation. The cost is one "
+              "estimate() on the monitor's thread, every `interval_s` (default 5 s), not in the field loop.\n\n";
+    latency_table(md, 606);
 }
 
 }  // namespace vset::bench

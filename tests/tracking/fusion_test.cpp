@@ -1,4 +1,5 @@
 #include "tracking/fusion.hpp"
+#include "tracking/fusion_settings.hpp"
 
 #include <algorithm>
 #include <array>
@@ -72,6 +73,43 @@ TEST(Fusion, ConstantPanBetweenSamplesIsExactWithinAHundredthOfAPixel) {
     }
     // 0.01 px of a 5-degree, 1920-px view.
     EXPECT_LT(worst, 0.01 * 5.0 / 1920.0);
+}
+
+// A precise encoder whose stamps jitter: at 100 deg/s a 0.05 ms stamp error is 0.005 deg, fifty
+// times the encoder's noise. Told the jitter, the filter averages the samples along the motion.
+TEST(Fusion, ModelledStampJitterAveragesAJitteryPreciseSourceAtSpeed) {
+    // The daemon's filter (constant acceleration, adaptive noise, smoothing): with constant velocity
+    // and its loose default process noise the filter follows every sample whatever their noise.
+    const auto run = [](Duration jitter, double rate_deg_s) {
+        FusionSourceSettings head = source("head", axis_orientation, 0.0001);
+        head.stamp_jitter = jitter;
+        CameraFusion f(FusionConfig::default_fusion_settings(), {head});
+        std::mt19937_64 rng(5);
+        std::normal_distribution<double> stamp_error(0.0, 0.05e6);  // ns
+        double sum2 = 0.0;
+        int n = 0;
+        for (int k = 0; k < 900; ++k) {
+            const std::int64_t t = std::int64_t{k} * 16'683'333;
+            TrackingSample s = sample_at(t, pan_at(t * 1e-9, rate_deg_s));
+            s.t = MonoInstant{t + std::llround(stamp_error(rng))};
+            f.add(0, s);
+            const std::int64_t field = t - 2 * 16'683'333 + 5'000'000;  // two fields back, off the samples
+            if (k > 60) {
+                const FusedCamera c = f.evaluate(MonoInstant{field});
+                const double e =
+                    angle_deg(c.camera.pose.orientation, orientation_from_ptr(pan_at(field * 1e-9, rate_deg_s)));
+                sum2 += e * e;
+                ++n;
+            }
+        }
+        return std::sqrt(sum2 / n);
+    };
+    const double unmodelled = run(Duration{0}, 100.0);
+    const double modelled = run(Duration::from_ms(0.05), 100.0);
+    EXPECT_GT(unmodelled, 0.004);           // the jitter shows: 0.005 deg per sample
+    EXPECT_LT(modelled, 0.7 * unmodelled);  // measured 0.0060 and 0.0033 deg RMS
+    // Still, the model adds nothing: the same camera to the last bit.
+    EXPECT_EQ(run(Duration{0}, 0.0), run(Duration::from_ms(0.05), 0.0));
 }
 
 TEST(Fusion, ConstantAccelerationFollowsARampThatConstantVelocityLags) {
