@@ -89,6 +89,27 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
     band_floats_ = (general_path() ? 14 : 9) * w;
     scratch_.assign(band_floats_ * kBands, 0.f);
     background_.create(format.field_height(), 3 * format.width, CV_32FC1);
+    update_foreground_step();
+}
+
+void FieldCompositor::update_foreground_step() {
+    int step = 0;
+    for (const auto& pass : passes_) {
+        const int wanted = pass->previous_foreground_step();
+        if (wanted > 0 && (step == 0 || wanted < step)) {
+            step = wanted;
+        }
+    }
+    if (step == foreground_step_) {
+        return;
+    }
+    foreground_step_ = step;
+    have_previous_foreground_ = false;
+    if (step > 0) {
+        previous_foreground_.create(format_.field_height(), (format_.width + step - 1) / step, CV_32FC4);
+    } else {
+        previous_foreground_.release();
+    }
 }
 
 void FieldCompositor::process(const VideoField& live, const tracking::CameraState& camera, VideoField& out,
@@ -105,7 +126,10 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     const MonoInstant t0 = now_monotonic();
     panorama_.render_planar(camera, format_, parity, background_);
     for (const auto& pass : passes_) {
-        pass->begin_field(camera, parity, previous_matte_);
+        pass->begin_field(
+            camera, parity,
+            PreviousField{previous_matte_, have_previous_foreground_ ? previous_foreground_ : no_foreground_,
+                          foreground_step_});
     }
     const MonoInstant t1 = now_monotonic();
 
@@ -146,6 +170,9 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
                     }
                     for (const auto& pass : passes_) {
                         pass->run(row);
+                    }
+                    if (foreground_step_ > 0) {
+                        store_foreground_row(row, foreground_step_, previous_foreground_.ptr<float>(r));
                     }
                     over_row(row, orr, og, ob, m);
                     codec_.encode(orr, og, ob, width, out.image.y.ptr<std::uint8_t>(r),
@@ -188,6 +215,7 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     });
     if (!passes_.empty()) {
         matte.copyTo(previous_matte_);  // for the passes of the next field (allocated once)
+        have_previous_foreground_ = foreground_step_ > 0;
     }
     const MonoInstant t2 = now_monotonic();
     times_.background_ns = (t1 - t0).ns;
@@ -201,6 +229,7 @@ void FieldCompositor::set_quality(const QualityLevel& level) {
             pass = std::move(changed);
         }
     }
+    update_foreground_step();
 }
 
 std::vector<std::string> FieldCompositor::pass_names() const {

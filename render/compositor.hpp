@@ -67,6 +67,13 @@ private:
     RowPasses passes_;
     cv::Mat background_;
     cv::Mat previous_matte_;  // the last field's matte, for passes that cast it (the shadow)
+    // The last field's foreground and alpha at foreground_step_ (PreviousField), kept only when a
+    // pass asks for it (the reflection); allocated when the step changes.
+    void update_foreground_step();
+    int foreground_step_ = 0;
+    cv::Mat previous_foreground_;
+    bool have_previous_foreground_ = false;
+    cv::Mat no_foreground_;  // always empty
     // Per band: live R, G, B, out R, G, B, encode scratch (3 rows); with passes or a row keyer
     // also foreground R, G, B, alpha and shadow.
     std::vector<float> scratch_;

@@ -20,8 +20,9 @@ BudgetSettings budget_settings_from(config::Table& t) {
 
 std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
     const bool shadow = settings.scene.wants(Effect::shadow) && settings.scene.shadow.has_value();
+    const bool reflection = settings.scene.wants(Effect::reflection);
     QualityLevel q{"as configured", settings.scene.background.map_step, shadow ? settings.scene.shadow->resolution : 0,
-                   shadow ? settings.scene.shadow->levels : 0};
+                   shadow ? settings.scene.shadow->levels : 0, reflection ? settings.scene.reflection.resolution : 0};
     std::vector<QualityLevel> ladder{q};
     const auto push = [&](const std::string& name) {
         q.name = name;
@@ -41,6 +42,12 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
         q.shadow_resolution = std::min(8, q.shadow_resolution * 2);
         push("shadow resolution 1/" + std::to_string(q.shadow_resolution));
     }
+    // The reflection's resolution (section 8): from 1/2 to 1/4 it loses little of a mirror image
+    // the floor shows at partial opacity.
+    if (reflection && q.reflection_resolution < 4) {
+        q.reflection_resolution = 4;
+        push("reflection resolution 1/4");
+    }
     if (q.map_step < 32) {
         q.map_step = 32;
         push("map_step 32");
@@ -48,6 +55,10 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
     if (shadow && q.shadow_levels > 1) {
         q.shadow_levels = 1;
         push("shadow levels 1");
+    }
+    if (reflection && q.reflection_resolution < 8) {
+        q.reflection_resolution = 8;
+        push("reflection resolution 1/8");
     }
     return ladder;
 }

@@ -35,14 +35,16 @@ BudgetSettings budget_settings_from(config::Table& budget);
 
 // One rung: every knob the governor may turn, at this level's value.
 struct QualityLevel {
-    std::string name;       // what this level gave up, for the journal ("as configured" at 0)
-    int map_step = 8;       // render.background.map_step
-    int shadow_resolution;  // [shadow] resolution (1, 2, 4, 8)
-    int shadow_levels;      // [shadow] levels (1..8)
+    std::string name;           // what this level gave up, for the journal ("as configured" at 0)
+    int map_step = 8;           // render.background.map_step
+    int shadow_resolution;      // [shadow] resolution (1, 2, 4, 8)
+    int shadow_levels;          // [shadow] levels (1..8)
+    int reflection_resolution;  // [reflection] resolution (1, 2, 4, 8); 0 without the reflection
 };
 
 // The ladder for `settings`: level 0 as configured, then, as far as each knob can go, fewer
-// shadow levels, a coarser panorama lookup grid, a coarser shadow, a still coarser grid. Knobs
+// shadow levels, a coarser panorama lookup grid, a coarser shadow and reflection, a still coarser
+// grid, one shadow level, the coarsest reflection. Knobs
 // of effects the scene does not use are not on it.
 std::vector<QualityLevel> quality_ladder(const RenderSettings& settings);
 

@@ -1,9 +1,13 @@
 #include "render/pipeline.hpp"
 
+#include <algorithm>
 #include <cstdio>
 #include <stdexcept>
 
+#include <opencv2/core/hal/intrin.hpp>
+
 #include "render/colour_match.hpp"
+#include "render/reflection.hpp"
 #include "render/shadow.hpp"
 
 namespace vset::render {
@@ -48,6 +52,10 @@ std::unique_ptr<RowPass> make_shadow(const Scene& scene, const VideoFormat& form
     return std::make_unique<ShadowPass>(*scene.shadow, scene.talent, format);
 }
 
+std::unique_ptr<RowPass> make_reflection(const Scene& scene, const VideoFormat& format) {
+    return std::make_unique<ReflectionPass>(scene.reflection, scene.talent, format);
+}
+
 using Factory = std::unique_ptr<RowPass> (*)(const Scene& scene, const VideoFormat& format);
 
 struct Registered {
@@ -58,10 +66,62 @@ struct Registered {
 // One entry per effect that works on keyed rows, in pipeline order.
 const Registered kRowPasses[] = {
     {Effect::shadow, make_shadow},
+    {Effect::reflection, make_reflection},
     {Effect::colour_match, make_colour_match},
 };
 
 }  // namespace
+
+void store_foreground_row(const KeyedRow& row, int step, float* out) {
+    const auto clamp01 = [](float v) { return std::clamp(v, 0.f, 1.f); };
+    if (step == 1) {
+        int i = 0;
+        const cv::v_float32x4 zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.f);
+        for (; i + 4 <= row.width; i += 4) {
+            cv::v_store_interleave(out + 4 * i, cv::v_load(row.fg_r + i), cv::v_load(row.fg_g + i),
+                                   cv::v_load(row.fg_b + i),
+                                   cv::v_min(one, cv::v_max(zero, cv::v_load(row.alpha + i))));
+        }
+        for (; i < row.width; ++i) {
+            float* o = out + 4 * i;
+            o[0] = row.fg_r[i];
+            o[1] = row.fg_g[i];
+            o[2] = row.fg_b[i];
+            o[3] = clamp01(row.alpha[i]);
+        }
+        return;
+    }
+    for (int x0 = 0, c = 0; x0 < row.width; x0 += step, ++c) {
+        const int x1 = std::min(row.width, x0 + step);
+        float r = 0.f, g = 0.f, b = 0.f, a = 0.f;
+        int x = x0;
+        if (x1 - x0 == step && step % 4 == 0) {
+            cv::v_float32x4 vr = cv::v_setzero_f32(), vg = vr, vb = vr, va = vr;
+            for (; x + 4 <= x1; x += 4) {
+                vr += cv::v_load(row.fg_r + x);
+                vg += cv::v_load(row.fg_g + x);
+                vb += cv::v_load(row.fg_b + x);
+                va += cv::v_load(row.alpha + x);
+            }
+            r = cv::v_reduce_sum(vr);
+            g = cv::v_reduce_sum(vg);
+            b = cv::v_reduce_sum(vb);
+            a = cv::v_reduce_sum(va);
+        }
+        for (; x < x1; ++x) {
+            r += row.fg_r[x];
+            g += row.fg_g[x];
+            b += row.fg_b[x];
+            a += row.alpha[x];
+        }
+        const float inv = 1.f / static_cast<float>(x1 - x0);
+        float* o = out + 4 * c;
+        o[0] = r * inv;
+        o[1] = g * inv;
+        o[2] = b * inv;
+        o[3] = clamp01(a * inv);
+    }
+}
 
 RowPasses build_row_passes(const Scene& scene, const VideoFormat& format) {
     RowPasses passes;

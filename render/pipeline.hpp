@@ -37,6 +37,18 @@ struct KeyedRow {
     float* shadow = nullptr;
 };
 
+// What the compositor kept of the field before this one, for passes that work one field late.
+struct PreviousField {
+    // The composited matte: CV_8UC1 at the field raster, 255 = opaque; empty before the first field.
+    const cv::Mat& matte;
+    // The composited premultiplied foreground and alpha (clamped to 0..1), CV_32FC4 (r, g, b, a)
+    // of field rows x ceil(width / foreground_step) columns, each the mean of foreground_step
+    // field pixels (the last of a row: of those left); empty before the first field, after a
+    // change of step, and when no pass asks for it (RowPass::previous_foreground_step).
+    const cv::Mat& foreground;
+    int foreground_step = 0;
+};
+
 class RowPass {
 public:
     virtual ~RowPass() = default;
@@ -45,14 +57,17 @@ public:
     // What the pass found in its settings worth a line in the journal at start; may be empty.
     virtual std::string describe() const { return {}; }
     // Once per field, before any row and never concurrently with run(): the field's camera, its
-    // parity (0 for progressive formats) and the matte the compositor wrote for the field before
-    // (CV_8UC1 at the field raster, 255 = opaque; empty before the first), for passes that need
-    // the whole matte before any row is composited (the shadow: one field late by design).
-    virtual void begin_field(const tracking::CameraState& camera, int parity, const cv::Mat& previous_matte) {
+    // parity (0 for progressive formats) and what the compositor kept of the field before (see
+    // PreviousField), for passes that need the whole live element before any row is composited
+    // (the shadow, the reflection: one field late by design).
+    virtual void begin_field(const tracking::CameraState& camera, int parity, const PreviousField& previous) {
         static_cast<void>(camera);
         static_cast<void>(parity);
-        static_cast<void>(previous_matte);
+        static_cast<void>(previous);
     }
+    // The column step at which this pass wants the previous field's foreground (PreviousField::
+    // foreground): 1, 2, 4 or 8; 0 (the default): not wanted, and the compositor keeps none.
+    virtual int previous_foreground_step() const { return 0; }
     // One row; called from several threads at once for different rows.
     virtual void run(const KeyedRow& row) const = 0;
     // This pass at another rung of the field budget's quality ladder (render/governor.hpp), built
@@ -64,6 +79,10 @@ public:
 };
 
 using RowPasses = std::vector<std::unique_ptr<RowPass>>;
+
+// The row's foreground and alpha (clamped to 0..1) as PreviousField::foreground keeps them: each
+// output pixel the mean of `step` columns, interleaved r, g, b, a (ceil(width / step) pixels).
+void store_foreground_row(const KeyedRow& row, int step, float* out);
 
 // The passes `scene` asks for, in pipeline order; none for a scene without effects. Throws
 // std::invalid_argument when an effect cannot be built from what the scene gives it.

@@ -23,6 +23,8 @@ std::string_view effect_name(Effect e) {
     switch (e) {
         case Effect::shadow:
             return "shadow";
+        case Effect::reflection:
+            return "reflection";
         case Effect::colour_match:
             return "colour_match";
     }
@@ -30,8 +32,10 @@ std::string_view effect_name(Effect e) {
 }
 
 const std::vector<Effect>& all_effects() {
-    // The thesis's order: shadows on the set, then the live element.
-    static const std::vector<Effect> effects = {Effect::shadow, Effect::colour_match};
+    // The thesis's order: shadows on the set, then the live element. The reflection after the
+    // shadow: the shadow takes the scene's light off the floor, the mirrored talent is its own
+    // light (render/reflection.hpp).
+    static const std::vector<Effect> effects = {Effect::shadow, Effect::reflection, Effect::colour_match};
     return effects;
 }
 
@@ -104,6 +108,9 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
     }
     if (auto shadow = root.table("shadow")) {
         s.shadow = shadow_settings_from(*shadow);
+    }
+    if (auto reflection = root.table("reflection")) {
+        s.reflection = reflection_settings_from(*reflection);
     }
     if (s.wants(Effect::shadow) && !s.shadow) {
         root.fail("shadow", "the scene asks for shadow: it needs a [shadow] table with the light");

@@ -14,6 +14,7 @@
 //   live_black = [0.03, 0.025, 0.04]  # ... see config/scenes/example.toml
 //   [talent]                          # the video polygon: where the talent stands
 //   [shadow]                          # shadow: the light
+//   [reflection]                      # reflection: opacity, fade, floor extent, blur, resolution
 #pragma once
 
 #include <cstdint>
@@ -25,6 +26,7 @@
 #include "config/reader.hpp"
 #include "render/colour_match.hpp"
 #include "render/panorama.hpp"
+#include "render/reflection_settings.hpp"
 #include "render/shadow_settings.hpp"
 
 namespace vset::render {
@@ -43,6 +45,7 @@ BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {
     shadow,        // the talent's silhouette cast on the floor by the scene's light (negative light)
+    reflection,    // the talent mirrored in the floor in front of it, at partial opacity
     colour_match,  // the live element's black and white points from the scene's references
 };
 
@@ -63,6 +66,8 @@ struct Scene {
     TalentSettings talent;
     // [shadow]: the light and how its shadow looks (shadow needs it).
     std::optional<ShadowSettings> shadow;
+    // [reflection]: how the floor mirrors the talent (reflection; every key has a default).
+    ReflectionSettings reflection;
 
     bool wants(Effect e) const;
 };

@@ -13,90 +13,19 @@
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "render/video_polygon.hpp"
+
 namespace vset::render {
 
 namespace {
 
 constexpr int kBands = 16;
-// Below this horizontal distance (metres) from the base centre the polygon has no facing: the
-// camera is in its plane, whatever the plane.
-constexpr double kMinFacingDistance = 1e-3;
-// |det| / |H|^3 below this: a homography that maps a plane onto a line (rounding leaves ~1e-17).
-constexpr double kMinRelativeDet = 1e-12;
 // Floor points nearer the camera plane than this (metres) are clipped from the footprint.
 constexpr double kNearClip = 1e-3;
 // Darkening below this (a 12-bit code) is not applied.
 constexpr float kNegligible = 1.f / 4096.f;
 // Gaussians are cut at 4 sigma (what cv::GaussianBlur does for float images).
 constexpr double kKernelRadiusSigmas = 4.0;
-
-bool finite(const cv::Matx33d& m) {
-    for (double v : m.val) {
-        if (!std::isfinite(v)) {
-            return false;
-        }
-    }
-    return true;
-}
-
-// A homography that is finite and maps planes onto planes.
-bool well_formed(const cv::Matx33d& m) {
-    if (!finite(m)) {
-        return false;
-    }
-    const double n = cv::norm(m);
-    return n > 0.0 && std::abs(cv::determinant(m)) > kMinRelativeDet * n * n * n;
-}
-
-cv::Matx33d translation(double tx, double ty) {
-    return {1.0, 0.0, tx, 0.0, 1.0, ty, 0.0, 0.0, 1.0};
-}
-
-// World plane coordinates (a, b) -> homogeneous frame coordinates (u w, v w, w), w = depth: the
-// matrix form of tracking::project_point's pinhole (u = cx + fx x / y, v = cy - fy z / y in camera
-// axes) applied to origin + a axis_a + b axis_b.
-cv::Matx33d plane_to_frame(const tracking::Intrinsics& k, const tracking::Pose& pose, const glm::dvec3& origin,
-                           const glm::dvec3& axis_a, const glm::dvec3& axis_b) {
-    const glm::dquat to_camera = glm::conjugate(glm::normalize(pose.orientation));
-    const glm::dvec3 cols[3] = {to_camera * axis_a, to_camera * axis_b, to_camera * (origin - pose.position)};
-    cv::Matx33d m;
-    for (int c = 0; c < 3; ++c) {
-        const glm::dvec3& p = cols[c];
-        m(0, c) = k.fx * p.x + k.cx * p.y;
-        m(1, c) = k.cy * p.y - k.fy * p.z;
-        m(2, c) = p.y;
-    }
-    return m;
-}
-
-// Frame rows of field rows: v = a y + b (field y continuous, pixel centres at + 0.5).
-struct FieldLines {
-    double a = 1.0;
-    double b = 0.0;
-};
-FieldLines field_lines(const VideoFormat& format, int parity) {
-    if (!format.interlaced()) {
-        return {};
-    }
-    return {2.0, (parity != 0 ? 1.0 : 0.0) - 0.5};
-}
-
-// Low-resolution continuous coordinates -> frame coordinates.
-cv::Matx33d frame_from_low(double sx, double sy, const FieldLines& l) {
-    return {sx, 0.0, 0.0, 0.0, l.a * sy, l.b, 0.0, 0.0, 1.0};
-}
-
-tracking::Intrinsics intrinsics_of(const tracking::CameraState& camera, const VideoFormat& format) {
-    return tracking::Intrinsics::from_hfov(camera.hfov, format.width, format.height, format.pixel_aspect.value());
-}
-
-bool camera_usable(const tracking::CameraState& c) {
-    const glm::dvec3& p = c.pose.position;
-    const glm::dquat& q = c.pose.orientation;
-    return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z) && std::isfinite(q.w) && std::isfinite(q.x) &&
-           std::isfinite(q.y) && std::isfinite(q.z) && glm::length(q) > 0.5 && std::isfinite(c.hfov) && c.hfov > 1e-4 &&
-           c.hfov < 3.1;
-}
 
 // The same expression on floats and on 4 lanes.
 float min_of(float a, float b) {
@@ -136,13 +65,7 @@ void check_settings(const ShadowSettings& s, const TalentSettings& t) {
     if (s.levels < 1 || s.levels > kMaxShadowLevels) {
         bad("levels must be in 1..8");
     }
-    const auto size_ok = [](double v) { return v >= kMinTalentSizeM && v <= kMaxTalentSizeM; };
-    if (!size_ok(t.width_m) || !size_ok(t.height_m) || !size_ok(t.depth_m)) {
-        bad("talent width_m, height_m and depth_m must be in 0.01..100 metres");
-    }
-    if (!std::isfinite(t.position.x) || !std::isfinite(t.position.y)) {
-        bad("talent position must be finite");
-    }
+    check_talent(t, "shadow");
 }
 
 }  // namespace
@@ -152,15 +75,14 @@ void check_settings(const ShadowSettings& s, const TalentSettings& t) {
 ShadowCaster shadow_caster(const ShadowSettings& shadow, const TalentSettings& talent,
                            const glm::dvec3& camera_position) {
     ShadowCaster c;
-    c.base = glm::dvec3(talent.position, 0.0);
-    const glm::dvec2 to_camera = glm::dvec2(camera_position) - talent.position;
-    const double distance = glm::length(to_camera);
-    if (!(distance >= kMinFacingDistance) || !std::isfinite(distance)) {
+    const VideoPolygon polygon = video_polygon(talent, camera_position);
+    c.base = polygon.base;
+    if (!polygon.valid) {
         return c;
     }
-    const glm::dvec2 n = to_camera / distance;
-    c.normal = glm::dvec3(n, 0.0);
-    c.along = glm::dvec3(-n.y, n.x, 0.0);  // (-n) x z: the camera's right
+    const glm::dvec2 n(polygon.normal);
+    c.normal = polygon.normal;
+    c.along = polygon.along;
     // A point at height h moves h * (L.x, L.y) / -L.z on its way down to the floor.
     const glm::dvec3& l = shadow.light_direction;
     const glm::dvec2 shift = glm::dvec2(l.x, l.y) / -l.z;
@@ -218,20 +140,6 @@ ShadowPass::ShadowPass(const ShadowSettings& shadow, const TalentSettings& talen
     level_sigmas_.reserve(kMaxShadowLevels);
 
     // Bilinear taps of the upsampling (low-res pixel centres at (i + 0.5) * scale).
-    const auto taps = [](double pos, int n, int& i0, int& i1, float& w) {
-        const double i = std::floor(pos);
-        if (pos <= 0.0) {
-            i0 = i1 = 0;
-            w = 0.f;
-        } else if (i >= n - 1) {
-            i0 = i1 = n - 1;
-            w = 0.f;
-        } else {
-            i0 = static_cast<int>(i);
-            i1 = i0 + 1;
-            w = static_cast<float>(pos - i);
-        }
-    };
     col_x0_.resize(static_cast<std::size_t>(width_));
     col_x1_.resize(static_cast<std::size_t>(width_));
     col_wx_.resize(static_cast<std::size_t>(width_));
@@ -239,7 +147,10 @@ ShadowPass::ShadowPass(const ShadowSettings& shadow, const TalentSettings& talen
     reach_end_.assign(static_cast<std::size_t>(low_w_), 0);
     for (int x = 0; x < width_; ++x) {
         const auto ux = static_cast<std::size_t>(x);
-        taps((x + 0.5) / scale_x_ - 0.5, low_w_, col_x0_[ux], col_x1_[ux], col_wx_[ux]);
+        const LinearTap tap = linear_tap((x + 0.5) / scale_x_ - 0.5, low_w_);
+        col_x0_[ux] = tap.i0;
+        col_x1_[ux] = tap.i1;
+        col_wx_[ux] = tap.w;
         for (int i : {col_x0_[ux], col_x1_[ux]}) {
             const auto ui = static_cast<std::size_t>(i);
             reach_begin_[ui] = std::min(reach_begin_[ui], x);
@@ -248,8 +159,8 @@ ShadowPass::ShadowPass(const ShadowSettings& shadow, const TalentSettings& talen
     }
     row_taps_.resize(static_cast<std::size_t>(rows_));
     for (int r = 0; r < rows_; ++r) {
-        RowTap& t = row_taps_[static_cast<std::size_t>(r)];
-        taps((r + 0.5) / scale_y_ - 0.5, low_h_, t.j0, t.j1, t.wy);
+        const LinearTap tap = linear_tap((r + 0.5) / scale_y_ - 0.5, low_h_);
+        row_taps_[static_cast<std::size_t>(r)] = RowTap{tap.i0, tap.i1, tap.w};
     }
 }
 
@@ -303,6 +214,10 @@ void ShadowPass::set_matte(const cv::Mat& matte_u8, const tracking::CameraState&
     matte_camera_known_ = have_matte_;
     matte_camera_ = keyed_with;
     matte_parity_ = format_.interlaced() && parity != 0 ? 1 : 0;
+}
+
+void ShadowPass::begin_field(const tracking::CameraState& camera, int parity, const PreviousField& previous) {
+    begin_field(camera, parity, previous.matte);
 }
 
 void ShadowPass::begin_field(const tracking::CameraState& camera, int parity, const cv::Mat& previous_matte) {
@@ -372,16 +287,16 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
     const glm::dvec3 shift = caster.shift_along * caster.along + caster.shift_normal * caster.normal;
     const cv::Matx33d d1 =
         low1.inv() * plane_to_frame(k1, camera.pose, caster.base + caster.offset * caster.normal, caster.along, shift);
-    if (!well_formed(d0)) {
+    if (!well_formed_homography(d0)) {
         ++stats_.skipped_edge_on;
         return false;
     }
-    if (!well_formed(d1)) {
+    if (!well_formed_homography(d1)) {
         ++stats_.skipped_degenerate;
         return false;
     }
     const cv::Matx33d e1 = d1.inv();  // this field's low-res raster -> polygon (s, h) / depth
-    if (!finite(e1)) {
+    if (!finite_matrix(e1)) {
         ++stats_.skipped_degenerate;
         return false;
     }
@@ -409,21 +324,8 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
     // The footprint (the polygon's shadow) clipped to the part in front of this camera.
     const std::array<cv::Vec2d, 4> corners = {cv::Vec2d{-half_w, 0.0}, cv::Vec2d{half_w, 0.0},
                                               cv::Vec2d{half_w, height}, cv::Vec2d{-half_w, height}};
-    const auto depth = [&](const cv::Vec2d& p) { return d1(2, 0) * p[0] + d1(2, 1) * p[1] + d1(2, 2); };
     std::array<cv::Vec2d, 8> clipped;
-    int n_clipped = 0;
-    for (std::size_t i = 0; i < corners.size(); ++i) {
-        const cv::Vec2d& a = corners[i];
-        const cv::Vec2d& b = corners[(i + 1) % corners.size()];
-        const double da = depth(a) - kNearClip;
-        const double db = depth(b) - kNearClip;
-        if (da >= 0.0) {
-            clipped[static_cast<std::size_t>(n_clipped++)] = a;
-        }
-        if ((da >= 0.0) != (db >= 0.0)) {
-            clipped[static_cast<std::size_t>(n_clipped++)] = a + (b - a) * (da / (da - db));
-        }
-    }
+    const int n_clipped = clip_in_front(d1, corners, kNearClip, clipped);
     if (n_clipped == 0) {
         ++stats_.out_of_view;
         return false;
@@ -462,8 +364,8 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
 
     // The matte, warped: this field's roi pixel (index) -> the matte's low-res raster (index).
     // Not const: warpPerspective gets a header on it, not a copy.
-    cv::Matx33d to_matte = translation(-0.5, -0.5) * d0 * e1 * translation(roi_.x + 0.5, roi_.y + 0.5);
-    if (!finite(to_matte)) {
+    cv::Matx33d to_matte = translation_matrix(-0.5, -0.5) * d0 * e1 * translation_matrix(roi_.x + 0.5, roi_.y + 0.5);
+    if (!finite_matrix(to_matte)) {
         ++stats_.skipped_degenerate;
         return false;
     }

@@ -94,9 +94,11 @@ public:
     // The same, with the camera and parity it was keyed with.
     void set_matte(const cv::Mat& matte_u8, const tracking::CameraState& keyed_with, int parity);
 
-    // RowPass: casts `previous_matte` (set_matte, keyed with the last field's camera) for this
-    // field's camera and parity.
-    void begin_field(const tracking::CameraState& camera, int parity, const cv::Mat& previous_matte) override;
+    // RowPass: casts the previous field's matte (set_matte, keyed with the last field's camera)
+    // for this field's camera and parity.
+    void begin_field(const tracking::CameraState& camera, int parity, const PreviousField& previous) override;
+    // The same with the matte alone.
+    void begin_field(const tracking::CameraState& camera, int parity, const cv::Mat& previous_matte);
     // Casts the matte set last for this field's camera and parity; with parity < 0 the parity
     // alternates from the format's first field.
     void begin_field(const tracking::CameraState& camera, int parity = -1);

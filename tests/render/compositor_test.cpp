@@ -286,7 +286,7 @@ TEST(Compositor, SteadyStateReusesItsBuffers) {
 class CountingPass : public RowPass {
 public:
     std::string_view name() const override { return "counting"; }
-    void begin_field(const tracking::CameraState&, int, const cv::Mat&) override { ++fields; }
+    void begin_field(const tracking::CameraState&, int, const PreviousField&) override { ++fields; }
     void run(const KeyedRow& row) const override {
         rows_seen.fetch_add(1);
         for (int i = 0; i < row.width; ++i) {

@@ -79,7 +79,7 @@ TEST(Scene, RejectsUnknownRepeatedEffectsAndUnknownKeys) {
         parse("[scene]\neffects = [\"lens_flare\"]\n");
         FAIL() << "accepted an unknown effect";
     } catch (const config::ConfigError& e) {
-        EXPECT_NE(std::string(e.what()).find("unknown effect \"lens_flare\" (known: shadow, colour_match)"), std::string::npos)
+        EXPECT_NE(std::string(e.what()).find("unknown effect \"lens_flare\" (known: shadow, reflection, colour_match)"), std::string::npos)
             << e.what();
     }
     EXPECT_THROW(parse("[scene]\neffects = [\"colour_match\", \"colour_match\"]\n"), config::ConfigError);
@@ -142,6 +142,8 @@ TEST(Scene, TheExampleSceneFileReads) {
     ASSERT_TRUE(s.shadow.has_value());
     EXPECT_DOUBLE_EQ(s.shadow->light_direction.x, 0.6);
     EXPECT_DOUBLE_EQ(s.talent.position.y, 3.5);
+    EXPECT_DOUBLE_EQ(s.reflection.opacity, 0.35);
+    EXPECT_DOUBLE_EQ(s.reflection.fade_m, 1.5);
     // Pipeline order, whatever the order in the file.
     ASSERT_EQ(s.effects.size(), 2u);
     EXPECT_EQ(s.effects[0], Effect::shadow);
