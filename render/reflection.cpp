@@ -132,6 +132,10 @@ ReflectionPass::ReflectionPass(const ReflectionSettings& reflection, const Talen
     blurred_buf_.create(cap_h, cap_w, CV_32FC4);
     map_ = cv::Mat::zeros(low_h_, low_w_, CV_32FC4);
     rows_h_ = cv::Mat::zeros(low_h_, width_, CV_32FC4);
+    col_taps_.resize(static_cast<std::size_t>(width_));
+    for (int x = 0; x < width_; ++x) {
+        col_taps_[static_cast<std::size_t>(x)] = linear_tap((x + 0.5) / scale_x_ - 0.5, low_w_);
+    }
     row_taps_.resize(static_cast<std::size_t>(rows_));
     for (int r = 0; r < rows_; ++r) {
         row_taps_[static_cast<std::size_t>(r)] = linear_tap((r + 0.5) / scale_y_ - 0.5, low_h_);
@@ -165,6 +169,7 @@ std::string ReflectionPass::describe() const {
 void ReflectionPass::set_foreground(const cv::Mat& foreground, int step) {
     if (foreground.empty()) {
         have_source_ = false;
+        pending_ = cv::Mat();
         return;
     }
     const int cols = step > 0 ? (width_ + step - 1) / step : 0;
@@ -176,14 +181,10 @@ void ReflectionPass::set_foreground(const cv::Mat& foreground, int step) {
                                     " x " + std::to_string(foreground.rows) + ", step " + std::to_string(step) + ")");
     }
     if (step != source_step_) {
-        source_.create(low_h_, cols, CV_32FC4);  // only when the compositor's step changes
+        source_ = cv::Mat::zeros(low_h_, cols, CV_32FC4);  // only when the compositor's step changes
         source_step_ = step;
     }
-    if (low_h_ == rows_) {
-        foreground.copyTo(source_);
-    } else {
-        cv::resize(foreground, source_, source_.size(), 0.0, 0.0, cv::INTER_AREA);
-    }
+    pending_ = foreground;  // a header: begin_field reduces the rows the mirror image needs
     have_source_ = true;
     source_camera_known_ = last_known_;
     source_camera_ = last_camera_;
@@ -213,7 +214,8 @@ void ReflectionPass::begin_field(const tracking::CameraState& camera, int parity
     active_ = false;
     if (!map_area_.empty()) {
         map_(map_area_).setTo(cv::Scalar::all(0.0));
-        rows_h_.rowRange(map_area_.y, map_area_.y + map_area_.height).setTo(cv::Scalar::all(0.0));
+        rows_h_(cv::Rect(span_begin_, map_area_.y, span_end_ - span_begin_, map_area_.height))
+            .setTo(cv::Scalar::all(0.0));
         map_area_ = {};
     }
     if (!have_source_) {
@@ -235,7 +237,7 @@ void ReflectionPass::begin_field(const tracking::CameraState& camera, int parity
 bool ReflectionPass::reflect(const tracking::CameraState& camera, int parity, const tracking::CameraState& keyed,
                              int keyed_parity) {
     const MirrorMaps m = mirror_maps(settings_, talent_, format_, camera, parity, scale_x_, scale_y_, keyed,
-                                     keyed_parity, source_step_, scale_y_);
+                                     keyed_parity, source_step_, settings_.resolution);
     switch (m.status) {
         case MirrorStatus::ok:
             break;
@@ -283,17 +285,40 @@ bool ReflectionPass::reflect(const tracking::CameraState& camera, int parity, co
         ++stats_.out_of_view;
         return false;
     }
+    // The part of the source the polygon covers (and a pixel for the bilinear taps), reduced now.
+    std::array<cv::Vec2d, 8> seen;
+    const int n_seen = clip_in_front(m.d0, corners, kNearClip, seen);
+    min_x = min_y = 1e300;
+    max_x = max_y = -1e300;
+    for (int i = 0; i < n_seen; ++i) {
+        const cv::Vec2d& p = seen[static_cast<std::size_t>(i)];
+        const cv::Vec3d q = m.d0 * cv::Vec3d(p[0], p[1], 1.0);
+        min_x = std::min(min_x, q[0] / q[2]);
+        max_x = std::max(max_x, q[0] / q[2]);
+        min_y = std::min(min_y, q[1] / q[2]);
+        max_y = std::max(max_y, q[1] / q[2]);
+    }
+    const cv::Rect window = cv::Rect(cv::Point(to_int(std::floor(min_x)) - 2, to_int(std::floor(min_y)) - 2),
+                                     cv::Point(to_int(std::ceil(max_x)) + 2, to_int(std::ceil(max_y)) + 2)) &
+                            cv::Rect(0, 0, source_.cols, source_.rows);
+    if (n_seen == 0 || window.empty()) {
+        ++stats_.nothing_reflected;  // the keyed camera did not see the polygon
+        return false;
+    }
+    reduce_source(window);
+
     const cv::Rect buf(roi.x + margin_cap_x_, roi.y + margin_cap_y_, roi.width, roi.height);
     cv::Mat warped = warped_buf_(buf);
 
-    // This field's roi pixel (index) -> the source raster (index). Not const: warpPerspective gets
+    // This field's roi pixel (index) -> the source window (index). Not const: warpPerspective gets
     // a header on it, not a copy.
-    cv::Matx33d to_source = translation_matrix(-0.5, -0.5) * m.d0 * e1 * translation_matrix(roi.x + 0.5, roi.y + 0.5);
+    cv::Matx33d to_source =
+        translation_matrix(-0.5 - window.x, -0.5 - window.y) * m.d0 * e1 * translation_matrix(roi.x + 0.5, roi.y + 0.5);
     if (!finite_matrix(to_source)) {
         ++stats_.skipped_degenerate;
         return false;
     }
-    cv::warpPerspective(source_, warped, cv::Mat(3, 3, CV_64F, to_source.val), warped.size(),
+    cv::warpPerspective(source_(window), warped, cv::Mat(3, 3, CV_64F, to_source.val), warped.size(),
                         cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_CONSTANT, cv::Scalar::all(0.0));
 
     // Per pixel: keep what the polygon mirrors in front of both cameras on the reflective floor,
@@ -349,13 +374,52 @@ bool ReflectionPass::reflect(const tracking::CameraState& camera, int parity, co
     return true;
 }
 
+void ReflectionPass::reduce_source(const cv::Rect& window) {
+    // Source row j: the mean of field rows j * resolution ... (the last: of those left).
+    const int res = settings_.resolution;
+    const int n = 4 * window.width;
+    cv::parallel_for_(cv::Range(window.y, window.y + window.height), [&](const cv::Range& range) {
+        for (int j = range.start; j < range.end; ++j) {
+            float* __restrict out = source_.ptr<float>(j) + 4 * window.x;
+            const int r0 = j * res;
+            const int r1 = std::min(rows_, r0 + res);
+            const float* first = pending_.ptr<float>(r0) + 4 * window.x;
+            std::copy_n(first, n, out);
+            for (int r = r0 + 1; r < r1; ++r) {
+                const float* __restrict in = pending_.ptr<float>(r) + 4 * window.x;
+                int i = 0;
+                for (; i + 4 <= n; i += 4) {
+                    cv::v_store(out + i, cv::v_load(out + i) + cv::v_load(in + i));
+                }
+                for (; i < n; ++i) {
+                    out[i] += in[i];
+                }
+            }
+            if (r1 - r0 > 1) {
+                const float inv = 1.f / static_cast<float>(r1 - r0);
+                for (int i = 0; i < n; ++i) {
+                    out[i] *= inv;
+                }
+            }
+        }
+    });
+}
+
 void ReflectionPass::upsample_rows() {
-    // Whole rows, so that cv::resize maps columns as for the whole picture; vertically 1:1.
-    const cv::Range rows(map_area_.y, map_area_.y + map_area_.height);
-    cv::resize(map_.rowRange(rows), rows_h_.rowRange(rows), cv::Size(width_, map_area_.height), 0.0, 0.0,
-               cv::INTER_LINEAR);
+    // The field columns the map area reaches through the bilinear taps, 4-aligned at the start.
     span_begin_ = std::max(0, static_cast<int>(std::floor((map_area_.x - 1) * scale_x_))) & ~3;
     span_end_ = std::min(width_, static_cast<int>(std::ceil((map_area_.x + map_area_.width + 1) * scale_x_)));
+    cv::parallel_for_(cv::Range(map_area_.y, map_area_.y + map_area_.height), [&](const cv::Range& range) {
+        for (int j = range.start; j < range.end; ++j) {
+            const float* m = map_.ptr<float>(j);
+            float* out = rows_h_.ptr<float>(j);
+            for (int x = span_begin_; x < span_end_; ++x) {
+                const LinearTap& tap = col_taps_[static_cast<std::size_t>(x)];
+                const cv::v_float32x4 a = cv::v_load(m + 4 * tap.i0);
+                cv::v_store(out + 4 * x, lerp_fma(cv::v_setall_f32(tap.w), a, cv::v_load(m + 4 * tap.i1)));
+            }
+        }
+    });
 }
 
 void ReflectionPass::run(const KeyedRow& row) const {

@@ -6,8 +6,8 @@
 // through the floor plane: output pixel -> the mirrored polygon (s, h) -> the polygon point
 // (s, h) -> the image of that point in the camera that keyed it. Each map is plane to plane, so
 // the chain is one homography per field, composed exactly from the two pinholes; the keyed
-// foreground and alpha, reduced to the reflection's resolution, are warped with
-// cv::warpPerspective. Per reflection pixel a mask keeps what the polygon (not the rest of the
+// foreground and alpha, reduced to the reflection's resolution where the polygon is, are warped
+// with cv::warpPerspective. Per reflection pixel a mask keeps what the polygon (not the rest of the
 // frame) mirrors, in front of both cameras (a homography alone would mirror points behind the
 // camera into the picture) and on the reflective part of the floor (extent_m: a limit on the
 // height h of the mirrored point, h (d - extent) <= extent z for a camera at height z and
@@ -77,9 +77,10 @@ public:
 
     // The foreground the next begin_field mirrors: CV_32FC4 premultiplied (r, g, b, a) of field
     // rows x ceil(width / step) (PreviousField::foreground), keyed with the camera and parity of
-    // the last begin_field (before the first: those of the next one). Reduced to the
-    // reflection's rows at once, so the caller's buffer may be overwritten afterwards. An empty
-    // one clears it. Throws std::invalid_argument for another size, type or step.
+    // the last begin_field (before the first: those of the next one). Kept as a header, not
+    // copied: begin_field reduces the rows of the part the mirror image needs, so the caller must
+    // not write it before then. An empty one clears it. Throws std::invalid_argument for another
+    // size, type or step.
     void set_foreground(const cv::Mat& foreground, int step);
     // The same, with the camera and parity it was keyed with.
     void set_foreground(const cv::Mat& foreground, int step, const tracking::CameraState& keyed_with, int parity);
@@ -100,6 +101,7 @@ public:
 
 private:
     bool reflect(const tracking::CameraState& camera, int parity, const tracking::CameraState& keyed, int keyed_parity);
+    void reduce_source(const cv::Rect& window);
     void upsample_rows();
 
     ReflectionSettings settings_;
@@ -114,7 +116,9 @@ private:
     int margin_cap_x_ = 0;  // how far (low-res pixels) beyond the picture the reflection is warped (the blur)
     int margin_cap_y_ = 0;
 
-    // The previous field's foreground: field columns / source_step_, low_h_ rows.
+    // The previous field's foreground as given (a header), and reduced: field columns /
+    // source_step_, field rows / resolution (box means), only where the polygon is.
+    cv::Mat pending_;
     cv::Mat source_;
     int source_step_ = 0;
     bool have_source_ = false;
@@ -132,6 +136,7 @@ private:
     cv::Mat rows_h_;      // CV_32FC4 low_h_ x width_: map_ rows upsampled horizontally (in map_area_'s rows)
     int span_begin_ = 0;  // field columns the reflection reaches (4-aligned)
     int span_end_ = 0;
+    std::vector<LinearTap> col_taps_;  // per field column
     std::vector<LinearTap> row_taps_;  // per field row
     bool active_ = false;
     ReflectionStats stats_;

@@ -513,6 +513,10 @@ std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(co
     both.scene.effects = {render::Effect::shadow, render::Effect::colour_match};
     both.scene.shadow = light;
     out.emplace_back("+ shadow + colour_match", both);
+    render::RenderSettings reflection = base;
+    reflection.scene.effects = {render::Effect::reflection};
+    reflection.scene.reflection.fade_m = 1.5;  // the example scene's
+    out.emplace_back("+ reflection (the example scene's)", reflection);
     render::RenderSettings binary = base;
     binary.keyer.type = render::KeyerType::binary;
     out.emplace_back("binary keyer", binary);

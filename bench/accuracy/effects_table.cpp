@@ -1,6 +1,8 @@
 // Section 8 of the accuracy table: the scene effects' quality knobs against their cost. The shadow
 // (`[shadow] resolution` and `levels`): the pass's shadow against a reference computed per pixel
-// (ray traced hard shadow, then a per-pixel variable Gaussian), and the pass's time per field.
+// (ray traced hard shadow, then a per-pixel variable Gaussian), and the pass's time per field. The
+// reflection (`[reflection] resolution`, `blur_px`): the pass against the mirror chain traced per
+// pixel on the simulator's ground-truth foreground, and its time per field.
 #include <cmath>
 #include <ostream>
 #include <string>
@@ -8,6 +10,7 @@
 
 #include "bench/accuracy/report.hpp"
 #include "core/video_format.hpp"
+#include "render/reflection.hpp"
 #include "render/shadow.hpp"
 #include "sim/synthetic_camera.hpp"
 #include "tracking/camera.hpp"
@@ -24,6 +27,85 @@ tracking::CameraState look_at(const glm::dvec3& eye, const glm::dvec3& target, d
         tracking::orientation_from_ptr({std::atan2(d.x, d.y), std::atan2(d.z, std::hypot(d.x, d.y)), 0.0});
     c.hfov = hfov;
     return c;
+}
+
+// The pass as the compositor runs it, one field: begin_field and a background row per field row;
+// median and p99 of 30 fields after one that builds the buffers.
+template <typename Pass, typename Begin>
+Stats time_pass(Pass& pass, const VideoFormat& format, Begin&& begin) {
+    cv::Mat background(format.field_height(), 3 * format.width, CV_32FC1, cv::Scalar(0.5));
+    std::vector<double> ns;
+    for (int i = 0; i < 31; ++i) {
+        const auto t0 = SteadyClock::now();
+        begin();
+        for (int r = 0; r < format.field_height(); ++r) {
+            float* bg = background.ptr<float>(r);
+            render::KeyedRow row;
+            row.row = r;
+            row.width = format.width;
+            row.bg_r = bg;
+            row.bg_g = bg + format.width;
+            row.bg_b = bg + 2 * format.width;
+            pass.run(row);
+        }
+        if (i > 0) {
+            ns.push_back(elapsed_ns(t0, SteadyClock::now()));
+        }
+    }
+    return summarize(ns);
+}
+
+void reflection_rows(std::ostream& md, const VideoFormat& format, const sim::SceneSettings& scene,
+                     const render::TalentSettings& talent) {
+    // This field's camera (parity 0) and the one that keyed the previous field (parity 1), 2 cm apart.
+    const tracking::CameraState camera = look_at({0.6, -2.5, 1.9}, {0.2, 3.0, 0.4}, 1.0);
+    const tracking::CameraState keyed = look_at({0.58, -2.5, 1.89}, {0.2, 3.0, 0.41}, 1.0);
+    sim::SyntheticCamera sim_camera(format, scene);
+    Image422 image;
+    cv::Mat alpha, foreground;
+    sim_camera.render(keyed, 1, 1, image, &alpha, &foreground);
+    render::ReflectionSettings base;
+    base.fade_m = 1.5;  // the example scene's
+
+    md << "### The reflection (`[reflection] resolution`, `blur_px`)\n\n"
+       << "The same talent and polygon; this field (parity 0) seen from (0.6, -2.5, 1.9) m looking at (0.2, 3.0, "
+          "0.4), the previous field (parity 1, whose foreground is mirrored) keyed 2 cm away; opacity "
+       << fixed(base.opacity, 2) << ", fade_m " << fixed(base.fade_m, 1)
+       << ", the whole floor. Error: the composite on grey 0.5 against `render::reference_reflection` (per "
+          "pixel: the view ray to the floor, mirrored, to the polygon and into the keyed camera, where the "
+          "simulator's full-resolution ground-truth foreground and alpha are sampled bilinearly; then "
+          "`cv::GaussianBlur` by blur_px at full resolution): mean and max of the largest channel difference "
+          "over the pixels either changes. Time: `begin_field` (reduce the foreground's rows, warp, mask, blur, "
+          "upsample the rows) plus every row's `run`, one field, median of 30 (the compositor's copy of the "
+          "previous foreground is in section 3's \"+ reflection\" row).\n\n"
+       << "| blur_px | resolution | mean abs error | max abs error | pixels compared | time per field median (ms) "
+          "| p99 (ms) | notes |\n"
+       << "|---:|---:|---:|---:|---:|---:|---:|---|\n";
+    for (const double blur : {0.0, 4.0}) {
+        render::ReflectionSettings s = base;
+        s.blur_px = blur;
+        progress("effects: reflection reference, blur_px " + fixed(blur, 1));
+        const cv::Mat reference =
+            render::reference_reflection(s, talent, format, camera, 0, keyed, 1, foreground, alpha);
+        for (const int resolution : {1, 2, 4, 8}) {
+            s.resolution = resolution;
+            progress("effects: reflection, blur_px " + fixed(blur, 1) + ", resolution " + std::to_string(resolution));
+            const render::ReflectionError e =
+                render::reflection_error(s, talent, format, camera, 0, keyed, 1, foreground, alpha, reference);
+            render::ReflectionPass pass(s, talent, format);
+            const cv::Mat packed = render::pack_foreground(foreground, alpha, resolution);
+            const Stats t = time_pass(pass, format, [&] {
+                pass.set_foreground(packed, resolution, keyed, 1);
+                pass.begin_field(camera, 0);
+            });
+            const bool is_default =
+                resolution == render::ReflectionSettings{}.resolution && blur == render::ReflectionSettings{}.blur_px;
+            md << "| " << fixed(blur, 1) << " | 1/" << resolution << " | " << fixed(e.mean_abs, 4) << " | "
+               << fixed(e.max_abs, 3) << " | " << e.pixels << " | " << ms(t.median) << " | " << ms(t.p99) << " | "
+               << (is_default ? "the default" : "") << " |\n";
+        }
+    }
+    md << "\n";
 }
 
 }  // namespace
@@ -72,28 +154,8 @@ void effects_table(std::ostream& md, const sim::SceneSettings& scene) {
                 progress("effects: shadow, softness " + fixed(softness, 2) + ", resolution " +
                          std::to_string(resolution) + ", levels " + std::to_string(levels));
                 const render::ShadowError e = render::shadow_error(s, talent, format, camera, 0, matte, reference);
-                // The pass as the compositor runs it: a background row per field row.
                 render::ShadowPass pass(s, talent, format);
-                cv::Mat background(format.field_height(), 3 * format.width, CV_32FC1, cv::Scalar(0.5));
-                std::vector<double> ns;
-                for (int i = 0; i < 31; ++i) {
-                    const auto t0 = SteadyClock::now();
-                    pass.begin_field(camera, 0, matte);
-                    for (int r = 0; r < format.field_height(); ++r) {
-                        float* bg = background.ptr<float>(r);
-                        render::KeyedRow row;
-                        row.row = r;
-                        row.width = format.width;
-                        row.bg_r = bg;
-                        row.bg_g = bg + format.width;
-                        row.bg_b = bg + 2 * format.width;
-                        pass.run(row);
-                    }
-                    if (i > 0) {  // the first field builds the levels' buffers
-                        ns.push_back(elapsed_ns(t0, SteadyClock::now()));
-                    }
-                }
-                const Stats t = summarize(ns);
+                const Stats t = time_pass(pass, format, [&] { pass.begin_field(camera, 0, matte); });
                 const bool is_default = resolution == render::ShadowSettings{}.resolution &&
                                         levels == render::ShadowSettings{}.levels &&
                                         softness == render::ShadowSettings{}.softness;
@@ -104,6 +166,7 @@ void effects_table(std::ostream& md, const sim::SceneSettings& scene) {
         }
     }
     md << "\n";
+    reflection_rows(md, format, scene, talent);
 }
 
 }  // namespace vset::bench
