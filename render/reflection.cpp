@@ -113,32 +113,25 @@ ReflectionPass::ReflectionPass(const ReflectionSettings& reflection, const Talen
                                const VideoFormat& format)
     : settings_(reflection), talent_(talent), format_(format) {
     check_settings(reflection, talent);
-    width_ = format.width;
-    rows_ = format.field_height();
-    if (width_ <= 0 || rows_ <= 0) {
-        throw std::invalid_argument("reflection: format " + format.name + " has no raster");
-    }
-    low_w_ = (width_ + reflection.resolution - 1) / reflection.resolution;
-    low_h_ = (rows_ + reflection.resolution - 1) / reflection.resolution;
-    scale_x_ = static_cast<double>(width_) / low_w_;  // cv::resize's own mapping
-    scale_y_ = static_cast<double>(rows_) / low_h_;
+    raster_ = reduced_raster(format, reflection.resolution, "reflection");
     const double lines = format.interlaced() ? 2.0 : 1.0;
-    margin_cap_x_ = static_cast<int>(std::ceil(kKernelRadiusSigmas * reflection.blur_px / scale_x_)) + 1;
-    margin_cap_y_ = static_cast<int>(std::ceil(kKernelRadiusSigmas * reflection.blur_px / (lines * scale_y_))) + 1;
+    margin_cap_x_ = static_cast<int>(std::ceil(kKernelRadiusSigmas * reflection.blur_px / raster_.scale_x)) + 1;
+    margin_cap_y_ =
+        static_cast<int>(std::ceil(kKernelRadiusSigmas * reflection.blur_px / (lines * raster_.scale_y))) + 1;
     next_parity_ = format.field_order == FieldOrder::bottom_first ? 1 : 0;
-    const int cap_w = low_w_ + 2 * margin_cap_x_;
-    const int cap_h = low_h_ + 2 * margin_cap_y_;
+    const int cap_w = raster_.low_w + 2 * margin_cap_x_;
+    const int cap_h = raster_.low_h + 2 * margin_cap_y_;
     warped_buf_.create(cap_h, cap_w, CV_32FC4);
     blurred_buf_.create(cap_h, cap_w, CV_32FC4);
-    map_ = cv::Mat::zeros(low_h_, low_w_, CV_32FC4);
-    rows_h_ = cv::Mat::zeros(low_h_, width_, CV_32FC4);
-    col_taps_.resize(static_cast<std::size_t>(width_));
-    for (int x = 0; x < width_; ++x) {
-        col_taps_[static_cast<std::size_t>(x)] = linear_tap((x + 0.5) / scale_x_ - 0.5, low_w_);
+    map_ = cv::Mat::zeros(raster_.low_h, raster_.low_w, CV_32FC4);
+    rows_h_ = cv::Mat::zeros(raster_.low_h, raster_.width, CV_32FC4);
+    col_taps_.resize(static_cast<std::size_t>(raster_.width));
+    for (int x = 0; x < raster_.width; ++x) {
+        col_taps_[static_cast<std::size_t>(x)] = linear_tap((x + 0.5) / raster_.scale_x - 0.5, raster_.low_w);
     }
-    row_taps_.resize(static_cast<std::size_t>(rows_));
-    for (int r = 0; r < rows_; ++r) {
-        row_taps_[static_cast<std::size_t>(r)] = linear_tap((r + 0.5) / scale_y_ - 0.5, low_h_);
+    row_taps_.resize(static_cast<std::size_t>(raster_.rows));
+    for (int r = 0; r < raster_.rows; ++r) {
+        row_taps_[static_cast<std::size_t>(r)] = linear_tap((r + 0.5) / raster_.scale_y - 0.5, raster_.low_h);
     }
 }
 
@@ -172,16 +165,16 @@ void ReflectionPass::set_foreground(const cv::Mat& foreground, int step) {
         pending_ = cv::Mat();
         return;
     }
-    const int cols = step > 0 ? (width_ + step - 1) / step : 0;
-    if (foreground.type() != CV_32FC4 || foreground.rows != rows_ ||
+    const int cols = step > 0 ? (raster_.width + step - 1) / step : 0;
+    if (foreground.type() != CV_32FC4 || foreground.rows != raster_.rows ||
         (step != 1 && step != 2 && step != 4 && step != 8) || foreground.cols != cols) {
-        throw std::invalid_argument("reflection: the foreground must be CV_32FC4, " + std::to_string(rows_) +
-                                    " rows of ceil(" + std::to_string(width_) +
+        throw std::invalid_argument("reflection: the foreground must be CV_32FC4, " + std::to_string(raster_.rows) +
+                                    " rows of ceil(" + std::to_string(raster_.width) +
                                     " / step) columns, step 1, 2, 4 or 8 (got " + std::to_string(foreground.cols) +
                                     " x " + std::to_string(foreground.rows) + ", step " + std::to_string(step) + ")");
     }
     if (step != source_step_) {
-        source_ = cv::Mat::zeros(low_h_, cols, CV_32FC4);  // only when the compositor's step changes
+        source_ = cv::Mat::zeros(raster_.low_h, cols, CV_32FC4);  // only when the compositor's step changes
         source_step_ = step;
     }
     pending_ = foreground;  // a header: begin_field reduces the rows the mirror image needs
@@ -236,8 +229,8 @@ void ReflectionPass::begin_field(const tracking::CameraState& camera, int parity
 
 bool ReflectionPass::reflect(const tracking::CameraState& camera, int parity, const tracking::CameraState& keyed,
                              int keyed_parity) {
-    const MirrorMaps m = mirror_maps(settings_, talent_, format_, camera, parity, scale_x_, scale_y_, keyed,
-                                     keyed_parity, source_step_, settings_.resolution);
+    const MirrorMaps m = mirror_maps(settings_, talent_, format_, camera, parity, raster_.scale_x, raster_.scale_y,
+                                     keyed, keyed_parity, source_step_, settings_.resolution);
     switch (m.status) {
         case MirrorStatus::ok:
             break;
@@ -258,50 +251,24 @@ bool ReflectionPass::reflect(const tracking::CameraState& camera, int parity, co
     // The footprint: the reflective part of the mirrored polygon, clipped to what is in front.
     const std::array<cv::Vec2d, 4> corners = {cv::Vec2d{-half_w, 0.0}, cv::Vec2d{half_w, 0.0}, cv::Vec2d{half_w, h_max},
                                               cv::Vec2d{-half_w, h_max}};
-    std::array<cv::Vec2d, 8> clipped;
-    const int n_clipped = clip_in_front(m.d1, corners, kNearClip, clipped);
-    if (n_clipped == 0 || !(h_max > 0.0)) {
+    const cv::Rect footprint = projected_bounds(m.d1, corners, kNearClip, 1);
+    if (footprint.empty() || !(h_max > 0.0)) {
         ++stats_.out_of_view;
         return false;
     }
-    double min_x = 1e300, max_x = -1e300, min_y = 1e300, max_y = -1e300;
-    for (int i = 0; i < n_clipped; ++i) {
-        const cv::Vec2d& p = clipped[static_cast<std::size_t>(i)];
-        const cv::Vec3d q = m.d1 * cv::Vec3d(p[0], p[1], 1.0);
-        min_x = std::min(min_x, q[0] / q[2]);
-        max_x = std::max(max_x, q[0] / q[2]);
-        min_y = std::min(min_y, q[1] / q[2]);
-        max_y = std::max(max_y, q[1] / q[2]);
-    }
-    const auto to_int = [](double v) { return static_cast<int>(std::clamp(v, -1e7, 1e7)); };
-    const cv::Rect footprint(cv::Point(to_int(std::floor(min_x)) - 1, to_int(std::floor(min_y)) - 1),
-                             cv::Point(to_int(std::ceil(max_x)) + 1, to_int(std::ceil(max_y)) + 1));
-    const cv::Rect picture(0, 0, low_w_, low_h_);
+    const cv::Rect picture(0, 0, raster_.low_w, raster_.low_h);
     const cv::Rect grown(footprint.x - margin_cap_x_, footprint.y - margin_cap_y_, footprint.width + 2 * margin_cap_x_,
                          footprint.height + 2 * margin_cap_y_);
-    const cv::Rect extended(-margin_cap_x_, -margin_cap_y_, low_w_ + 2 * margin_cap_x_, low_h_ + 2 * margin_cap_y_);
+    const cv::Rect extended(-margin_cap_x_, -margin_cap_y_, raster_.low_w + 2 * margin_cap_x_,
+                            raster_.low_h + 2 * margin_cap_y_);
     const cv::Rect roi = grown & extended;
     if ((roi & picture).empty()) {
         ++stats_.out_of_view;
         return false;
     }
     // The part of the source the polygon covers (and a pixel for the bilinear taps), reduced now.
-    std::array<cv::Vec2d, 8> seen;
-    const int n_seen = clip_in_front(m.d0, corners, kNearClip, seen);
-    min_x = min_y = 1e300;
-    max_x = max_y = -1e300;
-    for (int i = 0; i < n_seen; ++i) {
-        const cv::Vec2d& p = seen[static_cast<std::size_t>(i)];
-        const cv::Vec3d q = m.d0 * cv::Vec3d(p[0], p[1], 1.0);
-        min_x = std::min(min_x, q[0] / q[2]);
-        max_x = std::max(max_x, q[0] / q[2]);
-        min_y = std::min(min_y, q[1] / q[2]);
-        max_y = std::max(max_y, q[1] / q[2]);
-    }
-    const cv::Rect window = cv::Rect(cv::Point(to_int(std::floor(min_x)) - 2, to_int(std::floor(min_y)) - 2),
-                                     cv::Point(to_int(std::ceil(max_x)) + 2, to_int(std::ceil(max_y)) + 2)) &
-                            cv::Rect(0, 0, source_.cols, source_.rows);
-    if (n_seen == 0 || window.empty()) {
+    const cv::Rect window = projected_bounds(m.d0, corners, kNearClip, 2) & cv::Rect(0, 0, source_.cols, source_.rows);
+    if (window.empty()) {
         ++stats_.nothing_reflected;  // the keyed camera did not see the polygon
         return false;
     }
@@ -365,8 +332,8 @@ bool ReflectionPass::reflect(const tracking::CameraState& camera, int parity, co
     if (settings_.blur_px > 0.0) {
         const double lines = format_.interlaced() ? 2.0 : 1.0;
         cv::Mat blurred = blurred_buf_(buf);
-        cv::GaussianBlur(warped, blurred, cv::Size(0, 0), settings_.blur_px / scale_x_,
-                         settings_.blur_px / (lines * scale_y_), cv::BORDER_CONSTANT | cv::BORDER_ISOLATED);
+        cv::GaussianBlur(warped, blurred, cv::Size(0, 0), settings_.blur_px / raster_.scale_x,
+                         settings_.blur_px / (lines * raster_.scale_y), cv::BORDER_CONSTANT | cv::BORDER_ISOLATED);
         blurred(from).copyTo(map_(map_area_));
     } else {
         warped(from).copyTo(map_(map_area_));
@@ -382,7 +349,7 @@ void ReflectionPass::reduce_source(const cv::Rect& window) {
         for (int j = range.start; j < range.end; ++j) {
             float* __restrict out = source_.ptr<float>(j) + 4 * window.x;
             const int r0 = j * res;
-            const int r1 = std::min(rows_, r0 + res);
+            const int r1 = std::min(raster_.rows, r0 + res);
             const float* first = pending_.ptr<float>(r0) + 4 * window.x;
             std::copy_n(first, n, out);
             for (int r = r0 + 1; r < r1; ++r) {
@@ -407,8 +374,9 @@ void ReflectionPass::reduce_source(const cv::Rect& window) {
 
 void ReflectionPass::upsample_rows() {
     // The field columns the map area reaches through the bilinear taps, 4-aligned at the start.
-    span_begin_ = std::max(0, static_cast<int>(std::floor((map_area_.x - 1) * scale_x_))) & ~3;
-    span_end_ = std::min(width_, static_cast<int>(std::ceil((map_area_.x + map_area_.width + 1) * scale_x_)));
+    span_begin_ = std::max(0, static_cast<int>(std::floor((map_area_.x - 1) * raster_.scale_x))) & ~3;
+    span_end_ =
+        std::min(raster_.width, static_cast<int>(std::ceil((map_area_.x + map_area_.width + 1) * raster_.scale_x)));
     cv::parallel_for_(cv::Range(map_area_.y, map_area_.y + map_area_.height), [&](const cv::Range& range) {
         for (int j = range.start; j < range.end; ++j) {
             const float* m = map_.ptr<float>(j);
@@ -423,7 +391,7 @@ void ReflectionPass::upsample_rows() {
 }
 
 void ReflectionPass::run(const KeyedRow& row) const {
-    if (!active_ || row.row < 0 || row.row >= rows_ || row.width != width_) {
+    if (!active_ || row.row < 0 || row.row >= raster_.rows || row.width != raster_.width) {
         return;
     }
     const LinearTap& tap = row_taps_[static_cast<std::size_t>(row.row)];

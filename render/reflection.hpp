@@ -97,7 +97,7 @@ public:
     bool active() const { return active_; }
     // k fg and k a at the reflection's resolution (CV_32FC4, low_res_size()), of the last field.
     const cv::Mat& low_res_reflection() const { return map_; }
-    cv::Size low_res_size() const { return {low_w_, low_h_}; }
+    cv::Size low_res_size() const { return {raster_.low_w, raster_.low_h}; }
 
 private:
     bool reflect(const tracking::CameraState& camera, int parity, const tracking::CameraState& keyed, int keyed_parity);
@@ -107,12 +107,7 @@ private:
     ReflectionSettings settings_;
     TalentSettings talent_;
     VideoFormat format_;
-    int width_ = 0;  // field raster
-    int rows_ = 0;
-    int low_w_ = 0;
-    int low_h_ = 0;
-    double scale_x_ = 1.0;  // field pixels per low-resolution pixel
-    double scale_y_ = 1.0;
+    ReducedRaster raster_;
     int margin_cap_x_ = 0;  // how far (low-res pixels) beyond the picture the reflection is warped (the blur)
     int margin_cap_y_ = 0;
 
@@ -131,9 +126,11 @@ private:
     int next_parity_ = 0;
 
     cv::Mat warped_buf_, blurred_buf_;  // CV_32FC4 at capacity (the picture and the margins)
-    cv::Mat map_;                       // CV_32FC4 low_h_ x low_w_; zero outside map_area_
+    cv::Mat map_;                       // CV_32FC4 low_h x low_w; zero outside map_area_
     cv::Rect map_area_;
-    cv::Mat rows_h_;      // CV_32FC4 low_h_ x width_: map_ rows upsampled horizontally (in map_area_'s rows)
+    // CV_32FC4 low_h x width: map_ rows upsampled horizontally (map_area_'s rows, the span's
+    // columns; zero elsewhere).
+    cv::Mat rows_h_;
     int span_begin_ = 0;  // field columns the reflection reaches (4-aligned)
     int span_end_ = 0;
     std::vector<LinearTap> col_taps_;  // per field column

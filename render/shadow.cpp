@@ -106,48 +106,40 @@ ShadowCaster shadow_caster(const ShadowSettings& shadow, const TalentSettings& t
 ShadowPass::ShadowPass(const ShadowSettings& shadow, const TalentSettings& talent, const VideoFormat& format)
     : shadow_(shadow), talent_(talent), format_(format) {
     check_settings(shadow, talent);
-    width_ = format.width;
-    rows_ = format.field_height();
-    if (width_ <= 0 || rows_ <= 0) {
-        throw std::invalid_argument("shadow: format " + format.name + " has no raster");
-    }
-    low_w_ = (width_ + shadow.resolution - 1) / shadow.resolution;
-    low_h_ = (rows_ + shadow.resolution - 1) / shadow.resolution;
-    scale_x_ = static_cast<double>(width_) / low_w_;  // cv::resize's own mapping
-    scale_y_ = static_cast<double>(rows_) / low_h_;
-    margin_cap_x_ = low_w_ / 4 + 4;
-    margin_cap_y_ = low_h_ / 4 + 4;
+    raster_ = reduced_raster(format, shadow.resolution, "shadow");
+    margin_cap_x_ = raster_.low_w / 4 + 4;
+    margin_cap_y_ = raster_.low_h / 4 + 4;
     next_parity_ = format.field_order == FieldOrder::bottom_first ? 1 : 0;
 
     // Halvings down to the low-res raster (each a fast 2x2 area average; ceil keeps the sizes
     // those of one resize by the whole factor).
-    for (int w = width_, h = rows_, f = 1; f < shadow.resolution; f *= 2) {
+    for (int w = raster_.width, h = raster_.rows, f = 1; f < shadow.resolution; f *= 2) {
         w = (w + 1) / 2;
         h = (h + 1) / 2;
         halvings_.emplace_back(h, w, CV_8UC1);
     }
-    matte_low_ = halvings_.empty() ? cv::Mat(low_h_, low_w_, CV_8UC1) : halvings_.back();
-    const int cap_w = low_w_ + 2 * margin_cap_x_;
-    const int cap_h = low_h_ + 2 * margin_cap_y_;
+    matte_low_ = halvings_.empty() ? cv::Mat(raster_.low_h, raster_.low_w, CV_8UC1) : halvings_.back();
+    const int cap_w = raster_.low_w + 2 * margin_cap_x_;
+    const int cap_h = raster_.low_h + 2 * margin_cap_y_;
     warped_buf_.create(cap_h, cap_w, CV_8UC1);
     for (cv::Mat* m : {&hard_buf_, &pos_buf_, &acc_buf_, &level_buf_, &coarse_a_buf_, &coarse_b_buf_}) {
         m->create(cap_h, cap_w, CV_32FC1);
     }
-    map_ = cv::Mat::zeros(low_h_, low_w_, CV_32FC1);
-    rows_h_ = cv::Mat::zeros(low_h_, width_, CV_32FC1);
-    low_span_.assign(static_cast<std::size_t>(low_h_), Span{});
-    ready_span_.assign(static_cast<std::size_t>(low_h_), Span{});
+    map_ = cv::Mat::zeros(raster_.low_h, raster_.low_w, CV_32FC1);
+    rows_h_ = cv::Mat::zeros(raster_.low_h, raster_.width, CV_32FC1);
+    low_span_.assign(static_cast<std::size_t>(raster_.low_h), Span{});
+    ready_span_.assign(static_cast<std::size_t>(raster_.low_h), Span{});
     level_sigmas_.reserve(kMaxShadowLevels);
 
     // Bilinear taps of the upsampling (low-res pixel centres at (i + 0.5) * scale).
-    col_x0_.resize(static_cast<std::size_t>(width_));
-    col_x1_.resize(static_cast<std::size_t>(width_));
-    col_wx_.resize(static_cast<std::size_t>(width_));
-    reach_begin_.assign(static_cast<std::size_t>(low_w_), width_);
-    reach_end_.assign(static_cast<std::size_t>(low_w_), 0);
-    for (int x = 0; x < width_; ++x) {
+    col_x0_.resize(static_cast<std::size_t>(raster_.width));
+    col_x1_.resize(static_cast<std::size_t>(raster_.width));
+    col_wx_.resize(static_cast<std::size_t>(raster_.width));
+    reach_begin_.assign(static_cast<std::size_t>(raster_.low_w), raster_.width);
+    reach_end_.assign(static_cast<std::size_t>(raster_.low_w), 0);
+    for (int x = 0; x < raster_.width; ++x) {
         const auto ux = static_cast<std::size_t>(x);
-        const LinearTap tap = linear_tap((x + 0.5) / scale_x_ - 0.5, low_w_);
+        const LinearTap tap = linear_tap((x + 0.5) / raster_.scale_x - 0.5, raster_.low_w);
         col_x0_[ux] = tap.i0;
         col_x1_[ux] = tap.i1;
         col_wx_[ux] = tap.w;
@@ -157,9 +149,9 @@ ShadowPass::ShadowPass(const ShadowSettings& shadow, const TalentSettings& talen
             reach_end_[ui] = std::max(reach_end_[ui], x + 1);
         }
     }
-    row_taps_.resize(static_cast<std::size_t>(rows_));
-    for (int r = 0; r < rows_; ++r) {
-        const LinearTap tap = linear_tap((r + 0.5) / scale_y_ - 0.5, low_h_);
+    row_taps_.resize(static_cast<std::size_t>(raster_.rows));
+    for (int r = 0; r < raster_.rows; ++r) {
+        const LinearTap tap = linear_tap((r + 0.5) / raster_.scale_y - 0.5, raster_.low_h);
         row_taps_[static_cast<std::size_t>(r)] = RowTap{tap.i0, tap.i1, tap.w};
     }
 }
@@ -190,9 +182,9 @@ void ShadowPass::set_matte(const cv::Mat& matte_u8) {
         have_matte_ = false;
         return;
     }
-    if (matte_u8.type() != CV_8UC1 || matte_u8.cols != width_ || matte_u8.rows != rows_) {
-        throw std::invalid_argument("shadow: the matte must be CV_8UC1, " + std::to_string(width_) + " x " +
-                                    std::to_string(rows_) + " (got " + std::to_string(matte_u8.cols) + " x " +
+    if (matte_u8.type() != CV_8UC1 || matte_u8.cols != raster_.width || matte_u8.rows != raster_.rows) {
+        throw std::invalid_argument("shadow: the matte must be CV_8UC1, " + std::to_string(raster_.width) + " x " +
+                                    std::to_string(raster_.rows) + " (got " + std::to_string(matte_u8.cols) + " x " +
                                     std::to_string(matte_u8.rows) + ")");
     }
     if (halvings_.empty()) {
@@ -278,12 +270,12 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
     const glm::dvec3 up(0.0, 0.0, 1.0);
     // Polygon (s, h) -> the matte's low-res raster.
     const tracking::Intrinsics k0 = intrinsics_of(keyed, format_);
-    const cv::Matx33d low0 = frame_from_low(scale_x_, scale_y_, field_lines(format_, keyed_parity));
+    const cv::Matx33d low0 = frame_from_low(raster_.scale_x, raster_.scale_y, field_lines(format_, keyed_parity));
     const cv::Matx33d d0 = low0.inv() * plane_to_frame(k0, keyed.pose, caster.base, caster.along, up);
     // Polygon (s, h) -> its shadow on the floor -> this field's low-res raster.
     const tracking::Intrinsics k1 = intrinsics_of(camera, format_);
     const FieldLines lines1 = field_lines(format_, parity);
-    const cv::Matx33d low1 = frame_from_low(scale_x_, scale_y_, lines1);
+    const cv::Matx33d low1 = frame_from_low(raster_.scale_x, raster_.scale_y, lines1);
     const glm::dvec3 shift = caster.shift_along * caster.along + caster.shift_normal * caster.normal;
     const cv::Matx33d d1 =
         low1.inv() * plane_to_frame(k1, camera.pose, caster.base + caster.offset * caster.normal, caster.along, shift);
@@ -303,8 +295,8 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
 
     // Floor scale: low-res pixels per image-plane unit across and down, and the constant part of
     // the floor area per low-res pixel (|shift_normal| |det e1| / w^3, w the third coordinate).
-    const double kx = k1.fx / scale_x_;
-    const double ky = k1.fy / (lines1.a * scale_y_);
+    const double kx = k1.fx / raster_.scale_x;
+    const double ky = k1.fy / (lines1.a * raster_.scale_y);
     sigma_y_per_x_ = static_cast<float>(ky / kx);
     const double area_const = std::abs(caster.shift_normal * cv::determinant(e1));
     const double sigma_const = std::sqrt(kx / ky);
@@ -347,14 +339,15 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
     const int margin_y = to_int(std::ceil(kKernelRadiusSigmas * sigma_bound * sigma_y_per_x_)) + 1;
     const cv::Rect footprint(cv::Point(to_int(std::floor(min_x)) - 1, to_int(std::floor(min_y)) - 1),
                              cv::Point(to_int(std::ceil(max_x)) + 1, to_int(std::ceil(max_y)) + 1));
-    const cv::Rect picture(0, 0, low_w_, low_h_);
+    const cv::Rect picture(0, 0, raster_.low_w, raster_.low_h);
     const cv::Rect grown(footprint.x - margin_x, footprint.y - margin_y, footprint.width + 2 * margin_x,
                          footprint.height + 2 * margin_y);
     if ((grown & picture).empty()) {
         ++stats_.out_of_view;
         return false;
     }
-    const cv::Rect extended(-margin_cap_x_, -margin_cap_y_, low_w_ + 2 * margin_cap_x_, low_h_ + 2 * margin_cap_y_);
+    const cv::Rect extended(-margin_cap_x_, -margin_cap_y_, raster_.low_w + 2 * margin_cap_x_,
+                            raster_.low_h + 2 * margin_cap_y_);
     roi_ = grown & extended;
     const cv::Rect buf(roi_.x + margin_cap_x_, roi_.y + margin_cap_y_, roi_.width, roi_.height);
     cv::Mat warped = warped_buf_(buf);
@@ -385,7 +378,7 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
                 float* hard = hard_.ptr<float>(j);
                 float* sig = pos_.ptr<float>(j);
                 const double y = roi_.y + j + 0.5;
-                const bool row_in_picture = y > 0.0 && y < low_h_;
+                const bool row_in_picture = y > 0.0 && y < raster_.low_h;
                 // Homogeneous coordinates step linearly along the row.
                 const double x0 = roi_.x + 0.5;
                 cv::Vec3d e = e1 * cv::Vec3d(x0, y, 1.0);
@@ -393,7 +386,7 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
                 double w_matte = d0e1(2, 0) * x0 + d0e1(2, 1) * y + d0e1(2, 2);
                 const double dw_matte = d0e1(2, 0);
                 const int picture_begin = std::max(0, -roi_.x);
-                const int picture_end = std::min(roi_.width, low_w_ - roi_.x);
+                const int picture_end = std::min(roi_.width, raster_.low_w - roi_.x);
                 for (int i = 0; i < roi_.width; ++i, e += de, w_matte += dw_matte) {
                     // Scaled by the positive 1/depth: compared without dividing.
                     const bool inside = e[2] > 0.0 && w_matte > 0.0 && std::abs(e[0]) <= half_w * e[2] && e[1] >= 0.0 &&
@@ -529,7 +522,7 @@ void ShadowPass::combine() {
         });
     }
     // Into the picture's low-res map, times the strength.
-    map_area_ = roi_ & cv::Rect(0, 0, low_w_, low_h_);
+    map_area_ = roi_ & cv::Rect(0, 0, raster_.low_w, raster_.low_h);
     const cv::Mat from = acc_(cv::Rect(map_area_.x - roi_.x, map_area_.y - roi_.y, map_area_.width, map_area_.height));
     from.convertTo(map_(map_area_), CV_32F, strength_);
 }
@@ -552,15 +545,15 @@ void ShadowPass::upsample_rows() {
         if (end > first) {
             Span& s = low_span_[static_cast<std::size_t>(j)];
             s.begin = align_down4(reach_begin_[static_cast<std::size_t>(first)]);
-            s.end = std::min(width_, (reach_end_[static_cast<std::size_t>(end - 1)] + 3) & ~3);
+            s.end = std::min(raster_.width, (reach_end_[static_cast<std::size_t>(end - 1)] + 3) & ~3);
         }
     }
     // Each row upsampled where it or a neighbour has shadow: a field row blends two neighbours.
     const int j_begin = std::max(0, map_area_.y - 1);
-    const int j_end = std::min(low_h_, map_area_.y + map_area_.height + 1);
+    const int j_end = std::min(raster_.low_h, map_area_.y + map_area_.height + 1);
     for (int j = j_begin; j < j_end; ++j) {
-        Span ready{width_, 0};
-        for (int n = std::max(0, j - 1); n <= std::min(low_h_ - 1, j + 1); ++n) {
+        Span ready{raster_.width, 0};
+        for (int n = std::max(0, j - 1); n <= std::min(raster_.low_h - 1, j + 1); ++n) {
             const Span& s = low_span_[static_cast<std::size_t>(n)];
             if (s.end > s.begin) {
                 ready.begin = std::min(ready.begin, s.begin);
@@ -586,13 +579,14 @@ void ShadowPass::upsample_rows() {
 }
 
 void ShadowPass::run(const KeyedRow& row) const {
-    if (!active_ || row.row < 0 || row.row >= rows_ || row.width != width_) {
+    if (!active_ || row.row < 0 || row.row >= raster_.rows || row.width != raster_.width) {
         return;
     }
     const RowTap& tap = row_taps_[static_cast<std::size_t>(row.row)];
     const Span& s0 = low_span_[static_cast<std::size_t>(tap.j0)];
     const Span& s1 = low_span_[static_cast<std::size_t>(tap.j1)];
-    const int begin = std::min(s0.end > s0.begin ? s0.begin : width_, s1.end > s1.begin ? s1.begin : width_);
+    const int begin =
+        std::min(s0.end > s0.begin ? s0.begin : raster_.width, s1.end > s1.begin ? s1.begin : raster_.width);
     const int end = std::max(s0.end > s0.begin ? s0.end : 0, s1.end > s1.begin ? s1.end : 0);
     if (end <= begin) {
         return;

@@ -45,6 +45,7 @@
 #include "core/video_format.hpp"
 #include "render/pipeline.hpp"
 #include "render/shadow_settings.hpp"
+#include "render/video_polygon.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::render {
@@ -113,7 +114,7 @@ public:
     bool active() const { return active_; }
     // strength * shadow at the shadow's resolution (size low_res_size()), of the last field.
     const cv::Mat& low_res_shadow() const { return map_; }
-    cv::Size low_res_size() const { return {low_w_, low_h_}; }
+    cv::Size low_res_size() const { return {raster_.low_w, raster_.low_h}; }
     // The level sigmas of the last field (low-resolution horizontal pixels), for reports.
     const std::vector<float>& level_sigmas() const { return level_sigmas_; }
 
@@ -138,12 +139,7 @@ private:
     ShadowSettings shadow_;
     TalentSettings talent_;
     VideoFormat format_;
-    int width_ = 0;  // field raster
-    int rows_ = 0;
-    int low_w_ = 0;
-    int low_h_ = 0;
-    double scale_x_ = 1.0;  // field pixels per low-resolution pixel
-    double scale_y_ = 1.0;
+    ReducedRaster raster_;
     int margin_cap_x_ = 0;  // how far (low-res pixels) beyond the picture the hard shadow is cast
     int margin_cap_y_ = 0;
 
@@ -170,9 +166,9 @@ private:
     float representative_sigma_ = 0.f;  // levels = 1: the shadow-weighted mean sigma
     std::vector<float> level_sigmas_;
 
-    cv::Mat map_;  // CV_32FC1 low_h_ x low_w_, strength * shadow; zero outside map_area_
+    cv::Mat map_;  // CV_32FC1 low_h x low_w, strength * shadow; zero outside map_area_
     cv::Rect map_area_;
-    cv::Mat rows_h_;                // CV_32FC1 low_h_ x width_: map_ rows upsampled horizontally
+    cv::Mat rows_h_;                // CV_32FC1 low_h x width: map_ rows upsampled horizontally
     std::vector<Span> low_span_;    // per low-res row: full-res columns its shadow reaches (4-aligned)
     std::vector<Span> ready_span_;  // per low-res row: columns of rows_h_ that are valid
     std::vector<int> col_x0_;       // per field column: left tap, right tap, weight

@@ -1,5 +1,6 @@
 #include "render/video_polygon.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -121,6 +122,41 @@ int clip_in_front(const cv::Matx33d& d, const std::array<cv::Vec2d, 4>& quad, do
         }
     }
     return n;
+}
+
+cv::Rect projected_bounds(const cv::Matx33d& to_raster, const std::array<cv::Vec2d, 4>& quad, double near_clip,
+                          int margin) {
+    std::array<cv::Vec2d, 8> clipped;
+    const int n = clip_in_front(to_raster, quad, near_clip, clipped);
+    if (n == 0) {
+        return {};
+    }
+    double min_x = 1e300, max_x = -1e300, min_y = 1e300, max_y = -1e300;
+    for (int i = 0; i < n; ++i) {
+        const cv::Vec2d& p = clipped[static_cast<std::size_t>(i)];
+        const cv::Vec3d q = to_raster * cv::Vec3d(p[0], p[1], 1.0);
+        min_x = std::min(min_x, q[0] / q[2]);
+        max_x = std::max(max_x, q[0] / q[2]);
+        min_y = std::min(min_y, q[1] / q[2]);
+        max_y = std::max(max_y, q[1] / q[2]);
+    }
+    const auto to_int = [](double v) { return static_cast<int>(std::clamp(v, -1e7, 1e7)); };
+    return {cv::Point(to_int(std::floor(min_x)) - margin, to_int(std::floor(min_y)) - margin),
+            cv::Point(to_int(std::ceil(max_x)) + margin, to_int(std::ceil(max_y)) + margin)};
+}
+
+ReducedRaster reduced_raster(const VideoFormat& format, int resolution, const char* effect) {
+    ReducedRaster r;
+    r.width = format.width;
+    r.rows = format.field_height();
+    if (r.width <= 0 || r.rows <= 0 || resolution < 1) {
+        throw std::invalid_argument(std::string(effect) + ": format " + format.name + " has no raster");
+    }
+    r.low_w = (r.width + resolution - 1) / resolution;
+    r.low_h = (r.rows + resolution - 1) / resolution;
+    r.scale_x = static_cast<double>(r.width) / r.low_w;  // cv::resize's own mapping
+    r.scale_y = static_cast<double>(r.rows) / r.low_h;
+    return r;
 }
 
 LinearTap linear_tap(double pos, int n) {

@@ -63,6 +63,25 @@ bool camera_usable(const tracking::CameraState& camera);
 int clip_in_front(const cv::Matx33d& to_frame, const std::array<cv::Vec2d, 4>& quad, double near_clip,
                   std::array<cv::Vec2d, 8>& clipped);
 
+// The integer raster rectangle that holds the image under the plane-to-raster map `to_raster` of
+// the part of `quad` at least `near_clip` in front of the camera, grown by `margin` pixels; empty
+// when all of it is behind. Coordinates are clamped to +-1e7.
+cv::Rect projected_bounds(const cv::Matx33d& to_raster, const std::array<cv::Vec2d, 4>& quad, double near_clip,
+                          int margin);
+
+// A field raster and its reduction by `resolution` per axis (cv::resize's mapping: a reduced pixel
+// covers scale_x x scale_y field pixels).
+struct ReducedRaster {
+    int width = 0;  // the field raster
+    int rows = 0;
+    int low_w = 0;  // ceil(width / resolution)
+    int low_h = 0;
+    double scale_x = 1.0;  // field pixels per reduced pixel
+    double scale_y = 1.0;
+};
+// Throws std::invalid_argument "<effect>: format ... has no raster" for an empty format.
+ReducedRaster reduced_raster(const VideoFormat& format, int resolution, const char* effect);
+
 // The bilinear taps of one output coordinate of an upsampling: `pos` in input index coordinates
 // (output centre mapped back, minus 0.5), clamped at both ends of `n` inputs.
 struct LinearTap {

@@ -18,44 +18,18 @@
 #include "render/compositor.hpp"
 #include "render/scene.hpp"
 #include "sim/synthetic_camera.hpp"
+#include "tests/render/polygon_test_util.hpp"
 
 namespace vset::render {
 namespace {
 
 using tracking::CameraState;
 
-VideoFormat test_format(int width, int height, bool interlaced) {
-    VideoFormat f;
-    f.name = interlaced ? "test-i" : "test-p";
-    f.width = width;
-    f.height = height;
-    f.frame_rate = Rational{25, 1};
-    f.scan = interlaced ? Scan::interlaced : Scan::progressive;
-    f.field_order = interlaced ? FieldOrder::top_first : FieldOrder::none;
-    return f;
-}
-
-CameraState look_at(const glm::dvec3& eye, const glm::dvec3& target, double hfov) {
-    const glm::dvec3 d = target - eye;
-    CameraState c;
-    c.pose.position = eye;
-    c.pose.orientation =
-        tracking::orientation_from_ptr({std::atan2(d.x, d.y), std::atan2(d.z, std::hypot(d.x, d.y)), 0});
-    c.hfov = hfov;
-    return c;
-}
-
-tracking::Intrinsics intrinsics(const VideoFormat& f, const CameraState& c) {
-    return tracking::Intrinsics::from_hfov(c.hfov, f.width, f.height, f.pixel_aspect.value());
-}
-
-// Frame row of a continuous field row and back (field row r of parity p is frame row 2r + p).
-double frame_v(const VideoFormat& f, int parity, double field_y) {
-    return f.interlaced() ? 2.0 * field_y + parity - 0.5 : field_y;
-}
-double field_y_of(const VideoFormat& f, int parity, double v) {
-    return f.interlaced() ? (v - parity + 0.5) / 2.0 : v;
-}
+using test::field_y_of;
+using test::frame_v;
+using test::intrinsics;
+using test::look_at;
+using test::test_format;
 
 // The mirror chain traced on its own: the view ray through field point (x, y) meets the floor,
 // is mirrored, meets the polygon (normal towards `keyed`, derived here) and is projected into the
@@ -140,12 +114,7 @@ ReflectionSettings parse(const std::string& text) {
     return reflection_settings_from(*t);
 }
 std::string config_error_key(const std::string& text) {
-    try {
-        parse(text);
-    } catch (const config::ConfigError& e) {
-        return e.key;
-    }
-    return "(no error)";
+    return test::config_error_key([&] { parse(text); });
 }
 
 TEST(ReflectionSettings, DefaultsAndEveryKey) {

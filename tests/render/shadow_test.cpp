@@ -15,44 +15,18 @@
 
 #include "core/colour.hpp"
 #include "render/compositor.hpp"
+#include "tests/render/polygon_test_util.hpp"
 
 namespace vset::render {
 namespace {
 
 using tracking::CameraState;
 
-VideoFormat test_format(int width, int height, bool interlaced) {
-    VideoFormat f;
-    f.name = interlaced ? "test-i" : "test-p";
-    f.width = width;
-    f.height = height;
-    f.frame_rate = Rational{25, 1};
-    f.scan = interlaced ? Scan::interlaced : Scan::progressive;
-    f.field_order = interlaced ? FieldOrder::top_first : FieldOrder::none;
-    return f;
-}
-
-CameraState look_at(const glm::dvec3& eye, const glm::dvec3& target, double hfov) {
-    const glm::dvec3 d = target - eye;
-    CameraState c;
-    c.pose.position = eye;
-    c.pose.orientation =
-        tracking::orientation_from_ptr({std::atan2(d.x, d.y), std::atan2(d.z, std::hypot(d.x, d.y)), 0});
-    c.hfov = hfov;
-    return c;
-}
-
-// Frame row of the centre of field row r (tracking/camera.hpp: field row r of parity p is frame row 2r + p).
-double frame_v(const VideoFormat& f, int parity, double field_y) {
-    return f.interlaced() ? 2.0 * field_y + parity - 0.5 : field_y;
-}
-double field_y_of(const VideoFormat& f, int parity, double v) {
-    return f.interlaced() ? (v - parity + 0.5) / 2.0 : v;
-}
-
-tracking::Intrinsics intrinsics(const VideoFormat& f, const CameraState& c) {
-    return tracking::Intrinsics::from_hfov(c.hfov, f.width, f.height, f.pixel_aspect.value());
-}
+using test::field_y_of;
+using test::frame_v;
+using test::intrinsics;
+using test::look_at;
+using test::test_format;
 
 // The talent's polygon for a camera, derived here on its own: normal towards the camera, `along`
 // to the camera's right.
@@ -208,15 +182,7 @@ TalentSettings parse_talent(const std::string& text) {
     EXPECT_TRUE(t.has_value());
     return talent_settings_from(*t);
 }
-template <typename F>
-std::string config_error_key(F&& f) {
-    try {
-        f();
-    } catch (const config::ConfigError& e) {
-        return e.key;
-    }
-    return "(no error)";
-}
+using test::config_error_key;
 
 TEST(ShadowSettings, DefaultsAndEveryKey) {
     const ShadowSettings d = parse_shadow("[shadow]\nlight_direction = [0, 0, -1]\n");
