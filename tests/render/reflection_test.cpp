@@ -461,6 +461,73 @@ TEST(ReflectionPass, PackedForegroundIsTheMeanOfStepColumns) {
     EXPECT_NEAR(p.at<cv::Vec4f>(1, 2)[3], 0.5f, 1e-6f);
 }
 
+// The compositor keeps the previous field's foreground only for a pass that asks, at its step:
+// the alpha kept is the mean of `step` columns of the matte it wrote.
+class RecordingPass : public RowPass {
+public:
+    explicit RecordingPass(int asked) : step_(asked) {}
+    std::string_view name() const override { return "recording"; }
+    int previous_foreground_step() const override { return step_; }
+    void begin_field(const CameraState&, int, const PreviousField& previous) override {
+        previous.matte.copyTo(matte);
+        previous.foreground.copyTo(foreground);
+        step = previous.foreground_step;
+    }
+    void run(const KeyedRow&) const override {}
+    cv::Mat matte, foreground;
+    int step = -1;
+
+private:
+    int step_;
+};
+
+TEST(ReflectionPass, TheCompositorKeepsThePreviousForegroundOnlyWhenAsked) {
+    const VideoFormat f = test_format(322, 180, false);  // 322: a last column group of 2 at step 4
+    RenderSettings settings = default_render_settings();
+    cv::Mat tex(64, 128, CV_32FC3, cv::Scalar(0.6, 0.6, 0.6));
+    sim::SyntheticCamera sim_camera(f);
+    VideoField live, out;
+    sim_camera.render(kCamera, 0, 1, live.image);
+    for (const int asked : {0, 4}) {
+        auto owned = std::make_unique<RecordingPass>(asked);
+        RecordingPass* pass = owned.get();
+        RowPasses passes;
+        passes.push_back(std::move(owned));
+        FieldCompositor comp(settings, f, Panorama(tex), std::move(passes));
+        cv::Mat matte, first_matte;
+        comp.process(live, kCamera, out, matte);
+        EXPECT_TRUE(pass->foreground.empty());  // nothing before the first field
+        matte.copyTo(first_matte);
+        comp.process(live, kCamera, out, matte);
+        EXPECT_EQ(pass->step, asked);
+        EXPECT_EQ(cv::norm(pass->matte, first_matte, cv::NORM_INF), 0.0);
+        if (asked == 0) {
+            EXPECT_TRUE(pass->foreground.empty());
+            continue;
+        }
+        ASSERT_EQ(pass->foreground.type(), CV_32FC4);
+        ASSERT_EQ(pass->foreground.rows, f.field_height());
+        ASSERT_EQ(pass->foreground.cols, 81);
+        double worst = 0.0, opaque = 0.0;
+        for (int r = 0; r < f.field_height(); ++r) {
+            for (int c = 0; c < 81; ++c) {
+                const int x1 = std::min(f.width, 4 * c + 4);
+                double mean = 0.0;
+                for (int x = 4 * c; x < x1; ++x) {
+                    mean += first_matte.at<std::uint8_t>(r, x) / 255.0;
+                }
+                mean /= x1 - 4 * c;
+                const cv::Vec4f& kept = pass->foreground.at<cv::Vec4f>(r, c);
+                worst = std::max(worst, std::abs(kept[3] - mean));
+                opaque = std::max(opaque, static_cast<double>(kept[3]));
+                EXPECT_LE(kept[1], kept[3] + 1e-4f);  // premultiplied: no brighter than its alpha
+            }
+        }
+        EXPECT_LT(worst, 0.5 / 255.0 + 1e-5);  // the matte is the alpha rounded to 8 bits
+        EXPECT_GT(opaque, 0.99);
+    }
+}
+
 // In the compositor: it keeps the composited foreground at the pass's step only because the pass
 // asks; field 1 has no reflection, field 2 mirrors field 1's talent below it.
 TEST(ReflectionPass, InTheCompositorTheNextFieldCarriesTheReflection) {
