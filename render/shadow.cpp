@@ -13,90 +13,19 @@
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "render/video_polygon.hpp"
+
 namespace vset::render {
 
 namespace {
 
 constexpr int kBands = 16;
-// Below this horizontal distance (metres) from the base centre the polygon has no facing: the
-// camera is in its plane, whatever the plane.
-constexpr double kMinFacingDistance = 1e-3;
-// |det| / |H|^3 below this: a homography that maps a plane onto a line (rounding leaves ~1e-17).
-constexpr double kMinRelativeDet = 1e-12;
 // Floor points nearer the camera plane than this (metres) are clipped from the footprint.
 constexpr double kNearClip = 1e-3;
 // Darkening below this (a 12-bit code) is not applied.
 constexpr float kNegligible = 1.f / 4096.f;
 // Gaussians are cut at 4 sigma (what cv::GaussianBlur does for float images).
 constexpr double kKernelRadiusSigmas = 4.0;
-
-bool finite(const cv::Matx33d& m) {
-    for (double v : m.val) {
-        if (!std::isfinite(v)) {
-            return false;
-        }
-    }
-    return true;
-}
-
-// A homography that is finite and maps planes onto planes.
-bool well_formed(const cv::Matx33d& m) {
-    if (!finite(m)) {
-        return false;
-    }
-    const double n = cv::norm(m);
-    return n > 0.0 && std::abs(cv::determinant(m)) > kMinRelativeDet * n * n * n;
-}
-
-cv::Matx33d translation(double tx, double ty) {
-    return {1.0, 0.0, tx, 0.0, 1.0, ty, 0.0, 0.0, 1.0};
-}
-
-// World plane coordinates (a, b) -> homogeneous frame coordinates (u w, v w, w), w = depth: the
-// matrix form of tracking::project_point's pinhole (u = cx + fx x / y, v = cy - fy z / y in camera
-// axes) applied to origin + a axis_a + b axis_b.
-cv::Matx33d plane_to_frame(const tracking::Intrinsics& k, const tracking::Pose& pose, const glm::dvec3& origin,
-                           const glm::dvec3& axis_a, const glm::dvec3& axis_b) {
-    const glm::dquat to_camera = glm::conjugate(glm::normalize(pose.orientation));
-    const glm::dvec3 cols[3] = {to_camera * axis_a, to_camera * axis_b, to_camera * (origin - pose.position)};
-    cv::Matx33d m;
-    for (int c = 0; c < 3; ++c) {
-        const glm::dvec3& p = cols[c];
-        m(0, c) = k.fx * p.x + k.cx * p.y;
-        m(1, c) = k.cy * p.y - k.fy * p.z;
-        m(2, c) = p.y;
-    }
-    return m;
-}
-
-// Frame rows of field rows: v = a y + b (field y continuous, pixel centres at + 0.5).
-struct FieldLines {
-    double a = 1.0;
-    double b = 0.0;
-};
-FieldLines field_lines(const VideoFormat& format, int parity) {
-    if (!format.interlaced()) {
-        return {};
-    }
-    return {2.0, (parity != 0 ? 1.0 : 0.0) - 0.5};
-}
-
-// Low-resolution continuous coordinates -> frame coordinates.
-cv::Matx33d frame_from_low(double sx, double sy, const FieldLines& l) {
-    return {sx, 0.0, 0.0, 0.0, l.a * sy, l.b, 0.0, 0.0, 1.0};
-}
-
-tracking::Intrinsics intrinsics_of(const tracking::CameraState& camera, const VideoFormat& format) {
-    return tracking::Intrinsics::from_hfov(camera.hfov, format.width, format.height, format.pixel_aspect.value());
-}
-
-bool camera_usable(const tracking::CameraState& c) {
-    const glm::dvec3& p = c.pose.position;
-    const glm::dquat& q = c.pose.orientation;
-    return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z) && std::isfinite(q.w) && std::isfinite(q.x) &&
-           std::isfinite(q.y) && std::isfinite(q.z) && glm::length(q) > 0.5 && std::isfinite(c.hfov) && c.hfov > 1e-4 &&
-           c.hfov < 3.1;
-}
 
 // The same expression on floats and on 4 lanes.
 float min_of(float a, float b) {
@@ -136,13 +65,7 @@ void check_settings(const ShadowSettings& s, const TalentSettings& t) {
     if (s.levels < 1 || s.levels > kMaxShadowLevels) {
         bad("levels must be in 1..8");
     }
-    const auto size_ok = [](double v) { return v >= kMinTalentSizeM && v <= kMaxTalentSizeM; };
-    if (!size_ok(t.width_m) || !size_ok(t.height_m) || !size_ok(t.depth_m)) {
-        bad("talent width_m, height_m and depth_m must be in 0.01..100 metres");
-    }
-    if (!std::isfinite(t.position.x) || !std::isfinite(t.position.y)) {
-        bad("talent position must be finite");
-    }
+    check_talent(t, "shadow");
 }
 
 }  // namespace
@@ -152,15 +75,14 @@ void check_settings(const ShadowSettings& s, const TalentSettings& t) {
 ShadowCaster shadow_caster(const ShadowSettings& shadow, const TalentSettings& talent,
                            const glm::dvec3& camera_position) {
     ShadowCaster c;
-    c.base = glm::dvec3(talent.position, 0.0);
-    const glm::dvec2 to_camera = glm::dvec2(camera_position) - talent.position;
-    const double distance = glm::length(to_camera);
-    if (!(distance >= kMinFacingDistance) || !std::isfinite(distance)) {
+    const VideoPolygon polygon = video_polygon(talent, camera_position);
+    c.base = polygon.base;
+    if (!polygon.valid) {
         return c;
     }
-    const glm::dvec2 n = to_camera / distance;
-    c.normal = glm::dvec3(n, 0.0);
-    c.along = glm::dvec3(-n.y, n.x, 0.0);  // (-n) x z: the camera's right
+    const glm::dvec2 n(polygon.normal);
+    c.normal = polygon.normal;
+    c.along = polygon.along;
     // A point at height h moves h * (L.x, L.y) / -L.z on its way down to the floor.
     const glm::dvec3& l = shadow.light_direction;
     const glm::dvec2 shift = glm::dvec2(l.x, l.y) / -l.z;
@@ -184,72 +106,53 @@ ShadowCaster shadow_caster(const ShadowSettings& shadow, const TalentSettings& t
 ShadowPass::ShadowPass(const ShadowSettings& shadow, const TalentSettings& talent, const VideoFormat& format)
     : shadow_(shadow), talent_(talent), format_(format) {
     check_settings(shadow, talent);
-    width_ = format.width;
-    rows_ = format.field_height();
-    if (width_ <= 0 || rows_ <= 0) {
-        throw std::invalid_argument("shadow: format " + format.name + " has no raster");
-    }
-    low_w_ = (width_ + shadow.resolution - 1) / shadow.resolution;
-    low_h_ = (rows_ + shadow.resolution - 1) / shadow.resolution;
-    scale_x_ = static_cast<double>(width_) / low_w_;  // cv::resize's own mapping
-    scale_y_ = static_cast<double>(rows_) / low_h_;
-    margin_cap_x_ = low_w_ / 4 + 4;
-    margin_cap_y_ = low_h_ / 4 + 4;
+    raster_ = reduced_raster(format, shadow.resolution, "shadow");
+    margin_cap_x_ = raster_.low_w / 4 + 4;
+    margin_cap_y_ = raster_.low_h / 4 + 4;
     next_parity_ = format.field_order == FieldOrder::bottom_first ? 1 : 0;
 
     // Halvings down to the low-res raster (each a fast 2x2 area average; ceil keeps the sizes
     // those of one resize by the whole factor).
-    for (int w = width_, h = rows_, f = 1; f < shadow.resolution; f *= 2) {
+    for (int w = raster_.width, h = raster_.rows, f = 1; f < shadow.resolution; f *= 2) {
         w = (w + 1) / 2;
         h = (h + 1) / 2;
         halvings_.emplace_back(h, w, CV_8UC1);
     }
-    matte_low_ = halvings_.empty() ? cv::Mat(low_h_, low_w_, CV_8UC1) : halvings_.back();
-    const int cap_w = low_w_ + 2 * margin_cap_x_;
-    const int cap_h = low_h_ + 2 * margin_cap_y_;
+    matte_low_ = halvings_.empty() ? cv::Mat(raster_.low_h, raster_.low_w, CV_8UC1) : halvings_.back();
+    const int cap_w = raster_.low_w + 2 * margin_cap_x_;
+    const int cap_h = raster_.low_h + 2 * margin_cap_y_;
     warped_buf_.create(cap_h, cap_w, CV_8UC1);
     for (cv::Mat* m : {&hard_buf_, &pos_buf_, &acc_buf_, &level_buf_, &coarse_a_buf_, &coarse_b_buf_}) {
         m->create(cap_h, cap_w, CV_32FC1);
     }
-    map_ = cv::Mat::zeros(low_h_, low_w_, CV_32FC1);
-    rows_h_ = cv::Mat::zeros(low_h_, width_, CV_32FC1);
-    low_span_.assign(static_cast<std::size_t>(low_h_), Span{});
-    ready_span_.assign(static_cast<std::size_t>(low_h_), Span{});
+    map_ = cv::Mat::zeros(raster_.low_h, raster_.low_w, CV_32FC1);
+    rows_h_ = cv::Mat::zeros(raster_.low_h, raster_.width, CV_32FC1);
+    low_span_.assign(static_cast<std::size_t>(raster_.low_h), Span{});
+    ready_span_.assign(static_cast<std::size_t>(raster_.low_h), Span{});
     level_sigmas_.reserve(kMaxShadowLevels);
 
     // Bilinear taps of the upsampling (low-res pixel centres at (i + 0.5) * scale).
-    const auto taps = [](double pos, int n, int& i0, int& i1, float& w) {
-        const double i = std::floor(pos);
-        if (pos <= 0.0) {
-            i0 = i1 = 0;
-            w = 0.f;
-        } else if (i >= n - 1) {
-            i0 = i1 = n - 1;
-            w = 0.f;
-        } else {
-            i0 = static_cast<int>(i);
-            i1 = i0 + 1;
-            w = static_cast<float>(pos - i);
-        }
-    };
-    col_x0_.resize(static_cast<std::size_t>(width_));
-    col_x1_.resize(static_cast<std::size_t>(width_));
-    col_wx_.resize(static_cast<std::size_t>(width_));
-    reach_begin_.assign(static_cast<std::size_t>(low_w_), width_);
-    reach_end_.assign(static_cast<std::size_t>(low_w_), 0);
-    for (int x = 0; x < width_; ++x) {
+    col_x0_.resize(static_cast<std::size_t>(raster_.width));
+    col_x1_.resize(static_cast<std::size_t>(raster_.width));
+    col_wx_.resize(static_cast<std::size_t>(raster_.width));
+    reach_begin_.assign(static_cast<std::size_t>(raster_.low_w), raster_.width);
+    reach_end_.assign(static_cast<std::size_t>(raster_.low_w), 0);
+    for (int x = 0; x < raster_.width; ++x) {
         const auto ux = static_cast<std::size_t>(x);
-        taps((x + 0.5) / scale_x_ - 0.5, low_w_, col_x0_[ux], col_x1_[ux], col_wx_[ux]);
+        const LinearTap tap = linear_tap((x + 0.5) / raster_.scale_x - 0.5, raster_.low_w);
+        col_x0_[ux] = tap.i0;
+        col_x1_[ux] = tap.i1;
+        col_wx_[ux] = tap.w;
         for (int i : {col_x0_[ux], col_x1_[ux]}) {
             const auto ui = static_cast<std::size_t>(i);
             reach_begin_[ui] = std::min(reach_begin_[ui], x);
             reach_end_[ui] = std::max(reach_end_[ui], x + 1);
         }
     }
-    row_taps_.resize(static_cast<std::size_t>(rows_));
-    for (int r = 0; r < rows_; ++r) {
-        RowTap& t = row_taps_[static_cast<std::size_t>(r)];
-        taps((r + 0.5) / scale_y_ - 0.5, low_h_, t.j0, t.j1, t.wy);
+    row_taps_.resize(static_cast<std::size_t>(raster_.rows));
+    for (int r = 0; r < raster_.rows; ++r) {
+        const LinearTap tap = linear_tap((r + 0.5) / raster_.scale_y - 0.5, raster_.low_h);
+        row_taps_[static_cast<std::size_t>(r)] = RowTap{tap.i0, tap.i1, tap.w};
     }
 }
 
@@ -279,9 +182,9 @@ void ShadowPass::set_matte(const cv::Mat& matte_u8) {
         have_matte_ = false;
         return;
     }
-    if (matte_u8.type() != CV_8UC1 || matte_u8.cols != width_ || matte_u8.rows != rows_) {
-        throw std::invalid_argument("shadow: the matte must be CV_8UC1, " + std::to_string(width_) + " x " +
-                                    std::to_string(rows_) + " (got " + std::to_string(matte_u8.cols) + " x " +
+    if (matte_u8.type() != CV_8UC1 || matte_u8.cols != raster_.width || matte_u8.rows != raster_.rows) {
+        throw std::invalid_argument("shadow: the matte must be CV_8UC1, " + std::to_string(raster_.width) + " x " +
+                                    std::to_string(raster_.rows) + " (got " + std::to_string(matte_u8.cols) + " x " +
                                     std::to_string(matte_u8.rows) + ")");
     }
     if (halvings_.empty()) {
@@ -303,6 +206,10 @@ void ShadowPass::set_matte(const cv::Mat& matte_u8, const tracking::CameraState&
     matte_camera_known_ = have_matte_;
     matte_camera_ = keyed_with;
     matte_parity_ = format_.interlaced() && parity != 0 ? 1 : 0;
+}
+
+void ShadowPass::begin_field(const tracking::CameraState& camera, int parity, const PreviousField& previous) {
+    begin_field(camera, parity, previous.matte);
 }
 
 void ShadowPass::begin_field(const tracking::CameraState& camera, int parity, const cv::Mat& previous_matte) {
@@ -363,33 +270,33 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
     const glm::dvec3 up(0.0, 0.0, 1.0);
     // Polygon (s, h) -> the matte's low-res raster.
     const tracking::Intrinsics k0 = intrinsics_of(keyed, format_);
-    const cv::Matx33d low0 = frame_from_low(scale_x_, scale_y_, field_lines(format_, keyed_parity));
+    const cv::Matx33d low0 = frame_from_low(raster_.scale_x, raster_.scale_y, field_lines(format_, keyed_parity));
     const cv::Matx33d d0 = low0.inv() * plane_to_frame(k0, keyed.pose, caster.base, caster.along, up);
     // Polygon (s, h) -> its shadow on the floor -> this field's low-res raster.
     const tracking::Intrinsics k1 = intrinsics_of(camera, format_);
     const FieldLines lines1 = field_lines(format_, parity);
-    const cv::Matx33d low1 = frame_from_low(scale_x_, scale_y_, lines1);
+    const cv::Matx33d low1 = frame_from_low(raster_.scale_x, raster_.scale_y, lines1);
     const glm::dvec3 shift = caster.shift_along * caster.along + caster.shift_normal * caster.normal;
     const cv::Matx33d d1 =
         low1.inv() * plane_to_frame(k1, camera.pose, caster.base + caster.offset * caster.normal, caster.along, shift);
-    if (!well_formed(d0)) {
+    if (!well_formed_homography(d0)) {
         ++stats_.skipped_edge_on;
         return false;
     }
-    if (!well_formed(d1)) {
+    if (!well_formed_homography(d1)) {
         ++stats_.skipped_degenerate;
         return false;
     }
     const cv::Matx33d e1 = d1.inv();  // this field's low-res raster -> polygon (s, h) / depth
-    if (!finite(e1)) {
+    if (!finite_matrix(e1)) {
         ++stats_.skipped_degenerate;
         return false;
     }
 
     // Floor scale: low-res pixels per image-plane unit across and down, and the constant part of
     // the floor area per low-res pixel (|shift_normal| |det e1| / w^3, w the third coordinate).
-    const double kx = k1.fx / scale_x_;
-    const double ky = k1.fy / (lines1.a * scale_y_);
+    const double kx = k1.fx / raster_.scale_x;
+    const double ky = k1.fy / (lines1.a * raster_.scale_y);
     sigma_y_per_x_ = static_cast<float>(ky / kx);
     const double area_const = std::abs(caster.shift_normal * cv::determinant(e1));
     const double sigma_const = std::sqrt(kx / ky);
@@ -409,21 +316,8 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
     // The footprint (the polygon's shadow) clipped to the part in front of this camera.
     const std::array<cv::Vec2d, 4> corners = {cv::Vec2d{-half_w, 0.0}, cv::Vec2d{half_w, 0.0},
                                               cv::Vec2d{half_w, height}, cv::Vec2d{-half_w, height}};
-    const auto depth = [&](const cv::Vec2d& p) { return d1(2, 0) * p[0] + d1(2, 1) * p[1] + d1(2, 2); };
     std::array<cv::Vec2d, 8> clipped;
-    int n_clipped = 0;
-    for (std::size_t i = 0; i < corners.size(); ++i) {
-        const cv::Vec2d& a = corners[i];
-        const cv::Vec2d& b = corners[(i + 1) % corners.size()];
-        const double da = depth(a) - kNearClip;
-        const double db = depth(b) - kNearClip;
-        if (da >= 0.0) {
-            clipped[static_cast<std::size_t>(n_clipped++)] = a;
-        }
-        if ((da >= 0.0) != (db >= 0.0)) {
-            clipped[static_cast<std::size_t>(n_clipped++)] = a + (b - a) * (da / (da - db));
-        }
-    }
+    const int n_clipped = clip_in_front(d1, corners, kNearClip, clipped);
     if (n_clipped == 0) {
         ++stats_.out_of_view;
         return false;
@@ -445,14 +339,15 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
     const int margin_y = to_int(std::ceil(kKernelRadiusSigmas * sigma_bound * sigma_y_per_x_)) + 1;
     const cv::Rect footprint(cv::Point(to_int(std::floor(min_x)) - 1, to_int(std::floor(min_y)) - 1),
                              cv::Point(to_int(std::ceil(max_x)) + 1, to_int(std::ceil(max_y)) + 1));
-    const cv::Rect picture(0, 0, low_w_, low_h_);
+    const cv::Rect picture(0, 0, raster_.low_w, raster_.low_h);
     const cv::Rect grown(footprint.x - margin_x, footprint.y - margin_y, footprint.width + 2 * margin_x,
                          footprint.height + 2 * margin_y);
     if ((grown & picture).empty()) {
         ++stats_.out_of_view;
         return false;
     }
-    const cv::Rect extended(-margin_cap_x_, -margin_cap_y_, low_w_ + 2 * margin_cap_x_, low_h_ + 2 * margin_cap_y_);
+    const cv::Rect extended(-margin_cap_x_, -margin_cap_y_, raster_.low_w + 2 * margin_cap_x_,
+                            raster_.low_h + 2 * margin_cap_y_);
     roi_ = grown & extended;
     const cv::Rect buf(roi_.x + margin_cap_x_, roi_.y + margin_cap_y_, roi_.width, roi_.height);
     cv::Mat warped = warped_buf_(buf);
@@ -462,8 +357,8 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
 
     // The matte, warped: this field's roi pixel (index) -> the matte's low-res raster (index).
     // Not const: warpPerspective gets a header on it, not a copy.
-    cv::Matx33d to_matte = translation(-0.5, -0.5) * d0 * e1 * translation(roi_.x + 0.5, roi_.y + 0.5);
-    if (!finite(to_matte)) {
+    cv::Matx33d to_matte = translation_matrix(-0.5, -0.5) * d0 * e1 * translation_matrix(roi_.x + 0.5, roi_.y + 0.5);
+    if (!finite_matrix(to_matte)) {
         ++stats_.skipped_degenerate;
         return false;
     }
@@ -483,7 +378,7 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
                 float* hard = hard_.ptr<float>(j);
                 float* sig = pos_.ptr<float>(j);
                 const double y = roi_.y + j + 0.5;
-                const bool row_in_picture = y > 0.0 && y < low_h_;
+                const bool row_in_picture = y > 0.0 && y < raster_.low_h;
                 // Homogeneous coordinates step linearly along the row.
                 const double x0 = roi_.x + 0.5;
                 cv::Vec3d e = e1 * cv::Vec3d(x0, y, 1.0);
@@ -491,7 +386,7 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
                 double w_matte = d0e1(2, 0) * x0 + d0e1(2, 1) * y + d0e1(2, 2);
                 const double dw_matte = d0e1(2, 0);
                 const int picture_begin = std::max(0, -roi_.x);
-                const int picture_end = std::min(roi_.width, low_w_ - roi_.x);
+                const int picture_end = std::min(roi_.width, raster_.low_w - roi_.x);
                 for (int i = 0; i < roi_.width; ++i, e += de, w_matte += dw_matte) {
                     // Scaled by the positive 1/depth: compared without dividing.
                     const bool inside = e[2] > 0.0 && w_matte > 0.0 && std::abs(e[0]) <= half_w * e[2] && e[1] >= 0.0 &&
@@ -627,7 +522,7 @@ void ShadowPass::combine() {
         });
     }
     // Into the picture's low-res map, times the strength.
-    map_area_ = roi_ & cv::Rect(0, 0, low_w_, low_h_);
+    map_area_ = roi_ & cv::Rect(0, 0, raster_.low_w, raster_.low_h);
     const cv::Mat from = acc_(cv::Rect(map_area_.x - roi_.x, map_area_.y - roi_.y, map_area_.width, map_area_.height));
     from.convertTo(map_(map_area_), CV_32F, strength_);
 }
@@ -650,15 +545,15 @@ void ShadowPass::upsample_rows() {
         if (end > first) {
             Span& s = low_span_[static_cast<std::size_t>(j)];
             s.begin = align_down4(reach_begin_[static_cast<std::size_t>(first)]);
-            s.end = std::min(width_, (reach_end_[static_cast<std::size_t>(end - 1)] + 3) & ~3);
+            s.end = std::min(raster_.width, (reach_end_[static_cast<std::size_t>(end - 1)] + 3) & ~3);
         }
     }
     // Each row upsampled where it or a neighbour has shadow: a field row blends two neighbours.
     const int j_begin = std::max(0, map_area_.y - 1);
-    const int j_end = std::min(low_h_, map_area_.y + map_area_.height + 1);
+    const int j_end = std::min(raster_.low_h, map_area_.y + map_area_.height + 1);
     for (int j = j_begin; j < j_end; ++j) {
-        Span ready{width_, 0};
-        for (int n = std::max(0, j - 1); n <= std::min(low_h_ - 1, j + 1); ++n) {
+        Span ready{raster_.width, 0};
+        for (int n = std::max(0, j - 1); n <= std::min(raster_.low_h - 1, j + 1); ++n) {
             const Span& s = low_span_[static_cast<std::size_t>(n)];
             if (s.end > s.begin) {
                 ready.begin = std::min(ready.begin, s.begin);
@@ -684,13 +579,14 @@ void ShadowPass::upsample_rows() {
 }
 
 void ShadowPass::run(const KeyedRow& row) const {
-    if (!active_ || row.row < 0 || row.row >= rows_ || row.width != width_) {
+    if (!active_ || row.row < 0 || row.row >= raster_.rows || row.width != raster_.width) {
         return;
     }
     const RowTap& tap = row_taps_[static_cast<std::size_t>(row.row)];
     const Span& s0 = low_span_[static_cast<std::size_t>(tap.j0)];
     const Span& s1 = low_span_[static_cast<std::size_t>(tap.j1)];
-    const int begin = std::min(s0.end > s0.begin ? s0.begin : width_, s1.end > s1.begin ? s1.begin : width_);
+    const int begin =
+        std::min(s0.end > s0.begin ? s0.begin : raster_.width, s1.end > s1.begin ? s1.begin : raster_.width);
     const int end = std::max(s0.end > s0.begin ? s0.end : 0, s1.end > s1.begin ? s1.end : 0);
     if (end <= begin) {
         return;
