@@ -7,6 +7,7 @@
 #include <opencv2/core/hal/intrin.hpp>
 
 #include "render/colour_match.hpp"
+#include "render/garbage_matte.hpp"
 #include "render/reflection.hpp"
 #include "render/shadow.hpp"
 
@@ -45,6 +46,13 @@ std::unique_ptr<RowPass> make_colour_match(const Scene& scene, const VideoFormat
     return std::make_unique<ColourMatchPass>(*scene.colour);
 }
 
+std::unique_ptr<RowPass> make_garbage_matte(const Scene& scene, const VideoFormat& format) {
+    if (!scene.garbage_matte) {
+        throw std::invalid_argument("scene " + scene.name + ": garbage_matte needs the [garbage_matte] screen");
+    }
+    return std::make_unique<GarbageMattePass>(*scene.garbage_matte, format);
+}
+
 std::unique_ptr<RowPass> make_shadow(const Scene& scene, const VideoFormat& format) {
     if (!scene.shadow) {
         throw std::invalid_argument("scene " + scene.name + ": shadow needs the [shadow] light");
@@ -65,6 +73,7 @@ struct Registered {
 
 // One entry per effect that works on keyed rows, in pipeline order.
 const Registered kRowPasses[] = {
+    {Effect::garbage_matte, make_garbage_matte},
     {Effect::shadow, make_shadow},
     {Effect::reflection, make_reflection},
     {Effect::colour_match, make_colour_match},

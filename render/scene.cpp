@@ -21,6 +21,8 @@ BackgroundSettings background_settings_from(config::Table& bg) {
 
 std::string_view effect_name(Effect e) {
     switch (e) {
+        case Effect::garbage_matte:
+            return "garbage_matte";
         case Effect::shadow:
             return "shadow";
         case Effect::reflection:
@@ -32,10 +34,12 @@ std::string_view effect_name(Effect e) {
 }
 
 const std::vector<Effect>& all_effects() {
-    // The thesis's order: shadows on the set, then the live element. The reflection after the
-    // shadow: the shadow takes the scene's light off the floor, the mirrored talent is its own
-    // light (render/reflection.hpp).
-    static const std::vector<Effect> effects = {Effect::shadow, Effect::reflection, Effect::colour_match};
+    // The garbage matte first: it decides what of the live element is the talent, which the
+    // others cast, mirror and match. Then the thesis's order: shadows on the set, then the live
+    // element. The reflection after the shadow: the shadow takes the scene's light off the floor,
+    // the mirrored talent is its own light (render/reflection.hpp).
+    static const std::vector<Effect> effects = {Effect::garbage_matte, Effect::shadow, Effect::reflection,
+                                                Effect::colour_match};
     return effects;
 }
 
@@ -111,6 +115,13 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
     }
     if (auto reflection = root.table("reflection")) {
         s.reflection = reflection_settings_from(*reflection);
+    }
+    if (auto garbage = root.table("garbage_matte")) {
+        s.garbage_matte = garbage_matte_settings_from(*garbage);
+    }
+    if (s.wants(Effect::garbage_matte) && !s.garbage_matte) {
+        root.fail("garbage_matte",
+                  "the scene asks for garbage_matte: it needs a [garbage_matte] table with the screen's quads");
     }
     if (s.wants(Effect::shadow) && !s.shadow) {
         root.fail("shadow", "the scene asks for shadow: it needs a [shadow] table with the light");

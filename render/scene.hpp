@@ -15,6 +15,8 @@
 //   [talent]                          # the video polygon: where the talent stands
 //   [shadow]                          # shadow: the light
 //   [reflection]                      # reflection: opacity, fade, floor extent, blur, resolution
+//   [garbage_matte]                   # garbage_matte: feather_px and the screen's quads
+//   [[garbage_matte.screen]]          # a = [x, y, z], b, c, d: one flat piece of the green screen
 #pragma once
 
 #include <cstdint>
@@ -25,6 +27,7 @@
 
 #include "config/reader.hpp"
 #include "render/colour_match.hpp"
+#include "render/garbage_matte_settings.hpp"
 #include "render/panorama.hpp"
 #include "render/reflection_settings.hpp"
 #include "render/shadow_settings.hpp"
@@ -44,9 +47,10 @@ struct BackgroundSettings {
 BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {
-    shadow,        // the talent's silhouette cast on the floor by the scene's light (negative light)
-    reflection,    // the talent mirrored in the floor in front of it, at partial opacity
-    colour_match,  // the live element's black and white points from the scene's references
+    garbage_matte,  // what the camera sees past the green screen's edges is cut from the live element
+    shadow,         // the talent's silhouette cast on the floor by the scene's light (negative light)
+    reflection,     // the talent mirrored in the floor in front of it, at partial opacity
+    colour_match,   // the live element's black and white points from the scene's references
 };
 
 // The name used in scene files and logs.
@@ -68,6 +72,8 @@ struct Scene {
     std::optional<ShadowSettings> shadow;
     // [reflection]: how the floor mirrors the talent (reflection; every key has a default).
     ReflectionSettings reflection;
+    // [garbage_matte]: where the green screen is (garbage_matte needs it).
+    std::optional<GarbageMatteSettings> garbage_matte;
 
     bool wants(Effect e) const;
 };

@@ -10,6 +10,7 @@
 
 #include "bench/accuracy/report.hpp"
 #include "core/video_format.hpp"
+#include "render/garbage_matte.hpp"
 #include "render/reflection.hpp"
 #include "render/shadow.hpp"
 #include "sim/synthetic_camera.hpp"
@@ -108,6 +109,61 @@ void reflection_rows(std::ostream& md, const VideoFormat& format, const sim::Sce
     md << "\n";
 }
 
+// The garbage matte (`[garbage_matte] feather_px`): a studio corner (a 6 x 3 m back wall at 6 m and
+// the floor in front of it) seen from high and wide, so the picture shows the studio past the
+// wall's top and ends.
+void garbage_matte_rows(std::ostream& md, const VideoFormat& format) {
+    render::GarbageMatteSettings base;
+    base.screens.push_back({{glm::dvec3(-3.0, 6.0, 0.0), glm::dvec3(3.0, 6.0, 0.0), glm::dvec3(3.0, 6.0, 3.0),
+                             glm::dvec3(-3.0, 6.0, 3.0)}});
+    base.screens.push_back({{glm::dvec3(-3.0, 1.0, 0.0), glm::dvec3(3.0, 1.0, 0.0), glm::dvec3(3.0, 6.0, 0.0),
+                             glm::dvec3(-3.0, 6.0, 0.0)}});
+    const tracking::CameraState camera = look_at({0.8, -3.0, 2.2}, {0.0, 6.0, 1.0}, tracking::deg_to_rad(70.0));
+    progress("effects: garbage matte reference");
+    const cv::Mat reference = render::reference_screen_coverage(base, format, camera, 0, 4);
+    md << "### The garbage matte (`[garbage_matte] feather_px`)\n\n"
+       << "One 1080i59.94 field: a studio corner (a 6 x 3 m back wall at 6 m and the floor in front of it, two "
+          "quads) seen from (0.8, -3.0, 2.2) m with a 70 deg lens, so the picture shows the studio over the wall "
+          "and past its ends. Error: the matte against the screen's coverage of each pixel by 4 x 4 view rays "
+          "(`render::reference_screen_coverage`): mean absolute difference over the field (the feather softens "
+          "on purpose: it is the price of an edge that does not alias). Time: `begin_field` (project, fill, "
+          "feather) plus every row's `run` on a keyed row, median of 30, on the field thread.\n\n"
+       << "| feather_px | mean abs difference from the coverage | time per field median (ms) | p99 (ms) | notes |\n"
+       << "|---:|---:|---:|---:|---|\n";
+    std::vector<float> planes(static_cast<std::size_t>(8 * format.width), 0.5f);
+    for (const double feather : {0.0, 1.5, 4.0}) {
+        render::GarbageMatteSettings s = base;
+        s.feather_px = feather;
+        progress("effects: garbage matte, feather " + fixed(feather, 1));
+        render::GarbageMattePass pass(s, format);
+        std::vector<double> ns;
+        for (int i = 0; i < 31; ++i) {
+            const auto t0 = SteadyClock::now();
+            pass.begin_field(camera, 0, render::PreviousField{cv::Mat(), cv::Mat(), 0});
+            for (int r = 0; r < format.field_height(); ++r) {
+                float* p = planes.data();
+                const int w = format.width;
+                pass.run(
+                    render::KeyedRow{r, w, p, p + w, p + 2 * w, p + 3 * w, p + 4 * w, p + 5 * w, p + 6 * w, nullptr});
+            }
+            if (i > 0) {
+                ns.push_back(elapsed_ns(t0, SteadyClock::now()));
+            }
+        }
+        double diff = 0.0;
+        for (int r = 0; r < reference.rows; ++r) {
+            for (int x = 0; x < reference.cols; ++x) {
+                diff += std::abs(pass.matte().at<std::uint8_t>(r, x) / 255.0 - reference.at<float>(r, x));
+            }
+        }
+        const Stats t = summarize(ns);
+        md << "| " << fixed(feather, 1) << " | " << fixed(diff / static_cast<double>(reference.total()), 4) << " | "
+           << ms(t.median) << " | " << ms(t.p99) << " | "
+           << (feather == render::GarbageMatteSettings{}.feather_px ? "the default" : "") << " |\n";
+    }
+    md << "\n";
+}
+
 }  // namespace
 
 void effects_table(std::ostream& md, const sim::SceneSettings& scene) {
@@ -167,6 +223,7 @@ void effects_table(std::ostream& md, const sim::SceneSettings& scene) {
     }
     md << "\n";
     reflection_rows(md, format, scene, talent);
+    garbage_matte_rows(md, format);
 }
 
 }  // namespace vset::bench

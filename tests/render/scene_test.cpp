@@ -79,7 +79,8 @@ TEST(Scene, RejectsUnknownRepeatedEffectsAndUnknownKeys) {
         parse("[scene]\neffects = [\"lens_flare\"]\n");
         FAIL() << "accepted an unknown effect";
     } catch (const config::ConfigError& e) {
-        EXPECT_NE(std::string(e.what()).find("unknown effect \"lens_flare\" (known: shadow, reflection, colour_match)"),
+        EXPECT_NE(std::string(e.what()).find(
+                      "unknown effect \"lens_flare\" (known: garbage_matte, shadow, reflection, colour_match)"),
                   std::string::npos)
             << e.what();
     }
