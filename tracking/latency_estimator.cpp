@@ -361,21 +361,28 @@ std::optional<LatencyEstimate> LatencyEstimator::compute(const char** why_not) {
     // at the coarse peak. The update uses the wide-baseline derivative and nothing quadratic in
     // the interpolated source velocity: the noise variance of a linear interpolation changes with
     // the fractional lag, so maximising rho(tau) itself is pulled towards grid points or midpoints.
-    // The slope of the fit's score is scale sum a_true . a, estimated as sum a_ref . a with the
-    // reference's own wide-baseline derivative: its noise is independent of the source's, so the
-    // sum is unbiased. sum |a|^2 would add the source's derivative noise squared: with a noisy
-    // source (a magnetic tracker's 0.1 degree) that is many times the motion's, so the steps came
-    // out that much too short (no convergence) and sigma that much too small.
+    // The slope of the fit's score is scale sum a_true . a. With a precise source, scale sum |a|^2
+    // estimates it best. With a noisy one (a magnetic tracker's 0.1 degree) sum |a|^2 adds the
+    // derivative's noise power, many times the motion's: the steps come out that much too short
+    // (no convergence) and sigma that much too small. Then sum a_ref . a, with the reference's
+    // own derivative (an independent noise), is the estimate: unbiased, as long as the reference
+    // is the cleaner stream (a pattern tracker that lost fields has its velocity bridged over
+    // the gaps, which also flattens its derivative). Which stream is cleaner is read off the
+    // derivative powers at the coarse peak.
     const double baseline_s = static_cast<double>(2 * H) * cfg.step.seconds();
     const auto h = static_cast<std::size_t>(H);
     auto ref_accel_ok = [&](std::size_t k) {
         return k >= h && k + h < n_grid && ref_vel_.valid[k - h] && ref_vel_.valid[k + h];
     };
     struct Fit {
-        double score = 0.0;      // sum e . a
-        double curvature = 0.0;  // sum a_ref . a: the score's slope, scale sum |a_true|^2
+        double score = 0.0;            // sum e . a
+        double curvature = 0.0;        // the score's slope (scale sum |a_true|^2), as chosen above
+        double source_power = 0.0;     // sum |a|^2
+        double cross_power = 0.0;      // sum a_ref . a
+        double reference_power = 0.0;  // sum |a_ref|^2
         double rs = 0.0, rr = 0.0, ss = 0.0;
     };
+    bool cross_slope = false;
     auto fit_at = [&](double f, double scale, bool keep_accel) {
         Fit fit;
         for (std::size_t k = 0; k < n_grid; ++k) {
@@ -394,15 +401,22 @@ std::optional<LatencyEstimate> LatencyEstimator::compute(const char** why_not) {
                 accel_[k] = a;
             }
             fit.score += s_k;
-            fit.curvature += glm::dot((wr[k + h] - wr[k - h]) / baseline_s, a);
+            const glm::dvec3 a_ref = (wr[k + h] - wr[k - h]) / baseline_s;
+            fit.source_power += glm::dot(a, a);
+            fit.cross_power += glm::dot(a_ref, a);
+            fit.reference_power += glm::dot(a_ref, a_ref);
             fit.rs += glm::dot(wr[k], b);
             fit.rr += glm::dot(wr[k], wr[k]);
             fit.ss += glm::dot(b, b);
         }
+        fit.curvature = cross_slope ? fit.cross_power : scale * fit.source_power;
         return fit;
     };
     const Fit at_peak = fit_at(0.0, 0.0, false);
     const double scale = at_peak.rs / at_peak.ss;
+    // Both carry the same motion (the reference scale times the source's), so the one with more
+    // derivative power carries more noise.
+    cross_slope = scale * scale * at_peak.source_power > at_peak.reference_power;
     double f = 0.0;
     bool converged = false;
     for (int i = 0; i < kMaxIterations && !converged; ++i) {
