@@ -73,8 +73,18 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
 
 FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background,
                                  RowPasses passes, const CleanPlate* clean_plate)
+    : FieldCompositor(settings, format, std::make_unique<Panorama>(std::move(background)), std::move(passes),
+                      clean_plate) {}
+
+FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format,
+                                 std::unique_ptr<Background> background)
+    : FieldCompositor(settings, format, std::move(background), build_row_passes(settings.scene, format)) {}
+
+FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format,
+                                 std::unique_ptr<Background> background, RowPasses passes,
+                                 const CleanPlate* clean_plate)
     : format_(format),
-      panorama_(std::move(background)),
+      source_(std::move(background)),
       keyer_(settings.keyer, format.matrix),
       codec_(format.matrix),
       passes_(std::move(passes)) {
@@ -84,11 +94,15 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
     if (format.width <= 0 || format.width % 2 != 0 || format.field_height() <= 0) {
         throw std::invalid_argument("compositor: format " + format.name + " needs an even width and rows");
     }
-    panorama_.set_map_step(settings.scene.background.map_step);
+    if (!source_) {
+        throw std::invalid_argument("compositor: no background");
+    }
+    source_->set_map_step(settings.scene.background.map_step);
     const auto w = static_cast<std::size_t>(format.width);
     band_floats_ = (general_path() ? 14 : 9) * w;
     scratch_.assign(band_floats_ * kBands, 0.f);
     background_.create(format.field_height(), 3 * format.width, CV_32FC1);
+    background_scratch_.resize(source_->scratch_floats(format.width) * kBands);
 }
 
 void FieldCompositor::process(const VideoField& live, const tracking::CameraState& camera, VideoField& out,
@@ -103,7 +117,7 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     const int parity = format_.interlaced() ? (live.parity != 0 ? 1 : 0) : 0;
 
     const MonoInstant t0 = now_monotonic();
-    panorama_.render_planar(camera, format_, parity, background_);
+    render_background_planar(*source_, camera, format_, parity, background_, background_scratch_);
     for (const auto& pass : passes_) {
         pass->begin_field(camera, parity, previous_matte_);
     }
@@ -195,7 +209,7 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
 }
 
 void FieldCompositor::set_quality(const QualityLevel& level) {
-    panorama_.set_map_step(level.map_step);
+    source_->set_map_step(level.map_step);
     for (auto& pass : passes_) {
         if (auto changed = pass->at_quality(level)) {
             pass = std::move(changed);

@@ -1,9 +1,10 @@
-// Per-field compositor: panorama background for the field's camera and parity, linear key of
+// Per-field compositor: the background (panorama or light field) for the field's camera and parity, linear key of
 // the live field, the scene's row passes (render/pipeline.hpp), premultiplied "over" in linear
 // light, encode back to 4:2:2.
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -11,6 +12,7 @@
 #include "core/image.hpp"
 #include "core/row_codec.hpp"
 #include "core/video_format.hpp"
+#include "render/background.hpp"
 #include "render/keyer.hpp"
 #include "render/keyers.hpp"
 #include "render/panorama.hpp"
@@ -21,7 +23,7 @@
 namespace vset::render {
 
 struct StageTimes {
-    std::int64_t background_ns = 0;     // panorama render
+    std::int64_t background_ns = 0;     // background render
     std::int64_t key_composite_ns = 0;  // decode, key, row passes, over, encode
 };
 
@@ -35,6 +37,10 @@ public:
     // clean-plate keyer needs (read only for [render.keyer] type = "clean_plate").
     FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background, RowPasses passes,
                     const CleanPlate* clean_plate = nullptr);
+    // Any background (not null), the scene's passes or the given ones.
+    FieldCompositor(const RenderSettings& settings, const VideoFormat& format, std::unique_ptr<Background> background);
+    FieldCompositor(const RenderSettings& settings, const VideoFormat& format, std::unique_ptr<Background> background,
+                    RowPasses passes, const CleanPlate* clean_plate = nullptr);
 
     // `live.image` must be format.width x format.field_height(). Writes `out` (same index,
     // parity, interlacing and capture instant as `live`; image allocated only on first use or a
@@ -45,7 +51,7 @@ public:
 
     // Last rendered background, row-planar (see Panorama::render_planar).
     const cv::Mat& background() const { return background_; }
-    Panorama& panorama() { return panorama_; }
+    Background& background_source() { return *source_; }
     const LinearKeyer& keyer() const { return keyer_; }
     const VideoFormat& format() const { return format_; }
     // The names of the row passes built, in the order they run; empty: the fused key-and-over.
@@ -60,13 +66,14 @@ private:
     bool general_path() const { return row_keyer_ != nullptr || !passes_.empty(); }
 
     VideoFormat format_;
-    Panorama panorama_;
+    std::unique_ptr<Background> source_;
     LinearKeyer keyer_;
     RowCodec codec_;
     std::unique_ptr<Keyer> row_keyer_;  // binary or clean plate; null: the linear keyer_ (fused)
     RowPasses passes_;
     cv::Mat background_;
-    cv::Mat previous_matte_;  // the last field's matte, for passes that cast it (the shadow)
+    std::vector<float> background_scratch_;  // the background's per-band rows
+    cv::Mat previous_matte_;                 // the last field's matte, for passes that cast it (the shadow)
     // Per band: live R, G, B, out R, G, B, encode scratch (3 rows); with passes or a row keyer
     // also foreground R, G, B, alpha and shadow.
     std::vector<float> scratch_;

@@ -14,6 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/colour.hpp"
+#include "render/texture16.hpp"
 
 namespace vset::render {
 
@@ -22,7 +23,6 @@ namespace {
 constexpr double kPi = std::numbers::pi;
 constexpr double kTwoPi = 2.0 * std::numbers::pi;
 constexpr double kDeg = kPi / 180.0;
-constexpr float kU16ToUnit = 1.f / 65535.f;
 // Rows are processed in this many bands; more bands than cores keeps the load balanced when one
 // core is busy with something else.
 constexpr int kBands = 16;
@@ -55,36 +55,6 @@ glm::dmat3 rotation_of(const tracking::CameraState& camera) {
     return glm::mat3_cast(glm::normalize(camera.pose.orientation));
 }
 
-struct Lens {
-    tracking::Intrinsics k;
-    bool interlaced = false;
-    int parity = 0;
-    int width = 0;
-    int rows = 0;
-};
-
-Lens lens_of(const tracking::CameraState& camera, const VideoFormat& format, int parity) {
-    if (format.width <= 0 || format.height <= 0) {
-        throw std::invalid_argument("panorama render: empty video format");
-    }
-    if (!(camera.hfov > 0.0 && camera.hfov < kPi)) {
-        throw std::invalid_argument("panorama render: hfov must be in (0, 180) degrees");
-    }
-    Lens l;
-    l.k = tracking::Intrinsics::from_hfov(camera.hfov, format.width, format.height, format.pixel_aspect.value());
-    l.interlaced = format.interlaced();
-    l.parity = l.interlaced ? (parity != 0 ? 1 : 0) : 0;
-    l.width = format.width;
-    l.rows = format.field_height();
-    return l;
-}
-
-// Frame v coordinate of the centre of field row `row` (continuous, so grid nodes past the last
-// row extrapolate consistently).
-double frame_v(const Lens& l, double row) {
-    return l.interlaced ? 2.0 * row + l.parity + 0.5 : row + 0.5;
-}
-
 }  // namespace
 
 glm::dvec3 direction_of(double lon, double lat) {
@@ -95,33 +65,38 @@ Panorama::Panorama(const cv::Mat& linear_rgb, int map_step) {
     if (linear_rgb.empty() || linear_rgb.cols < 8 || linear_rgb.rows < 4) {
         throw std::invalid_argument("panorama: texture must be at least 8 x 4 pixels");
     }
-    cv::Mat rgb16;
-    if (linear_rgb.type() == CV_16UC3) {
-        rgb16 = linear_rgb;
-    } else if (linear_rgb.type() == CV_32FC3) {
-        linear_rgb.convertTo(rgb16, CV_16UC3, 65535.0);  // saturates to [0, 65535]
-    } else {
-        throw std::invalid_argument("panorama: texture must be CV_16UC3 or CV_32FC3 linear RGB");
-    }
+    const cv::Mat rgb16 = linear_rgb16_of(linear_rgb, "panorama: texture");
     width_ = rgb16.cols;
     height_ = rgb16.rows;
     texture_ = padded_texture(rgb16);
     set_map_step(map_step);
 }
 
-Panorama Panorama::from_file(const std::string& path, Transfer transfer, int map_step) {
+cv::Mat linear_rgb16_of(const cv::Mat& linear_rgb, const char* what) {
+    if (linear_rgb.type() == CV_16UC3) {
+        return linear_rgb;
+    }
+    if (linear_rgb.type() == CV_32FC3) {
+        cv::Mat rgb16;
+        linear_rgb.convertTo(rgb16, CV_16UC3, 65535.0);  // saturates to [0, 65535]
+        return rgb16;
+    }
+    throw std::invalid_argument(std::string(what) + " must be CV_16UC3 or CV_32FC3 linear RGB");
+}
+
+cv::Mat read_image_bgr8(const std::string& path, const char* who) {
     // Checked first so a missing file is our error, not an OpenCV log line.
     if (!std::filesystem::is_regular_file(path)) {
-        throw std::runtime_error("panorama: no image file '" + path + "'");
+        throw std::runtime_error(std::string(who) + ": no image file '" + path + "'");
     }
-    const cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
+    cv::Mat bgr = cv::imread(path, cv::IMREAD_COLOR);
     if (bgr.empty()) {
-        throw std::runtime_error("panorama: cannot read image '" + path + "'");
+        throw std::runtime_error(std::string(who) + ": cannot read image '" + path + "'");
     }
-    if (std::abs(bgr.cols - 2 * bgr.rows) > std::max(2, bgr.cols / 100)) {
-        throw std::runtime_error("panorama: image '" + path + "' is " + std::to_string(bgr.cols) + " x " +
-                                 std::to_string(bgr.rows) + ", an equirectangular panorama must be 2:1");
-    }
+    return bgr;
+}
+
+cv::Mat linear_rgb16_from_bgr8(const cv::Mat& bgr, Transfer transfer) {
     std::array<std::uint16_t, 256> lut{};
     for (int i = 0; i < 256; ++i) {
         const double s = i / 255.0;
@@ -143,7 +118,16 @@ Panorama Panorama::from_file(const std::string& path, Transfer transfer, int map
             dst[3 * c + 2] = lut[src[3 * c + 0]];
         }
     }
-    return Panorama(rgb16, map_step);
+    return rgb16;
+}
+
+Panorama Panorama::from_file(const std::string& path, Transfer transfer, int map_step) {
+    const cv::Mat bgr = read_image_bgr8(path, "panorama");
+    if (std::abs(bgr.cols - 2 * bgr.rows) > std::max(2, bgr.cols / 100)) {
+        throw std::runtime_error("panorama: image '" + path + "' is " + std::to_string(bgr.cols) + " x " +
+                                 std::to_string(bgr.rows) + ", an equirectangular panorama must be 2:1");
+    }
+    return Panorama(linear_rgb16_from_bgr8(bgr, transfer), map_step);
 }
 
 void Panorama::set_map_step(int step) {
@@ -180,7 +164,7 @@ glm::dvec3 Panorama::sample(double x, double y) const {
 }
 
 void Panorama::build_grid(const tracking::CameraState& camera, const VideoFormat& format, int parity, int step) {
-    const Lens l = lens_of(camera, format, parity);
+    const FieldLens l = field_lens(camera, format, parity, "panorama render");
     const glm::dmat3 rot = rotation_of(camera);
     // Nodes every `step` pixels, the last one at or past the last pixel centre.
     grid_cols_ = (l.width - 1 + step - 1) / step + 1;
@@ -197,7 +181,7 @@ void Panorama::build_grid(const tracking::CameraState& camera, const VideoFormat
     const double h = height_;
     cv::parallel_for_(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
         for (int i = range.start; i < range.end; ++i) {
-            const double cz = -(frame_v(l, static_cast<double>(i) * step) - l.k.cy) / l.k.fy;
+            const double cz = -(l.frame_v(static_cast<double>(i) * step) - l.k.cy) / l.k.fy;
             float* gx = grid_x_.data() + static_cast<std::size_t>(i) * grid_cols_;
             float* gy = grid_y_.data() + static_cast<std::size_t>(i) * grid_cols_;
             for (int j = 0; j < grid_cols_; ++j) {
@@ -221,13 +205,10 @@ void Panorama::lookup_row(int row, float* xs, float* ys) const {
     const auto unwrap = [&](float v, float ref) __attribute__((always_inline)) {
         return v - ref > half ? v - w : (ref - v > half ? v + w : v);
     };
-    int i = row / step;
-    float fy = 0.f;
-    if (grid_rows_ > 1) {
-        i = std::min(i, grid_rows_ - 2);
-        fy = static_cast<float>(row - i * step) / static_cast<float>(step);
-    }
-    const int i1 = grid_rows_ > 1 ? i + 1 : i;
+    const GridRows around = grid_rows_around(row, step, grid_rows_);
+    const int i = around.top;
+    const int i1 = around.bottom;
+    const float fy = around.weight;
     const float* tx = grid_x_.data() + static_cast<std::size_t>(i) * grid_cols_;
     const float* ty = grid_y_.data() + static_cast<std::size_t>(i) * grid_cols_;
     const float* bx = grid_x_.data() + static_cast<std::size_t>(i1) * grid_cols_;
@@ -288,45 +269,10 @@ void Panorama::render_row(int row, float* __restrict r, float* __restrict g, flo
     lookup_row(row, xs, ys);
     const std::size_t tex_step = texture_.step1();
     const std::uint16_t* __restrict tex = texture_.ptr<std::uint16_t>(0);
-    const cv::v_float32x4 scale = cv::v_setall_f32(kU16ToUnit);
-    // One pixel: the two texels of each texture row are 16 contiguous bytes (R, G, B, unused),
-    // so one load per texture row feeds a 4-lane bilinear lerp.
     const auto pixel = [&](int c) __attribute__((always_inline)) {
-        const float x = xs[c];
-        const float y = ys[c];
-        const int ix = static_cast<int>(x);  // x, y >= 0: truncation is floor
-        const int iy = static_cast<int>(y);
-        const cv::v_float32x4 fx = cv::v_setall_f32(x - static_cast<float>(ix));
-        const cv::v_float32x4 fy = cv::v_setall_f32(y - static_cast<float>(iy));
-        const std::uint16_t* p0 = tex + static_cast<std::size_t>(iy) * tex_step + 4 * static_cast<std::size_t>(ix);
-        cv::v_uint32x4 a0, a1, b0, b1;
-        cv::v_expand(cv::v_load(p0), a0, a1);
-        cv::v_expand(cv::v_load(p0 + tex_step), b0, b1);
-        const cv::v_float32x4 fa0 = cv::v_cvt_f32(cv::v_reinterpret_as_s32(a0));
-        const cv::v_float32x4 fa1 = cv::v_cvt_f32(cv::v_reinterpret_as_s32(a1));
-        const cv::v_float32x4 fb0 = cv::v_cvt_f32(cv::v_reinterpret_as_s32(b0));
-        const cv::v_float32x4 fb1 = cv::v_cvt_f32(cv::v_reinterpret_as_s32(b1));
-        const cv::v_float32x4 top = cv::v_fma(fa1 - fa0, fx, fa0);
-        const cv::v_float32x4 bot = cv::v_fma(fb1 - fb0, fx, fb0);
-        return cv::v_fma(bot - top, fy, top) * scale;
+        return bilinear_rgba16(tex, tex_step, xs[c], ys[c]);
     };
-    int c = 0;
-    // Four pixels' (R, G, B, unused) vectors transpose into R, G, B vectors of four pixels.
-    for (; c + 4 <= width; c += 4) {
-        cv::v_float32x4 p0 = pixel(c), p1 = pixel(c + 1), p2 = pixel(c + 2), p3 = pixel(c + 3);
-        cv::v_float32x4 vr, vg, vb, unused;
-        cv::v_transpose4x4(p0, p1, p2, p3, vr, vg, vb, unused);
-        cv::v_store(r + c, vr);
-        cv::v_store(g + c, vg);
-        cv::v_store(b + c, vb);
-    }
-    for (; c < width; ++c) {
-        float v[4];
-        cv::v_store(v, pixel(c));
-        r[c] = v[0];
-        g[c] = v[1];
-        b[c] = v[2];
-    }
+    store_planar_row(width, pixel, r, g, b);
 }
 
 void Panorama::render(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out) {
@@ -363,24 +309,7 @@ void Panorama::render(const tracking::CameraState& camera, const VideoFormat& fo
 }
 
 void Panorama::render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out) {
-    prepare(camera, format, parity);
-    const int width = field_width_;
-    const int rows = field_rows_;
-    out.create(rows, 3 * width, CV_32FC1);
-    const auto w = static_cast<std::size_t>(width);
-    const std::size_t per_band = 2 * w;
-    if (band_scratch_.size() < per_band * kBands) {
-        band_scratch_.resize(per_band * kBands);
-    }
-    cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
-        for (int band = bands.start; band < bands.end; ++band) {
-            float* s = band_scratch_.data() + per_band * static_cast<std::size_t>(band);
-            for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
-                float* o = out.ptr<float>(r);
-                render_row(r, o, o + w, o + 2 * w, s);
-            }
-        }
-    });
+    render_background_planar(*this, camera, format, parity, out, band_scratch_);
 }
 
 LookupError measure_lookup_error(Panorama& p, const tracking::CameraState& camera, const VideoFormat& format,
@@ -388,7 +317,7 @@ LookupError measure_lookup_error(Panorama& p, const tracking::CameraState& camer
     if (map_step < 1 || map_step > 64) {
         throw std::invalid_argument("measure_lookup_error: map_step must be in 1..64");
     }
-    const Lens l = lens_of(camera, format, parity);
+    const FieldLens l = field_lens(camera, format, parity, "panorama render");
     p.build_grid(camera, format, parity, map_step);
     std::vector<float> xs(static_cast<std::size_t>(l.width));
     std::vector<float> ys(static_cast<std::size_t>(l.width));
@@ -398,7 +327,7 @@ LookupError measure_lookup_error(Panorama& p, const tracking::CameraState& camer
     std::size_t count = 0;
     for (int r = 0; r < l.rows; ++r) {
         p.lookup_row(r, xs.data(), ys.data());
-        const double v = frame_v(l, r);
+        const double v = l.frame_v(r);
         for (int c = 0; c < l.width; ++c) {
             const double lon = ((xs[static_cast<std::size_t>(c)] + 0.5) / p.width_ - 0.5) * kTwoPi;
             const double lat = (0.5 - (ys[static_cast<std::size_t>(c)] + 0.5) / p.height_) * kPi;

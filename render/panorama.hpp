@@ -18,6 +18,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/video_format.hpp"
+#include "render/background.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::render {
@@ -29,8 +30,9 @@ struct LookupError {
     double rms_px = 0.0;
 };
 
-class Panorama {
+class Panorama final : public Background {
 public:
+    std::string_view name() const override { return "panorama"; }
     // `linear_rgb`: an equirectangular image, CV_16UC3 (65535 = 1.0) or CV_32FC3 (1.0 = white,
     // clamped to [0, 1]), channels in R, G, B order; width >= 8, height >= 4.
     explicit Panorama(const cv::Mat& linear_rgb, int map_step = 8);
@@ -49,11 +51,12 @@ public:
     // The two halves of a render, for callers that interleave background rows with their own
     // work: prepare() computes the lookup grid for one field (parallel), then render_row() (const,
     // thread-safe) samples one field row into planar R, G, B rows; `scratch` holds 2 * width floats.
-    void prepare(const tracking::CameraState& camera, const VideoFormat& format, int parity);
-    void render_row(int row, float* r, float* g, float* b, float* scratch) const;
+    void prepare(const tracking::CameraState& camera, const VideoFormat& format, int parity) override;
+    void render_row(int row, float* r, float* g, float* b, float* scratch) const override;
+    std::size_t scratch_floats(int width) const override { return 2 * static_cast<std::size_t>(width); }
 
-    int map_step() const { return map_step_; }
-    void set_map_step(int step);  // 1..64; 1 computes every pixel exactly
+    int map_step() const override { return map_step_; }
+    void set_map_step(int step) override;  // 1..64; 1 computes every pixel exactly
     int width() const { return width_; }
     int height() const { return height_; }
     // The texture (CV_16UC4, R, G, B, unused; 65535 = 1.0), without its wrap padding.
@@ -88,6 +91,15 @@ private:
     // allocating.
     std::vector<float> band_scratch_;
 };
+
+// A linear RGB image as CV_16UC3 (65535 = 1.0): CV_16UC3 as it is, CV_32FC3 saturated to [0, 1];
+// std::invalid_argument naming `what` for any other type.
+cv::Mat linear_rgb16_of(const cv::Mat& linear_rgb, const char* what);
+// Reads an 8-bit colour image file (any format OpenCV reads) as BGR; std::runtime_error naming
+// `who` when it is missing or unreadable.
+cv::Mat read_image_bgr8(const std::string& path, const char* who);
+// An 8-bit BGR image encoded with `transfer` as linear light, CV_16UC3 R, G, B (65535 = 1.0).
+cv::Mat linear_rgb16_from_bgr8(const cv::Mat& bgr, Transfer transfer);
 
 // How far the interpolated lookup of `map_step` is from the exact one, in output pixels: for
 // every pixel, the distance between its centre and the projection of the direction it actually

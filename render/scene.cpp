@@ -7,14 +7,23 @@ namespace vset::render {
 
 BackgroundSettings background_settings_from(config::Table& bg) {
     BackgroundSettings b;
-    b.type = bg.choice("type", b.type, {"panorama"});
+    b.type = bg.choice("type", b.type, {"panorama", "light_field"});
+    b.map_step = static_cast<int>(bg.integer("map_step", b.map_step, 1, 64));
+    if (b.type == "light_field") {
+        b.light_field = bg.require_string("light_field");
+        if (b.light_field.empty()) {
+            bg.fail("light_field", "must name the light field's index file");
+        }
+        b.interpolation = light_field_interpolation_from(bg.choice("interpolation", "linear", {"linear", "nearest"}));
+        bg.finish();  // the panorama's keys are unknown here
+        return b;
+    }
     b.image = bg.string("image", b.image);
     b.transfer = bg.choice("transfer", "srgb", {"srgb", "bt709"}) == "bt709" ? Transfer::bt709 : Transfer::srgb;
     b.width = static_cast<int>(bg.integer("width", b.width, 1024, 16384));
     if (b.width % 2 != 0) {
         bg.fail("width", "must be even (the panorama is width x width/2)");
     }
-    b.map_step = static_cast<int>(bg.integer("map_step", b.map_step, 1, 64));
     bg.finish();
     return b;
 }
@@ -82,6 +91,7 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
     if (auto bg = root.table("background")) {
         s.background = background_settings_from(*bg);
         s.background.image = resolve_path(s.background.image, base_dir);
+        s.background.light_field = resolve_path(s.background.light_field, base_dir);
     }
     if (auto colour = root.table("colour")) {
         // Linear RGB; a tone-mapped set white may exceed 1.

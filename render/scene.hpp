@@ -10,6 +10,7 @@
 //   effects = ["colour_match"]        # default none; each at most once
 //   [background]                      # the keys of the daemon config's [render.background]
 //   image = "newsroom.png"            # relative paths are relative to the scene file
+//   # or type = "light_field", light_field = "track/index.toml", interpolation = "linear"
 //   [colour]                          # colour_match: the black and white references, linear RGB
 //   live_black = [0.03, 0.025, 0.04]  # ... see config/scenes/example.toml
 //   [talent]                          # the video polygon: where the talent stands
@@ -24,21 +25,26 @@
 
 #include "config/reader.hpp"
 #include "render/colour_match.hpp"
+#include "render/light_field.hpp"
 #include "render/panorama.hpp"
 #include "render/shadow_settings.hpp"
 
 namespace vset::render {
 
 struct BackgroundSettings {
-    std::string type = "panorama";       // the only background so far
-    std::string image;                   // equirectangular image file; empty: the built-in studio
+    std::string type = "panorama";       // "panorama" | "light_field"
+    std::string image;                   // panorama: equirectangular image file; empty: the built-in studio
     Transfer transfer = Transfer::srgb;  // how `image` is encoded (8-bit sRGB or BT.709)
     int width = 4096;                    // built-in panorama width (height = width / 2)
     int map_step = 8;                    // lookup grid spacing in output pixels (1: exact)
+    // light_field: the index file (render/light_field.hpp) and the interpolation across the track.
+    std::string light_field;
+    LightFieldInterpolation interpolation = LightFieldInterpolation::linear;
 };
 
-// Reads a background table: type = "panorama", image = "", transfer = "srgb" | "bt709", width
-// 1024..16384 (even), map_step 1..64. Calls finish().
+// Reads a background table: type = "panorama" | "light_field", map_step 1..64; for a panorama
+// image = "", transfer = "srgb" | "bt709", width 1024..16384 (even); for a light field
+// light_field = "index.toml" (required) and interpolation = "linear" | "nearest". Calls finish().
 BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {

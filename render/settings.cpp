@@ -1,5 +1,7 @@
 #include "render/settings.hpp"
 
+#include <stdexcept>
+
 namespace vset::render {
 
 RenderSettings default_render_settings() {
@@ -27,7 +29,18 @@ RenderSettings render_settings_from(config::Table& render, const std::string& co
     return s;
 }
 
-Panorama make_background(const BackgroundSettings& settings) {
+std::unique_ptr<Background> make_background(const BackgroundSettings& settings) {
+    if (settings.type == "light_field") {
+        return std::make_unique<LightField>(
+            LightField::from_index(settings.light_field, settings.interpolation, settings.map_step));
+    }
+    return std::make_unique<Panorama>(make_panorama(settings));
+}
+
+Panorama make_panorama(const BackgroundSettings& settings) {
+    if (settings.type != "panorama") {
+        throw std::invalid_argument("make_panorama: the background is a " + settings.type);
+    }
     if (settings.image.empty()) {
         return make_builtin_panorama(settings.width, settings.map_step);
     }

@@ -1,6 +1,7 @@
 // Render settings: the daemon config's [render] table.
 #pragma once
 
+#include <memory>
 #include <string>
 
 #include "config/reader.hpp"
@@ -26,7 +27,10 @@ RenderSettings default_render_settings();
 // missing or broken one fails the config check.
 RenderSettings render_settings_from(config::Table& render, const std::string& config_dir = "");
 
-// Builds the configured background.
-Panorama make_background(const BackgroundSettings& settings);
+// Builds the configured background (loads its image files; a broken light-field index is a
+// config::ConfigError located in the index).
+std::unique_ptr<Background> make_background(const BackgroundSettings& settings);
+// The configured panorama (settings.type must be "panorama").
+Panorama make_panorama(const BackgroundSettings& settings);
 
 }  // namespace vset::render

@@ -1,6 +1,7 @@
 vset_library(vset_sim sim)
-# The simulator needs FreeD encoding and the lens model (drivers -> tracking -> config -> core), not render.
-target_link_libraries(vset_sim PUBLIC vset_drivers)
+# The simulator needs FreeD encoding and the lens model (drivers -> tracking -> config -> core), and
+# render for the light field it captures (render/light_field.hpp: the images and their index).
+target_link_libraries(vset_sim PUBLIC vset_drivers vset_render)
 add_executable(vset-sim vset_sim_main.cpp)
 find_package(OpenCV REQUIRED COMPONENTS imgcodecs)
 target_link_libraries(vset-sim PRIVATE vset_sim opencv_imgcodecs vset_warnings)

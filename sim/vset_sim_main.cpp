@@ -4,6 +4,7 @@
 //            [--duration SECONDS] [--camera-id N]
 //   vset-sim truth --at-ns T [--config FILE]
 //   vset-sim frame --at-ns T --png OUT.png [--config FILE]
+//   vset-sim capture-light-field --out DIR [--images N] [--config FILE]
 #include <signal.h>
 
 #include <algorithm>
@@ -29,6 +30,7 @@
 #include "sim/freed_sender.hpp"
 #include "sim/sim_device.hpp"
 #include "sim/synthetic_camera.hpp"
+#include "sim/synthetic_set.hpp"
 #include "tracking/grid_board.hpp"
 
 namespace {
@@ -40,6 +42,7 @@ constexpr const char* kUsage =
     "                [--duration SECONDS] [--camera-id N]\n"
     "       vset-sim truth --at-ns T [--config FILE]\n"
     "       vset-sim frame --at-ns T --png OUT.png [--config FILE]\n"
+    "       vset-sim capture-light-field --out DIR [--images N] [--config FILE]\n"
     "\n"
     "Sends the ground-truth camera move as FreeD D1 over UDP until SIGINT/SIGTERM or the duration,\n"
     "then prints a summary. Sample k describes the camera at k / rate seconds of CLOCK_MONOTONIC and\n"
@@ -59,7 +62,12 @@ constexpr const char* kUsage =
     "  frame --at-ns T --png OUT.png\n"
     "                     write the simulated camera's picture at T (the config's [video] format,\n"
     "                     [input.scene] and [grid] board; both fields of an interlaced frame with the\n"
-    "                     camera at T) as an 8-bit BT.709 PNG, and print the ground truth as for truth\n";
+    "                     camera at T) as an 8-bit BT.709 PNG, and print the ground truth as for truth\n"
+    "  capture-light-field --out DIR [--images N]\n"
+    "                     capture a linear-track light field of the synthetic set (sim/synthetic_set.hpp):\n"
+    "                     N images (default 16, or the config's [sim.light_field] images) along the\n"
+    "                     config's [sim.light_field] track, as DIR/lf_NNN.png (8-bit sRGB) and\n"
+    "                     DIR/index.toml, the index a scene's [background] type = \"light_field\" reads\n";
 
 struct Usage : std::runtime_error {
     using std::runtime_error::runtime_error;
@@ -96,6 +104,9 @@ long long parse_int(const std::string& opt, const std::string& v, long long lo, 
 }
 
 struct Options {
+    bool capture_light_field = false;
+    std::optional<std::string> out;
+    std::optional<int> images;
     bool truth = false;
     bool frame = false;
     std::optional<std::string> png;
@@ -116,6 +127,9 @@ Options parse_args(int argc, char** argv) {
     if (!args.empty() && args[0] == "truth") {
         o.truth = true;
         i = 1;
+    } else if (!args.empty() && args[0] == "capture-light-field") {
+        o.capture_light_field = true;
+        i = 1;
     } else if (!args.empty() && args[0] == "frame") {
         o.truth = o.frame = true;  // frame takes truth's options, and --png
         i = 1;
@@ -133,6 +147,12 @@ Options parse_args(int argc, char** argv) {
             std::exit(0);
         } else if (a == "--config") {
             o.config = value(a);
+        } else if (o.capture_light_field && a == "--out") {
+            o.out = value(a);
+        } else if (o.capture_light_field && a == "--images") {
+            o.images = static_cast<int>(parse_int(a, value(a), 2, 1024));
+        } else if (o.capture_light_field) {
+            throw Usage("unknown argument '" + a + "' for 'capture-light-field'");
         } else if (o.frame && a == "--png") {
             o.png = value(a);
         } else if (o.truth && a == "--at-ns") {
@@ -155,6 +175,9 @@ Options parse_args(int argc, char** argv) {
     }
     if (o.truth && !o.at_ns) {
         throw Usage(std::string(o.frame ? "frame" : "truth") + " needs --at-ns T");
+    }
+    if (o.capture_light_field && !o.out) {
+        throw Usage("capture-light-field needs --out DIR");
     }
     if (o.frame && !o.png) {
         throw Usage("frame needs --png OUT.png");
@@ -280,6 +303,26 @@ void write_frame(const std::optional<std::string>& config, const sim::CameraScri
                  scene.grid ? "with the [grid] board" : "no [grid] board");
 }
 
+// The synthetic set's light field along the config's [sim.light_field] track.
+void capture_light_field(const Options& o) {
+    sim::LightFieldCapture capture;
+    if (o.config) {
+        auto doc = config::Document::parse_file(*o.config);
+        config::Table root = doc->root();
+        if (auto sim_table = root.table("sim")) {
+            if (auto lf = sim_table->table("light_field")) {
+                capture = sim::light_field_capture_from(*lf);
+            }
+        }
+    }
+    if (o.images) {
+        capture.images = *o.images;
+    }
+    const std::string index = sim::capture_light_field(sim::SyntheticSet{}, capture, *o.out);
+    std::printf("vset-sim: wrote %d images of %d x %d and %s\n", capture.images, capture.width, capture.height,
+                index.c_str());
+}
+
 // Command-line settings override the config's, on every device.
 void apply_overrides(const Options& o, sim::FreedSenderSettings& fs) {
     if (o.freed) {
@@ -385,6 +428,10 @@ int run_senders(const Options& o, const sim::CameraScript& script, std::vector<s
 int main(int argc, char** argv) {
     try {
         const Options o = parse_args(argc, argv);
+        if (o.capture_light_field) {
+            capture_light_field(o);
+            return 0;
+        }
         sim::CameraScript script = sim::CameraScript::default_move();
         std::vector<sim::FreedSenderSettings> devices(1);
         std::vector<std::unique_ptr<sim::SimulatedDevice>> others;

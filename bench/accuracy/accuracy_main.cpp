@@ -722,12 +722,12 @@ Options parse_options(int argc, char** argv) {
             }
         } else if (a == "--only") {
             o.only = value();
-            if (o.only != "fusion" && o.only != "keyers" && o.only != "effects") {
-                throw std::invalid_argument("--only takes: fusion, keyers, effects");
+            if (o.only != "fusion" && o.only != "keyers" && o.only != "effects" && o.only != "lightfield") {
+                throw std::invalid_argument("--only takes: fusion, keyers, effects, lightfield");
             }
         } else if (a == "--help" || a == "-h") {
-            std::cout
-                << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion|keyers|effects]\n";
+            std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] "
+                         "[--only fusion|keyers|effects|lightfield]\n";
             std::exit(0);
         } else {
             throw std::invalid_argument("unknown argument '" + a + "' (try --help)");
@@ -762,7 +762,7 @@ int run(int argc, char** argv) {
     std::ostringstream body;
     if (opt.only.empty()) {
         progress("building the background");
-        const render::Panorama pano = render::make_background(settings.scene.background);
+        const render::Panorama pano = render::make_panorama(settings.scene.background);
         pose_table(body);
         panorama_table(body, settings, pano);
         pipeline_and_keyer_tables(body, settings, scene, pano, config_name, opt.fields);
@@ -776,6 +776,9 @@ int run(int argc, char** argv) {
     }
     if (opt.only.empty() || opt.only == "effects") {
         effects_table(body, scene);
+    }
+    if (opt.only.empty() || opt.only == "lightfield") {
+        light_field_table(body);
     }
 
     const double seconds = elapsed_ns(start, SteadyClock::now()) * 1e-9;

@@ -61,5 +61,7 @@ void fusion_table(std::ostream& md);
 void keyer_table(std::ostream& md, const sim::SceneSettings& scene, const render::KeyerSettings& configured);
 // Section 8: the scene effects' quality knobs against their cost (bench/accuracy/effects_table.cpp).
 void effects_table(std::ostream& md, const sim::SceneSettings& scene);
+// Section 9: the light field background against a direct render (bench/accuracy/light_field_table.cpp).
+void light_field_table(std::ostream& md);
 
 }  // namespace vset::bench

@@ -116,7 +116,7 @@ TEST(QualityLadder, TheCompositorAppliesALevelToTheGridAndRebuildsTheShadow) {
     FieldCompositor comp(s, *find_format("720p59.94"), Panorama(tex));
     const auto ladder = quality_ladder(s);
     comp.set_quality(ladder[3]);
-    EXPECT_EQ(comp.panorama().map_step(), 16);
+    EXPECT_EQ(comp.background_source().map_step(), 16);
     const auto* shadow = dynamic_cast<const ShadowPass*>(comp.passes().at(0).get());
     ASSERT_NE(shadow, nullptr);
     EXPECT_EQ(shadow->settings().resolution, 8);
@@ -124,7 +124,7 @@ TEST(QualityLadder, TheCompositorAppliesALevelToTheGridAndRebuildsTheShadow) {
     comp.set_quality(ladder[0]);
     shadow = dynamic_cast<const ShadowPass*>(comp.passes().at(0).get());
     EXPECT_EQ(shadow->settings().resolution, 4);
-    EXPECT_EQ(comp.panorama().map_step(), 8);
+    EXPECT_EQ(comp.background_source().map_step(), 8);
 }
 
 TEST(BudgetSettings, ReadsAndRejects) {

@@ -1,0 +1,52 @@
+#include "render/background.hpp"
+
+#include <numbers>
+#include <stdexcept>
+#include <string>
+
+namespace vset::render {
+
+namespace {
+// More bands than cores keeps the load balanced when one core is busy with something else.
+constexpr int kBands = 16;
+}  // namespace
+
+void render_background_planar(Background& background, const tracking::CameraState& camera, const VideoFormat& format,
+                              int parity, cv::Mat& out, std::vector<float>& scratch) {
+    background.prepare(camera, format, parity);
+    const int width = format.width;
+    const int rows = format.field_height();
+    out.create(rows, 3 * width, CV_32FC1);
+    const auto w = static_cast<std::size_t>(width);
+    const std::size_t per_band = background.scratch_floats(width);
+    if (scratch.size() < per_band * kBands) {
+        scratch.resize(per_band * kBands);
+    }
+    cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
+        for (int band = bands.start; band < bands.end; ++band) {
+            float* s = scratch.data() + per_band * static_cast<std::size_t>(band);
+            for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
+                float* o = out.ptr<float>(r);
+                background.render_row(r, o, o + w, o + 2 * w, s);
+            }
+        }
+    });
+}
+
+FieldLens field_lens(const tracking::CameraState& camera, const VideoFormat& format, int parity, const char* who) {
+    if (format.width <= 0 || format.height <= 0) {
+        throw std::invalid_argument(std::string(who) + ": empty video format");
+    }
+    if (!(camera.hfov > 0.0 && camera.hfov < std::numbers::pi)) {
+        throw std::invalid_argument(std::string(who) + ": hfov must be in (0, 180) degrees");
+    }
+    FieldLens l;
+    l.k = tracking::Intrinsics::from_hfov(camera.hfov, format.width, format.height, format.pixel_aspect.value());
+    l.interlaced = format.interlaced();
+    l.parity = l.interlaced ? (parity != 0 ? 1 : 0) : 0;
+    l.width = format.width;
+    l.rows = format.field_height();
+    return l;
+}
+
+}  // namespace vset::render

@@ -1,0 +1,69 @@
+// What the compositor needs of a background (the panorama, the light field, ...): a per-field
+// prepare and a thread-safe per-row render into planar linear R, G, B rows.
+#pragma once
+
+#include <algorithm>
+#include <cstddef>
+#include <string_view>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/video_format.hpp"
+#include "tracking/camera.hpp"
+
+namespace vset::render {
+
+class Background {
+public:
+    virtual ~Background() = default;
+    virtual std::string_view name() const = 0;
+    // Once per field, before any row and never concurrently with render_row().
+    virtual void prepare(const tracking::CameraState& camera, const VideoFormat& format, int parity) = 0;
+    // One field row into planar linear R, G, B rows of the prepared field's width; called from
+    // several threads at once for different rows. `scratch` holds scratch_floats(width) floats.
+    virtual void render_row(int row, float* r, float* g, float* b, float* scratch) const = 0;
+    virtual std::size_t scratch_floats(int width) const = 0;
+    // The lookup grid spacing in output pixels (1: exact), the field budget's knob.
+    virtual int map_step() const = 0;
+    virtual void set_map_step(int step) = 0;
+};
+
+// prepare() then every row in parallel bands into `out` (CV_32FC1, field_height rows of
+// 3 * width floats: all R of the row, then all G, then all B). `scratch` grows on first use only.
+void render_background_planar(Background& background, const tracking::CameraState& camera, const VideoFormat& format,
+                              int parity, cv::Mat& out, std::vector<float>& scratch);
+
+// The pinhole of one output field: intrinsics of the frame raster, and which frame rows the
+// field's rows are.
+struct FieldLens {
+    tracking::Intrinsics k;
+    bool interlaced = false;
+    int parity = 0;
+    int width = 0;
+    int rows = 0;
+
+    // Frame v coordinate of the centre of field row `row` (continuous, so grid nodes past the
+    // last row extrapolate consistently).
+    double frame_v(double row) const { return interlaced ? 2.0 * row + parity + 0.5 : row + 0.5; }
+};
+
+// The lookup grids (nodes every `step` output pixels, exact there, interpolated between): the two
+// node rows around field row `row` of a grid of `rows` node rows, and the weight of the lower one.
+struct GridRows {
+    int top = 0;
+    int bottom = 0;
+    float weight = 0.f;
+};
+inline GridRows grid_rows_around(int row, int step, int rows) {
+    if (rows < 2) {
+        return {0, 0, 0.f};
+    }
+    const int top = std::min(row / step, rows - 2);
+    return {top, top + 1, static_cast<float>(row - top * step) / static_cast<float>(step)};
+}
+
+// Throws std::invalid_argument (naming `who`) for an empty format or an hfov outside (0, 180) deg.
+FieldLens field_lens(const tracking::CameraState& camera, const VideoFormat& format, int parity, const char* who);
+
+}  // namespace vset::render
