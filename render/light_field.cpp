@@ -85,7 +85,8 @@ LightFieldInterpolation light_field_interpolation_from(const std::string& name) 
     throw std::invalid_argument("light field interpolation must be nearest or linear, got '" + name + "'");
 }
 
-LightField::LightField(const std::vector<LightFieldImage>& images, LightFieldInterpolation interpolation, int map_step)
+LightField::LightField(const std::vector<LightFieldImage>& images, LightFieldInterpolation interpolation, int map_step,
+                       double focal_depth_m)
     : interpolation_(interpolation) {
     if (images.size() < 2) {
         throw std::invalid_argument("light field: needs two or more images");
@@ -111,7 +112,8 @@ LightField::LightField(const std::vector<LightFieldImage>& images, LightFieldInt
     first_k_ = tracking::Intrinsics::from_hfov(images.front().hfov, width_, height_);
     const glm::dmat3 first_rot = glm::mat3_cast(glm::normalize(images.front().pose.orientation));
     first_to_camera_ = glm::transpose(first_rot);
-    const glm::dmat3 first_unproject = first_rot * glm::inverse(pixel_matrix(first_k_));
+    const glm::dvec3 across(-track_dir_.y, track_dir_.x, 0.0);
+    front_ = glm::dot(first_rot[1], across) < 0.0 ? -across : across;
     for (std::size_t i = 0; i < images.size(); ++i) {
         const LightFieldImage& im = images[i];
         Slot slot;
@@ -122,25 +124,25 @@ LightField::LightField(const std::vector<LightFieldImage>& images, LightFieldInt
         }
         slot.s = glm::dot(horizontal(im.pose.position - track_origin_), track_dir_);
         const glm::dmat3 rot = glm::mat3_cast(glm::normalize(im.pose.orientation));
-        const glm::dmat3 h = pixel_matrix(tracking::Intrinsics::from_hfov(im.hfov, width_, height_)) *
-                             glm::transpose(rot) * first_unproject;
-        // Same pose and lens as the first image up to float noise: the identity, skipped.
-        double off = 0.0;
-        const glm::dmat3 unit = h / h[2][2] - glm::dmat3(1.0);
-        for (int c = 0; c < 3; ++c) {
-            off = std::max({off, std::abs(unit[c].x), std::abs(unit[c].y), std::abs(unit[c].z)});
-        }
-        slot.same_as_first = off < 1e-9;
+        const glm::dmat3 to_pixels =
+            pixel_matrix(tracking::Intrinsics::from_hfov(im.hfov, width_, height_)) * glm::transpose(rot);
+        slot.from_first = glm::mat3(to_pixels * first_rot);
+        slot.offset = glm::vec3(to_pixels * (im.pose.position - track_origin_));
+        // Same orientation and lens as the first image up to float noise.
+        slot.same_as_first = std::abs(glm::dot(glm::normalize(im.pose.orientation),
+                                               glm::normalize(images.front().pose.orientation))) > 1.0 - 1e-12 &&
+                             std::abs(im.hfov - images.front().hfov) < 1e-12;
         all_same_ = all_same_ && slot.same_as_first;
         slot.texels = slot.texture.ptr<std::uint16_t>(0);
         slot.step = slot.texture.step1();
-        slot.from_first = glm::mat3(h);
         slots_.push_back(std::move(slot));
     }
     set_map_step(map_step);
+    set_focal_depth(focal_depth_m);
 }
 
-LightField LightField::from_index(const std::string& path, LightFieldInterpolation interpolation, int map_step) {
+LightField LightField::from_index(const std::string& path, LightFieldInterpolation interpolation, int map_step,
+                                  double focal_depth_m) {
     const auto doc = config::Document::parse_file(path);
     config::Table root = doc->root();
     Transfer transfer = Transfer::srgb;
@@ -193,7 +195,7 @@ LightField LightField::from_index(const std::string& path, LightFieldInterpolati
         }
     }
     root.finish();
-    return LightField(images, interpolation, map_step);
+    return LightField(images, interpolation, map_step, focal_depth_m);
 }
 
 void LightField::set_map_step(int step) {
@@ -201,6 +203,13 @@ void LightField::set_map_step(int step) {
         throw std::invalid_argument("light field: map_step must be in 1..64");
     }
     map_step_ = step;
+}
+
+void LightField::set_focal_depth(double metres) {
+    if (!(metres == 0.0 || (metres >= 0.1 && metres <= 1000.0))) {
+        throw std::invalid_argument("light field: focal depth must be 0 (infinity) or 0.1 .. 1000 m");
+    }
+    focal_depth_m_ = metres;
 }
 
 std::size_t LightField::bytes() const {
@@ -255,7 +264,12 @@ void LightField::prepare(const tracking::CameraState& camera, const VideoFormat&
         grid_f_.resize(n);
         grid_x_.resize(n);
         grid_y_.resize(n);
+        grid_z_.resize(n);
     }
+    const bool raster = raster_grid();
+    const glm::dvec3& eye = camera.pose.position;
+    // How far in front of the focal plane the camera is (negative: behind it, the usual case).
+    const double eye_depth = glm::dot(horizontal(eye - track_origin_), front_) - focal_depth_m_;
     // Far outside the first image, node coordinates are held to a band around it so the
     // interpolation between nodes stays finite; the pixels clamp to its edge anyway.
     const double x_lo = -static_cast<double>(width_);
@@ -281,13 +295,27 @@ void LightField::prepare(const tracking::CameraState& camera, const VideoFormat&
                     static_cast<float>(image_index_of(camera.pose.position, d, &clamped, &parallel));
                 clamped_here += clamped ? 1 : 0;
                 parallel_here += parallel ? 1 : 0;
+                const std::size_t node = at + static_cast<std::size_t>(j);
+                if (!raster) {
+                    // The ray's point on the focal plane, relative to image 0; a ray that does not
+                    // reach the plane (or no plane) keeps its direction, as seen from far away.
+                    glm::dvec3 c = first_to_camera_ * d;
+                    const double toward = glm::dot(d, front_);
+                    if (focal_depth_m_ > 0.0 && toward > 0.0 && eye_depth < 0.0) {
+                        c = first_to_camera_ * (eye - track_origin_ + (-eye_depth / toward) * d);
+                    } else if (focal_depth_m_ > 0.0) {
+                        c *= 1e4 / glm::length(c);
+                    }
+                    grid_x_[node] = static_cast<float>(c.x);
+                    grid_y_[node] = static_cast<float>(c.y);
+                    grid_z_[node] = static_cast<float>(c.z);
+                    continue;
+                }
                 const glm::dvec3 c = first_to_camera_ * d;
                 // Behind the first image: toward its edge in the direction's sideways sense.
                 const double y = std::max(c.y, 1e-6 * glm::length(c));
-                grid_x_[at + static_cast<std::size_t>(j)] =
-                    static_cast<float>(std::clamp(first_k_.cx + first_k_.fx * c.x / y - 0.5, x_lo, x_hi));
-                grid_y_[at + static_cast<std::size_t>(j)] =
-                    static_cast<float>(std::clamp(first_k_.cy - first_k_.fy * c.z / y - 0.5, y_lo, y_hi));
+                grid_x_[node] = static_cast<float>(std::clamp(first_k_.cx + first_k_.fx * c.x / y - 0.5, x_lo, x_hi));
+                grid_y_[node] = static_cast<float>(std::clamp(first_k_.cy - first_k_.fy * c.z / y - 0.5, y_lo, y_hi));
             }
             row_clamped_[static_cast<std::size_t>(i)] = clamped_here;
             row_parallel_[static_cast<std::size_t>(i)] = parallel_here;
@@ -300,17 +328,20 @@ void LightField::prepare(const tracking::CameraState& camera, const VideoFormat&
     }
 }
 
-cv::v_float32x4 LightField::sample(int i, float x, float y) const {
+cv::v_float32x4 LightField::sample(int i, float cx, float cy, float cz) const {
     const Slot& slot = slots_[static_cast<std::size_t>(i)];
-    if (!slot.same_as_first) {
-        const glm::vec3 p = slot.from_first * glm::vec3(x + 0.5f, y + 0.5f, 1.f);
-        if (p.z > 0.f) {
-            x = p.x / p.z - 0.5f;
-            y = p.y / p.z - 0.5f;
-        } else {  // behind this image: its far edge
-            x = p.x > 0.f ? static_cast<float>(width_) : -1.f;
-            y = p.y > 0.f ? static_cast<float>(height_) : -1.f;
-        }
+    glm::vec3 p = slot.from_first * glm::vec3(cx, cy, cz);
+    if (focal_depth_m_ > 0.0) {
+        p -= slot.offset;  // a point: seen from this image's position
+    }
+    float x = 0.f;
+    float y = 0.f;
+    if (p.z > 0.f) {
+        x = p.x / p.z - 0.5f;
+        y = p.y / p.z - 0.5f;
+    } else {  // behind this image: its far edge
+        x = p.x > 0.f ? static_cast<float>(width_) : -1.f;
+        y = p.y > 0.f ? static_cast<float>(height_) : -1.f;
     }
     x = std::clamp(x, 0.f, static_cast<float>(width_ - 1));
     y = std::clamp(y, 0.f, static_cast<float>(height_ - 1));
@@ -324,6 +355,8 @@ void LightField::render_row(int row, float* __restrict r, float* __restrict g, f
     float* __restrict fs = scratch;
     float* __restrict xs = scratch + width;
     float* __restrict ys = scratch + 2 * width;
+    float* __restrict zs = scratch + 3 * width;
+    const bool raster = raster_grid();
     // The row's values between its grid nodes, linearly (as the panorama's lookup, without a seam).
     const GridRows around = grid_rows_around(row, step, grid_rows_);
     const int i = around.top;
@@ -344,16 +377,19 @@ void LightField::render_row(int row, float* __restrict r, float* __restrict g, f
         const float df = (node(grid_f_, jr) - f0) * inv_step;
         const float dx = (node(grid_x_, jr) - x0) * inv_step;
         const float dy = (node(grid_y_, jr) - y0) * inv_step;
+        const float z0 = raster ? 0.f : node(grid_z_, j);
+        const float dz = raster ? 0.f : (node(grid_z_, jr) - z0) * inv_step;
         const int end = std::min(width, col + step);
         for (int k = 0; col < end; ++col, ++k) {
             const auto kf = static_cast<float>(k);
             fs[col] = f0 + kf * df;
             xs[col] = x0 + kf * dx;
             ys[col] = y0 + kf * dy;
+            zs[col] = z0 + kf * dz;
         }
     }
     const int last = static_cast<int>(slots_.size()) - 1;
-    if (all_same_) {
+    if (raster) {
         // One raster for every image: clamp the coordinates once, four at a time.
         const cv::v_float32x4 zero = cv::v_setzero_f32();
         const cv::v_float32x4 x_max = cv::v_setall_f32(static_cast<float>(width_ - 1));
@@ -372,11 +408,11 @@ void LightField::render_row(int row, float* __restrict r, float* __restrict g, f
         }
     }
     const auto at = [&](int image, int c) __attribute__((always_inline)) {
-        if (all_same_) {
+        if (raster) {
             const Slot& slot = slots_[static_cast<std::size_t>(image)];
             return bilinear_rgba16(slot.texels, slot.step, xs[c], ys[c]);
         }
-        return sample(image, xs[c], ys[c]);
+        return sample(image, xs[c], ys[c], zs[c]);
     };
     const auto pixel = [&](int c) __attribute__((always_inline)) {
         const float f = std::clamp(fs[c], 0.f, static_cast<float>(last));

@@ -11,10 +11,14 @@
 // whose horizontal projection is parallel to the track (or vertical) takes the camera's own place
 // on the track (counted too). Directions outside an image's view sample its edge.
 //
+// With a focal plane (set_focal_depth) an image looks at where the ray meets the plane instead
+// of along the ray: exact for scenery at that depth from anywhere.
+//
 // Cost: the exact (s, direction) is computed on a grid every `map_step` output pixels and
 // interpolated linearly in between (exact at the nodes; map_step 1 is exact everywhere). The
-// image coordinates are those of the first image; images posed differently are reached through
-// their homography, per pixel.
+// grid holds image 0's raster coordinates when every image is posed like it and there is no focal
+// plane (the fast path); otherwise the point or direction in image 0's camera axes, projected into
+// each image it samples per pixel.
 //
 // Index file (TOML; image paths relative to the index):
 //   [light_field]
@@ -61,21 +65,30 @@ class LightField final : public Background {
 public:
     // Two or more images, in track order (see the header comment for what is checked); throws
     // std::invalid_argument naming the image.
-    LightField(const std::vector<LightFieldImage>& images, LightFieldInterpolation interpolation, int map_step = 8);
+    LightField(const std::vector<LightFieldImage>& images, LightFieldInterpolation interpolation, int map_step = 8,
+               double focal_depth_m = 0.0);
     // Reads an index file; every problem (a missing or unreadable image, a bad pose, a size
     // mismatch) is a config::ConfigError located in the index.
-    static LightField from_index(const std::string& path, LightFieldInterpolation interpolation, int map_step = 8);
+    static LightField from_index(const std::string& path, LightFieldInterpolation interpolation, int map_step = 8,
+                                 double focal_depth_m = 0.0);
 
     std::string_view name() const override { return "light_field"; }
     void prepare(const tracking::CameraState& camera, const VideoFormat& format, int parity) override;
     void render_row(int row, float* r, float* g, float* b, float* scratch) const override;
-    std::size_t scratch_floats(int width) const override { return 3 * static_cast<std::size_t>(width); }
+    std::size_t scratch_floats(int width) const override { return 4 * static_cast<std::size_t>(width); }
     int map_step() const override { return map_step_; }
     void set_map_step(int step) override;  // 1..64
 
     // The same as render_background_planar, with the light field's own scratch.
     void render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out);
 
+    // The focal plane: vertical, parallel to the track at this distance (metres) on the side the
+    // first image looks to; 0 (the default) puts it at infinity. An image at position q then
+    // samples the direction from q to where the ray meets the plane instead of the ray's own
+    // direction: scenery at that depth is reproduced from anywhere (no vertical error off the
+    // track, no ghosting between images), nearer and farther scenery less well.
+    double focal_depth() const { return focal_depth_m_; }
+    void set_focal_depth(double metres);  // 0, or 0.1 .. 1000
     LightFieldInterpolation interpolation() const { return interpolation_; }
     void set_interpolation(LightFieldInterpolation i) { interpolation_ = i; }
     const LightFieldStats& last_stats() const { return stats_; }
@@ -96,12 +109,18 @@ private:
         const std::uint16_t* texels = nullptr;  // texture's data and row step, for the per-pixel loop
         std::size_t step = 0;
         double s = 0.0;             // track parameter of the image's position, metres
-        bool same_as_first = true;  // same orientation and lens as image 0: its coordinates need no mapping
-        // First image's homogeneous pixel -> this image's (when not the same).
+        bool same_as_first = true;  // same orientation and lens as image 0
+        // Image 0's camera axes -> this image's homogeneous pixels (K R^T R_0), and this image's
+        // position relative to image 0 through the same (K R^T (q - q_0)).
         glm::mat3 from_first{1.f};
+        glm::vec3 offset{0.f};
     };
-    // Bilinear sample of image `i` at coordinates (x, y) of the first image's raster.
-    cv::v_float32x4 sample(int i, float x, float y) const;
+    // Bilinear sample of image `i` where it sees the point (w = 1) or direction (w = 0) `c` of
+    // image 0's camera axes (relative to image 0's position).
+    cv::v_float32x4 sample(int i, float cx, float cy, float cz) const;
+    // The grid holds image 0's raster coordinates (every image posed like it, no focal plane)
+    // rather than points or directions in its camera axes.
+    bool raster_grid() const { return all_same_ && focal_depth_m_ == 0.0; }
 
     std::vector<Slot> slots_;
     bool all_same_ = true;  // every image posed like the first: no per-pixel mapping
@@ -113,12 +132,15 @@ private:
     glm::dvec3 track_dir_{1.0, 0.0, 0.0};
     tracking::Intrinsics first_k_;
     glm::dmat3 first_to_camera_{1.0};  // world -> image 0's camera axes
+    glm::dvec3 front_{0.0, 1.0, 0.0};  // horizontal, across the track toward what image 0 looks at
+    double focal_depth_m_ = 0.0;
 
     // The field's lookup grid: per node the fractional image index and the first image's
     // coordinates.
     std::vector<float> grid_f_;
     std::vector<float> grid_x_;
     std::vector<float> grid_y_;
+    std::vector<float> grid_z_;  // only without the raster grid
     int grid_cols_ = 0;
     int grid_rows_ = 0;
     int grid_step_ = 1;

@@ -15,6 +15,10 @@ BackgroundSettings background_settings_from(config::Table& bg) {
             bg.fail("light_field", "must name the light field's index file");
         }
         b.interpolation = light_field_interpolation_from(bg.choice("interpolation", "linear", {"linear", "nearest"}));
+        b.focal_depth_m = bg.number("focal_depth_m", b.focal_depth_m, 0.0, 1000.0);
+        if (b.focal_depth_m > 0.0 && b.focal_depth_m < 0.1) {
+            bg.fail("focal_depth_m", "must be 0 (at infinity) or at least 0.1 m");
+        }
         bg.finish();  // the panorama's keys are unknown here
         return b;
     }

@@ -10,7 +10,8 @@
 //   effects = ["colour_match"]        # default none; each at most once
 //   [background]                      # the keys of the daemon config's [render.background]
 //   image = "newsroom.png"            # relative paths are relative to the scene file
-//   # or type = "light_field", light_field = "track/index.toml", interpolation = "linear"
+//   # or type = "light_field", light_field = "track/index.toml", interpolation = "linear",
+//   # focal_depth_m = 4.0
 //   [colour]                          # colour_match: the black and white references, linear RGB
 //   live_black = [0.03, 0.025, 0.04]  # ... see config/scenes/example.toml
 //   [talent]                          # the video polygon: where the talent stands
@@ -40,11 +41,13 @@ struct BackgroundSettings {
     // light_field: the index file (render/light_field.hpp) and the interpolation across the track.
     std::string light_field;
     LightFieldInterpolation interpolation = LightFieldInterpolation::linear;
+    double focal_depth_m = 0.0;  // the focal plane's distance from the track; 0: at infinity
 };
 
 // Reads a background table: type = "panorama" | "light_field", map_step 1..64; for a panorama
 // image = "", transfer = "srgb" | "bt709", width 1024..16384 (even); for a light field
-// light_field = "index.toml" (required) and interpolation = "linear" | "nearest". Calls finish().
+// light_field = "index.toml" (required), interpolation = "linear" | "nearest" and focal_depth_m
+// (0 or 0.1..1000). Calls finish().
 BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {

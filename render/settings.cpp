@@ -31,8 +31,8 @@ RenderSettings render_settings_from(config::Table& render, const std::string& co
 
 std::unique_ptr<Background> make_background(const BackgroundSettings& settings) {
     if (settings.type == "light_field") {
-        return std::make_unique<LightField>(
-            LightField::from_index(settings.light_field, settings.interpolation, settings.map_step));
+        return std::make_unique<LightField>(LightField::from_index(settings.light_field, settings.interpolation,
+                                                                   settings.map_step, settings.focal_depth_m));
     }
     return std::make_unique<Panorama>(make_panorama(settings));
 }

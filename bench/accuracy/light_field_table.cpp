@@ -60,7 +60,7 @@ void light_field_table(std::ostream& md) {
     }
 
     md << "## 9. Light field background (`[background] type = \"light_field\"`: images, `interpolation`, "
-          "`map_step`)\n\n"
+          "`map_step`, `focal_depth_m`)\n\n"
        << "The synthetic set (`sim::SyntheticSet`: a textured room with two boxes and a pillar 2 to 7 m from the "
           "track) captured along x from -2 to 2 m at y = 0, z = 1.6 m, looking along +Y, "
        << capture.width << " x " << capture.height << " images of " << fixed(capture.hfov_deg, 0)
@@ -71,11 +71,14 @@ void light_field_table(std::ostream& md) {
           "`LightField::render_planar` of one field (prepare + every row, OpenCV's pool), median and p99 of "
        << kTimedFields
        << " after one untimed. MB: the images' data. Off the track a ray meets the track line at another height "
-          "than the images' (the linear track's vertical approximation), an error more images do not remove.\n\n"
-       << "| camera | images | interpolation | map_step | PSNR (dB) | clamped | median (ms) | p99 (ms) | MB held | "
-          "notes |\n"
-       << "|---|---:|---|---:|---:|---:|---:|---:|---:|---|\n";
-    const auto row = [&](std::size_t view, int images, render::LightFieldInterpolation interp, int step) {
+          "than the images' (the linear track's vertical approximation), an error more images do not remove; a "
+          "focal plane (`focal_depth_m`, 0: at infinity, the plain directional lookup) removes it for scenery at "
+          "its depth (the boxes stand 2 to 4 m from the track, the pillar 4.6 m, the back wall 7 m).\n\n"
+       << "| camera | images | interpolation | map_step | focal depth (m) | PSNR (dB) | clamped | median (ms) | p99 "
+          "(ms) | MB held | notes |\n"
+       << "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---|\n";
+    const auto row = [&](std::size_t view, int images, render::LightFieldInterpolation interp, int step,
+                         double focal_depth) {
         std::vector<render::LightFieldImage> subset;
         const int stride = (kDensest - 1) / (images - 1);
         for (int i = 0; i < kDensest; i += stride) {
@@ -83,8 +86,9 @@ void light_field_table(std::ostream& md) {
         }
         const bool linear = interp == render::LightFieldInterpolation::linear;
         progress(std::string("light field: ") + views[view].name + ", " + std::to_string(images) + " images, " +
-                 (linear ? "linear" : "nearest") + ", map_step " + std::to_string(step));
-        render::LightField lf(subset, interp, step);
+                 (linear ? "linear" : "nearest") + ", map_step " + std::to_string(step) + ", focal depth " +
+                 fixed(focal_depth, 1));
+        render::LightField lf(subset, interp, step, focal_depth);
         cv::Mat out;
         lf.render_planar(views[view].camera, format, 0, out);
         const double psnr = sim::psnr_709(out, truths[view]);
@@ -96,25 +100,34 @@ void light_field_table(std::ostream& md) {
             ns.push_back(elapsed_ns(t0, SteadyClock::now()));
         }
         const Stats t = summarize(ns);
-        const bool is_default = linear && step == 8;
+        const bool is_default = linear && step == 8 && focal_depth == 0.0;
         md << "| " << views[view].name << " | " << images << " | " << (linear ? "linear" : "nearest") << " | " << step
-           << " | " << fixed(psnr, 2) << " | " << fixed(100.0 * stats.clamped / std::max(1, stats.nodes), 1) << " % | "
-           << ms(t.median) << " | " << ms(t.p99) << " | " << fixed(static_cast<double>(lf.bytes()) / 1e6, 0) << " | "
-           << (is_default ? "default interpolation and grid" : "") << " |\n";
+           << " | " << fixed(focal_depth, 1) << " | " << fixed(psnr, 2) << " | "
+           << fixed(100.0 * stats.clamped / std::max(1, stats.nodes), 1) << " % | " << ms(t.median) << " | "
+           << ms(t.p99) << " | " << fixed(static_cast<double>(lf.bytes()) / 1e6, 0) << " | "
+           << (is_default ? "the defaults" : "") << " |\n";
     };
     for (std::size_t v = 0; v < views.size(); ++v) {
         for (const int images : {9, 17, 33, 65, 129}) {
             for (const auto interp :
                  {render::LightFieldInterpolation::nearest, render::LightFieldInterpolation::linear}) {
-                row(v, images, interp, 8);
+                row(v, images, interp, 8, 0.0);
             }
         }
     }
     for (std::size_t v = 0; v < 2; ++v) {
         for (const int step : {1, 4, 16, 32}) {
-            row(v, 33, render::LightFieldInterpolation::linear, step);
+            row(v, 33, render::LightFieldInterpolation::linear, step, 0.0);
         }
     }
+    for (std::size_t v = 0; v < views.size(); ++v) {
+        for (const int images : {33, 129}) {
+            for (const double depth : {2.5, 4.0, 7.0}) {
+                row(v, images, render::LightFieldInterpolation::linear, 8, depth);
+            }
+        }
+    }
+    row(1, 33, render::LightFieldInterpolation::linear, 1, 4.0);
     md << "\n";
 }
 

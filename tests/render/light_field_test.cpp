@@ -221,6 +221,69 @@ TEST(LightField, PsnrAgainstTheDirectRenderRisesWithTheNumberOfImages) {
     EXPECT_GT(previous, 20.0);
 }
 
+// A wall at y = depth facing the track, with a smooth pattern: linear RGB at a point on it.
+cv::Vec3f wall_at(double x, double z) {
+    const double a =
+        0.5 + 0.4 * std::sin(2.0 * 3.14159265358979 * x / 0.7) * std::cos(2.0 * 3.14159265358979 * z / 0.5);
+    return {static_cast<float>(a), static_cast<float>(0.3 + 0.2 * std::sin(x + z)), static_cast<float>(1.0 - a)};
+}
+
+// What a pinhole at `pose` sees of the wall, rows x cols, square pixels.
+cv::Mat view_of_wall(const tracking::Pose& pose, double hfov, int cols, int rows, double depth) {
+    const tracking::Intrinsics k = tracking::Intrinsics::from_hfov(hfov, cols, rows);
+    cv::Mat image(rows, cols, CV_32FC3);
+    for (int r = 0; r < rows; ++r) {
+        for (int c = 0; c < cols; ++c) {
+            const glm::dvec3 d = tracking::ray_direction(k, pose.orientation, c + 0.5, r + 0.5);
+            const glm::dvec3 p = pose.position + (depth - pose.position.y) / d.y * d;
+            image.at<cv::Vec3f>(r, c) = wall_at(p.x, p.z);
+        }
+    }
+    return image;
+}
+
+TEST(LightField, AFocalPlaneAtAWallsDepthShowsTheWallFromOffTheTrack) {
+    constexpr double kDepth = 3.0;
+    std::vector<LightFieldImage> images;
+    for (int i = 0; i < 9; ++i) {
+        LightFieldImage im;
+        im.pose = pose_at({-2.0 + 0.5 * i, 0.0, 1.5});
+        im.hfov = tracking::deg_to_rad(100.0);
+        im.linear_rgb = view_of_wall(im.pose, im.hfov, 200, 112, kDepth);
+        images.push_back(std::move(im));
+    }
+    // Behind the track, lower than it, looking up a little.
+    tracking::CameraState cam = camera_at(pose_at({0.3, -1.0, 1.2}), tracking::deg_to_rad(50.0));
+    cam.pose.orientation = tracking::orientation_from_ptr({0.1, 0.1, 0.0});
+    const VideoFormat format = progressive(96, 54);
+    const cv::Mat truth = planar_of(view_of_wall(cam.pose, cam.hfov, 96, 54, kDepth));
+    const auto psnr = [&](double focal_depth, int step) {
+        LightField lf(images, LightFieldInterpolation::linear, step, focal_depth);
+        cv::Mat out;
+        lf.render_planar(cam, format, 0, out);
+        return sim::psnr_709(out, truth);
+    };
+    const double at_infinity = psnr(0.0, 8);
+    const double on_the_wall = psnr(kDepth, 8);
+    EXPECT_GT(on_the_wall, 38.0);  // what is left: bilinear resampling of the images
+    EXPECT_GT(on_the_wall, at_infinity + 10.0) << at_infinity;
+    EXPECT_GT(psnr(kDepth, 1), 38.0);
+    // A focal plane at the wrong depth is in between.
+    const double wrong = psnr(2.0 * kDepth, 8);
+    EXPECT_LT(wrong, on_the_wall - 3.0);
+    EXPECT_GT(wrong, at_infinity);
+}
+
+TEST(LightField, WithAFocalPlaneACameraAtAnImagesPoseStillReproducesIt) {
+    const auto images = noise_images({-0.5, 0.0, 0.5}, 40, 30, 1.2);
+    LightField lf(images, LightFieldInterpolation::linear, 1, 2.5);
+    cv::Mat out;
+    lf.render_planar(camera_at(images[1].pose, 1.2), progressive(40, 30), 0, out);
+    EXPECT_LT(max_abs_diff(out, planar_of(images[1].linear_rgb)), 1e-3);
+    EXPECT_THROW(lf.set_focal_depth(0.05), std::invalid_argument);
+    EXPECT_THROW(lf.set_focal_depth(-1.0), std::invalid_argument);
+}
+
 TEST(LightField, BadImagesAreRejectedNamingTheImage) {
     auto images = noise_images({-0.5, 0.0, 0.5}, 16, 12, 1.2);
     EXPECT_THROW(LightField({images[0]}, LightFieldInterpolation::linear), std::invalid_argument);
@@ -346,6 +409,12 @@ TEST(LightFieldScene, BackgroundKeysAreChecked) {
     const Scene s = parse("[background]\ntype = \"light_field\"\nlight_field = \"lf/index.toml\"\n");
     EXPECT_EQ(s.background.light_field, "/srv/sets/lf/index.toml");
     EXPECT_EQ(s.background.interpolation, LightFieldInterpolation::linear);
+    EXPECT_EQ(s.background.focal_depth_m, 0.0);
+    EXPECT_EQ(parse("[background]\ntype = \"light_field\"\nlight_field = \"i.toml\"\nfocal_depth_m = 4\n")
+                  .background.focal_depth_m,
+              4.0);
+    EXPECT_THROW(parse("[background]\ntype = \"light_field\"\nlight_field = \"i.toml\"\nfocal_depth_m = 0.01\n"),
+                 config::ConfigError);
     EXPECT_THROW(parse("[background]\ntype = \"light_field\"\n"), config::ConfigError);
     EXPECT_THROW(parse("[background]\ntype = \"light_field\"\nlight_field = \"i.toml\"\ninterpolation = \"cubic\"\n"),
                  config::ConfigError);
