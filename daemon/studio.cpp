@@ -12,6 +12,7 @@
 #include "sim/sim_camera_input.hpp"
 #include "sim/sim_device.hpp"
 #include "sim/synthetic_camera.hpp"
+#include "sim/synthetic_set.hpp"
 
 namespace vset::daemon {
 
@@ -130,6 +131,10 @@ Studio load_studio(const config::Document& doc) {
     if (sim_table) {
         if (auto move = sim_table->table("move")) {
             script = sim::camera_script_from(*move);
+        }
+        // vset-sim capture-light-field's track: checked here, used there.
+        if (auto light_field = sim_table->table("light_field")) {
+            static_cast<void>(sim::light_field_capture_from(*light_field));
         }
         for (const sim::SimDeviceInfo& kind : sim::sim_devices()) {
             for (auto& dev : sim_table->tables(kind.kind)) {

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -27,6 +28,8 @@ public:
     // The lookup grid spacing in output pixels (1: exact), the field budget's knob.
     virtual int map_step() const = 0;
     virtual void set_map_step(int step) = 0;
+    // What the status line should say about the fields rendered so far; empty: nothing.
+    virtual std::string status() const { return {}; }
 };
 
 // prepare() then every row in parallel bands into `out` (CV_32FC1, field_height rows of

@@ -52,6 +52,7 @@ public:
     // Last rendered background, row-planar (see Panorama::render_planar).
     const cv::Mat& background() const { return background_; }
     Background& background_source() { return *source_; }
+    const Background& background_source() const { return *source_; }
     const LinearKeyer& keyer() const { return keyer_; }
     const VideoFormat& format() const { return format_; }
     // The names of the row passes built, in the order they run; empty: the fused key-and-over.

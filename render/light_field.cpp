@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -326,6 +327,17 @@ void LightField::prepare(const tracking::CameraState& camera, const VideoFormat&
         stats_.clamped += row_clamped_[i];
         stats_.parallel += row_parallel_[i];
     }
+    ++counts_.fields;
+    counts_.clamped += stats_.clamped > 0 ? 1 : 0;
+    counts_.parallel += stats_.parallel > 0 ? 1 : 0;
+}
+
+std::string LightField::status() const {
+    char last[32];
+    std::snprintf(last, sizeof last, "%.1f", 100.0 * stats_.clamped / std::max(1, stats_.nodes));
+    return "light field: " + std::to_string(counts_.clamped) + " of " + std::to_string(counts_.fields) +
+           " fields reached past the track's ends (last field " + last + " % of rays), " +
+           std::to_string(counts_.parallel) + " had rays parallel to the track";
 }
 
 cv::v_float32x4 LightField::sample(int i, float cx, float cy, float cz) const {

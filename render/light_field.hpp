@@ -92,6 +92,15 @@ public:
     LightFieldInterpolation interpolation() const { return interpolation_; }
     void set_interpolation(LightFieldInterpolation i) { interpolation_ = i; }
     const LightFieldStats& last_stats() const { return stats_; }
+    // Since construction: fields prepared, and those with rays clamped at the ends or parallel.
+    struct FieldCounts {
+        std::int64_t fields = 0;
+        std::int64_t clamped = 0;
+        std::int64_t parallel = 0;
+    };
+    const FieldCounts& field_counts() const { return counts_; }
+    // "light field: 3 of 1200 fields reached past the track's ends (last 12.5 % of rays), ...".
+    std::string status() const override;
     int images() const { return static_cast<int>(slots_.size()); }
     int image_width() const { return width_; }
     int image_height() const { return height_; }
@@ -148,6 +157,7 @@ private:
     std::vector<int> row_clamped_;  // per grid row, so the rows count in parallel
     std::vector<int> row_parallel_;
     LightFieldStats stats_;
+    FieldCounts counts_;
     std::vector<float> band_scratch_;
 };
 

@@ -160,6 +160,11 @@ TEST(LightField, BeyondTheEndsTheEndImageIsUsedAndCounted) {
     lf.render_planar(camera_at(pose_at({0.8, -1.0, 1.5}), 1.2), format, 0, out);
     EXPECT_GT(lf.last_stats().clamped, 0);
     EXPECT_LT(lf.last_stats().clamped, lf.last_stats().nodes);
+    // Counted for the daemon's status line: 5 fields, the last 4 with clamped rays.
+    EXPECT_EQ(lf.field_counts().fields, 5);
+    EXPECT_EQ(lf.field_counts().clamped, 4);
+    EXPECT_EQ(lf.field_counts().parallel, 0);
+    EXPECT_NE(lf.status().find("4 of 5 fields reached past the track's ends"), std::string::npos) << lf.status();
     bool clamped = false;
     EXPECT_DOUBLE_EQ(lf.image_index_of({0.8, -1.0, 1.5}, {0.0, 1.0, 0.0}, &clamped), 2.0);
     EXPECT_TRUE(clamped);
