@@ -254,6 +254,12 @@ double LightField::image_index_of(const glm::dvec3& origin, const glm::dvec3& di
 
 void LightField::prepare(const tracking::CameraState& camera, const VideoFormat& format, int parity) {
     const FieldLens l = field_lens(camera, format, parity, "light field render");
+    const glm::dvec3& p = camera.pose.position;
+    const glm::dquat& q = camera.pose.orientation;
+    // A non-finite pose would reach the texture lookup as a NaN coordinate.
+    if (!std::isfinite(p.x + p.y + p.z) || !std::isfinite(q.w + q.x + q.y + q.z) || glm::length(q) < 1e-9) {
+        throw std::invalid_argument("light field render: the camera pose is not finite");
+    }
     const int step = map_step_;
     const glm::dmat3 rot = glm::mat3_cast(glm::normalize(camera.pose.orientation));
     grid_cols_ = (l.width - 1 + step - 1) / step + 1;

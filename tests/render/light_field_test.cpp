@@ -6,6 +6,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -305,6 +306,14 @@ TEST(LightField, BadImagesAreRejectedNamingTheImage) {
     size[2].linear_rgb = cv::Mat(12, 15, CV_32FC3, cv::Scalar::all(0.5));
     EXPECT_THROW(LightField(size, LightFieldInterpolation::linear), std::invalid_argument);
     EXPECT_THROW(LightField(images, LightFieldInterpolation::linear, 0), std::invalid_argument);
+    // A camera with a non-finite pose is refused before any lookup.
+    LightField lf(images, LightFieldInterpolation::linear);
+    cv::Mat out;
+    tracking::CameraState cam = camera_at(pose_at({0.0, std::nan(""), 1.5}), 1.2);
+    EXPECT_THROW(lf.render_planar(cam, progressive(16, 12), 0, out), std::invalid_argument);
+    cam = camera_at(pose_at({0.0, 0.0, 1.5}), 1.2);
+    cam.pose.orientation.x = std::numeric_limits<double>::infinity();
+    EXPECT_THROW(lf.render_planar(cam, progressive(16, 12), 0, out), std::invalid_argument);
 }
 
 // A scratch directory with a captured light field, removed afterwards.
