@@ -6,6 +6,8 @@
 
 #include "core/colour.hpp"
 #include "render/compositor.hpp"
+#include "render/light_field.hpp"
+#include "sim/synthetic_set.hpp"
 
 namespace {
 
@@ -68,6 +70,37 @@ void BM_PanoramaBackground(benchmark::State& state) {
     p.set_map_step(8);
 }
 BENCHMARK(BM_PanoramaBackground)->Arg(1)->Arg(4)->Arg(8)->Arg(16)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The light field: 33 images of 480 x 270 along the synthetic set's track, a camera on the track
+// between images. Args: interpolation (0 nearest, 1 linear), map_step, focal depth (cm; 0: none).
+void BM_LightFieldBackground(benchmark::State& state) {
+    static const std::vector<LightFieldImage> images = [] {
+        sim::LightFieldCapture capture;
+        capture.images = 33;
+        return sim::capture_light_field_images(sim::SyntheticSet{}, capture);
+    }();
+    LightField lf(images, state.range(0) != 0 ? LightFieldInterpolation::linear : LightFieldInterpolation::nearest,
+                  static_cast<int>(state.range(1)), static_cast<double>(state.range(2)) / 100.0);
+    tracking::CameraState camera;
+    camera.pose.position = {0.3, 0.0, 1.6};
+    camera.hfov = 0.9;
+    cv::Mat out;
+    int n = 0;
+    for (auto _ : state) {
+        lf.render_planar(camera, format_1080i(), n & 1, out);
+        ++n;
+        benchmark::DoNotOptimize(out.data);
+    }
+    state.counters["MB"] = static_cast<double>(lf.bytes()) / 1e6;
+}
+BENCHMARK(BM_LightFieldBackground)
+    ->Args({0, 8, 0})
+    ->Args({1, 8, 0})
+    ->Args({1, 1, 0})
+    ->Args({1, 32, 0})
+    ->Args({1, 8, 700})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 // Decode, key, over and encode of one field (the background already rendered).
 void BM_KeyComposite(benchmark::State& state) {
