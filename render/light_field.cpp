@@ -211,6 +211,7 @@ void LightField::set_focal_depth(double metres) {
         throw std::invalid_argument("light field: focal depth must be 0 (infinity) or 0.1 .. 1000 m");
     }
     focal_depth_m_ = metres;
+    point_weight_ = metres > 0.0 ? 1.f : 0.f;
 }
 
 std::size_t LightField::bytes() const {
@@ -348,15 +349,14 @@ std::string LightField::status() const {
 
 cv::v_float32x4 LightField::sample(int i, float cx, float cy, float cz) const {
     const Slot& slot = slots_[static_cast<std::size_t>(i)];
-    glm::vec3 p = slot.from_first * glm::vec3(cx, cy, cz);
-    if (focal_depth_m_ > 0.0) {
-        p -= slot.offset;  // a point: seen from this image's position
-    }
+    // A point is seen from this image's position (weight 1), a direction from anywhere (0).
+    const glm::vec3 p = slot.from_first * glm::vec3(cx, cy, cz) - point_weight_ * slot.offset;
     float x = 0.f;
     float y = 0.f;
     if (p.z > 0.f) {
-        x = p.x / p.z - 0.5f;
-        y = p.y / p.z - 0.5f;
+        const float inv = 1.f / p.z;
+        x = p.x * inv - 0.5f;
+        y = p.y * inv - 0.5f;
     } else {  // behind this image: its far edge
         x = p.x > 0.f ? static_cast<float>(width_) : -1.f;
         y = p.y > 0.f ? static_cast<float>(height_) : -1.f;

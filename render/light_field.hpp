@@ -143,6 +143,7 @@ private:
     glm::dmat3 first_to_camera_{1.0};  // world -> image 0's camera axes
     glm::dvec3 front_{0.0, 1.0, 0.0};  // horizontal, across the track toward what image 0 looks at
     double focal_depth_m_ = 0.0;
+    float point_weight_ = 0.f;  // 1 with a focal plane: the grid holds points, else directions
 
     // The field's lookup grid: per node the fractional image index and the first image's
     // coordinates.
