@@ -10,7 +10,7 @@ packages=(
   g++ cmake ninja-build pkg-config
   libopencv-dev libglm-dev libtomlplusplus-dev libboost-dev libsystemd-dev
   libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev
-  libmodbus-dev libhidapi-dev libeigen3-dev
+  libmodbus-dev libhidapi-dev libeigen3-dev libembree-dev libtinygltf-dev
   ffmpeg can-utils mbpoll
 )
 

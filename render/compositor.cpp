@@ -63,10 +63,33 @@ void over_row(const KeyedRow& row, float* orr, float* og, float* ob, std::uint8_
     }
 }
 
+// What the panorama member holds when the set is ray traced: the smallest texture, black.
+Panorama placeholder_panorama() {
+    return Panorama(cv::Mat(4, 8, CV_32FC3, cv::Scalar::all(0.0)));
+}
+
 }  // namespace
 
 FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format)
-    : FieldCompositor(settings, format, make_background(settings.scene.background)) {}
+    : FieldCompositor(settings, format,
+                      settings.scene.background.ray_traced() ? placeholder_panorama()
+                                                             : make_background(settings.scene.background)) {
+    if (settings.scene.background.ray_traced()) {
+        set_ = make_polygon_set(settings.scene.background);
+        if (settings.scene.background.cache_budget > 0) {
+            cache_ = std::make_unique<RenderCache>(*set_, settings.scene.background.cache_budget);
+        }
+    }
+}
+
+FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format,
+                                 std::unique_ptr<GltfSet> set, RowPasses passes)
+    : FieldCompositor(settings, format, placeholder_panorama(), std::move(passes)) {
+    set_ = std::move(set);
+    if (set_ && settings.scene.background.cache_budget > 0) {
+        cache_ = std::make_unique<RenderCache>(*set_, settings.scene.background.cache_budget);
+    }
+}
 
 FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background)
     : FieldCompositor(settings, format, std::move(background), build_row_passes(settings.scene, format)) {}
@@ -103,7 +126,13 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     const int parity = format_.interlaced() ? (live.parity != 0 ? 1 : 0) : 0;
 
     const MonoInstant t0 = now_monotonic();
-    panorama_.render_planar(camera, format_, parity, background_);
+    if (cache_) {
+        cache_->render_planar(camera, format_, parity, background_);
+    } else if (set_) {
+        set_->render_planar(camera, format_, parity, background_);
+    } else {
+        panorama_.render_planar(camera, format_, parity, background_);
+    }
     for (const auto& pass : passes_) {
         pass->begin_field(camera, parity, previous_matte_);
     }

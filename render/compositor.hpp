@@ -1,4 +1,4 @@
-// Per-field compositor: panorama background for the field's camera and parity, linear key of
+// Per-field compositor: panorama (or ray-traced glTF set) background for the field's camera and parity, linear key of
 // the live field, the scene's row passes (render/pipeline.hpp), premultiplied "over" in linear
 // light, encode back to 4:2:2.
 #pragma once
@@ -11,10 +11,12 @@
 #include "core/image.hpp"
 #include "core/row_codec.hpp"
 #include "core/video_format.hpp"
+#include "render/gltf_set.hpp"
 #include "render/keyer.hpp"
 #include "render/keyers.hpp"
 #include "render/panorama.hpp"
 #include "render/pipeline.hpp"
+#include "render/render_cache.hpp"
 #include "render/settings.hpp"
 #include "tracking/camera.hpp"
 
@@ -35,6 +37,10 @@ public:
     // clean-plate keyer needs (read only for [render.keyer] type = "clean_plate").
     FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background, RowPasses passes,
                     const CleanPlate* clean_plate = nullptr);
+    // Same, with a ray-traced polygonal set as the background instead of a panorama (through a
+    // render cache when the scene's [background] cache_budget is above 0).
+    FieldCompositor(const RenderSettings& settings, const VideoFormat& format, std::unique_ptr<GltfSet> set,
+                    RowPasses passes);
 
     // `live.image` must be format.width x format.field_height(). Writes `out` (same index,
     // parity, interlacing and capture instant as `live`; image allocated only on first use or a
@@ -45,7 +51,12 @@ public:
 
     // Last rendered background, row-planar (see Panorama::render_planar).
     const cv::Mat& background() const { return background_; }
+    // The panorama background (a black placeholder when the set is ray traced).
     Panorama& panorama() { return panorama_; }
+    // The ray-traced set, or null when the background is the panorama.
+    const GltfSet* polygon_set() const { return set_.get(); }
+    // The set's render cache, or null when every pixel is traced every field.
+    const RenderCache* render_cache() const { return cache_.get(); }
     const LinearKeyer& keyer() const { return keyer_; }
     const VideoFormat& format() const { return format_; }
     // The names of the row passes built, in the order they run; empty: the fused key-and-over.
@@ -61,6 +72,8 @@ private:
 
     VideoFormat format_;
     Panorama panorama_;
+    std::unique_ptr<GltfSet> set_;        // when set, the background instead of panorama_
+    std::unique_ptr<RenderCache> cache_;  // the set through its render cache ([background] cache_budget)
     LinearKeyer keyer_;
     RowCodec codec_;
     std::unique_ptr<Keyer> row_keyer_;  // binary or clean plate; null: the linear keyer_ (fused)

@@ -7,7 +7,36 @@ namespace vset::render {
 
 BackgroundSettings background_settings_from(config::Table& bg) {
     BackgroundSettings b;
-    b.type = bg.choice("type", b.type, {"panorama"});
+    b.type = bg.choice("type", b.type, {"panorama", "gltf"});
+    if (b.ray_traced()) {
+        for (const char* key : {"image", "transfer", "width", "map_step"}) {
+            if (bg.has(key)) {
+                bg.fail(key, "is a panorama key; a type = \"gltf\" background does not use it");
+            }
+        }
+        b.file = bg.require_string("file");
+        b.gltf.light_samples = static_cast<int>(bg.integer("light_samples", b.gltf.light_samples, 1, 1024));
+        b.gltf.mirror = bg.boolean("mirror", b.gltf.mirror);
+        b.gltf.exposure = bg.number("exposure", b.gltf.exposure, 0.001, 1000.0);
+        const std::string tone =
+            bg.choice("tone_map", std::string(tone_map_name(b.gltf.tone)), {"aces", "reinhard", "clamp"});
+        b.gltf.tone = tone == "reinhard" ? ToneMap::reinhard : tone == "clamp" ? ToneMap::clamp : ToneMap::aces;
+        const auto rgb = [&](const char* key, const glm::vec3& fallback) {
+            const auto v = bg.triple(key, {fallback.r, fallback.g, fallback.b}, 0.0, 1000.0);
+            return glm::vec3(glm::dvec3(v[0], v[1], v[2]));
+        };
+        b.gltf.ambient = rgb("ambient", b.gltf.ambient);
+        b.gltf.sky = rgb("sky", b.gltf.sky);
+        b.cache_budget = static_cast<int>(bg.integer("cache_budget", b.cache_budget, 0, 16777216));
+        bg.finish();
+        return b;
+    }
+    for (const char* key :
+         {"file", "light_samples", "mirror", "exposure", "tone_map", "ambient", "sky", "cache_budget"}) {
+        if (bg.has(key)) {
+            bg.fail(key, "is a key of type = \"gltf\"; set the type or remove it");
+        }
+    }
     b.image = bg.string("image", b.image);
     b.transfer = bg.choice("transfer", "srgb", {"srgb", "bt709"}) == "bt709" ? Transfer::bt709 : Transfer::srgb;
     b.width = static_cast<int>(bg.integer("width", b.width, 1024, 16384));
@@ -82,6 +111,7 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
     if (auto bg = root.table("background")) {
         s.background = background_settings_from(*bg);
         s.background.image = resolve_path(s.background.image, base_dir);
+        s.background.file = resolve_path(s.background.file, base_dir);
     }
     if (auto colour = root.table("colour")) {
         // Linear RGB; a tone-mapped set white may exceed 1.

@@ -10,6 +10,7 @@
 //   effects = ["colour_match"]        # default none; each at most once
 //   [background]                      # the keys of the daemon config's [render.background]
 //   image = "newsroom.png"            # relative paths are relative to the scene file
+//                                     # or type = "gltf", file = "set.gltf": a ray-traced set
 //   [colour]                          # colour_match: the black and white references, linear RGB
 //   live_black = [0.03, 0.025, 0.04]  # ... see config/scenes/example.toml
 //   [talent]                          # the video polygon: where the talent stands
@@ -24,21 +25,32 @@
 
 #include "config/reader.hpp"
 #include "render/colour_match.hpp"
+#include "render/gltf_set.hpp"
 #include "render/panorama.hpp"
 #include "render/shadow_settings.hpp"
 
 namespace vset::render {
 
 struct BackgroundSettings {
-    std::string type = "panorama";       // the only background so far
+    std::string type = "panorama";       // "panorama" or "gltf" (the ray-traced polygonal set)
     std::string image;                   // equirectangular image file; empty: the built-in studio
     Transfer transfer = Transfer::srgb;  // how `image` is encoded (8-bit sRGB or BT.709)
     int width = 4096;                    // built-in panorama width (height = width / 2)
     int map_step = 8;                    // lookup grid spacing in output pixels (1: exact)
+    // type = "gltf": the set's file (.gltf or .glb) and how it is lit and tone mapped.
+    std::string file;
+    GltfRenderSettings gltf;
+    int cache_budget = 0;  // > 0: the render cache, tracing this many pixels per field (render_cache.hpp)
+
+    bool ray_traced() const { return type == "gltf"; }
 };
 
-// Reads a background table: type = "panorama", image = "", transfer = "srgb" | "bt709", width
-// 1024..16384 (even), map_step 1..64. Calls finish().
+// Reads a background table. type = "panorama" (default): image = "", transfer = "srgb" | "bt709",
+// width 1024..16384 (even), map_step 1..64. type = "gltf" (render/gltf_set.hpp): file (required),
+// light_samples 1..1024 (default 16, per area light and pixel), mirror (default true), exposure
+// (0.001..1000, default 1), tone_map = "aces" | "reinhard" | "clamp", ambient and sky (linear RGB,
+// default black), cache_budget (0..16777216 pixels per field, default 0: every pixel traced every
+// field); the keys of the other type are refused. Calls finish().
 BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {

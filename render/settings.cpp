@@ -34,4 +34,8 @@ Panorama make_background(const BackgroundSettings& settings) {
     return Panorama::from_file(settings.image, settings.transfer, settings.map_step);
 }
 
+std::unique_ptr<GltfSet> make_polygon_set(const BackgroundSettings& settings) {
+    return std::make_unique<GltfSet>(load_gltf(settings.file), settings.gltf);
+}
+
 }  // namespace vset::render

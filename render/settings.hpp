@@ -1,6 +1,7 @@
 // Render settings: the daemon config's [render] table.
 #pragma once
 
+#include <memory>
 #include <string>
 
 #include "config/reader.hpp"
@@ -26,7 +27,10 @@ RenderSettings default_render_settings();
 // missing or broken one fails the config check.
 RenderSettings render_settings_from(config::Table& render, const std::string& config_dir = "");
 
-// Builds the configured background.
+// Builds the configured panorama background (type = "panorama").
 Panorama make_background(const BackgroundSettings& settings);
+// Loads and builds the ray-traced set of a type = "gltf" background; throws std::runtime_error
+// naming the file and the glTF object on a broken file.
+std::unique_ptr<GltfSet> make_polygon_set(const BackgroundSettings& settings);
 
 }  // namespace vset::render

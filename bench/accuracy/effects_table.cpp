@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "bench/accuracy/report.hpp"
+#include "sim/look_at.hpp"
 #include "core/video_format.hpp"
 #include "render/shadow.hpp"
 #include "sim/synthetic_camera.hpp"
@@ -14,24 +15,10 @@
 
 namespace vset::bench {
 
-namespace {
-
-tracking::CameraState look_at(const glm::dvec3& eye, const glm::dvec3& target, double hfov) {
-    const glm::dvec3 d = target - eye;
-    tracking::CameraState c;
-    c.pose.position = eye;
-    c.pose.orientation =
-        tracking::orientation_from_ptr({std::atan2(d.x, d.y), std::atan2(d.z, std::hypot(d.x, d.y)), 0.0});
-    c.hfov = hfov;
-    return c;
-}
-
-}  // namespace
-
 void effects_table(std::ostream& md, const sim::SceneSettings& scene) {
     const VideoFormat format = *find_format("1080i59.94");
     // A camera that sees the talent's feet and the floor beside them; the simulator's talent.
-    const tracking::CameraState camera = look_at({0.6, -2.5, 1.9}, {0.2, 3.0, 0.8}, 1.0);
+    const tracking::CameraState camera = sim::look_at({0.6, -2.5, 1.9}, {0.2, 3.0, 0.8}, 1.0);
     sim::SyntheticCamera sim_camera(format, scene);
     Image422 image;
     cv::Mat alpha;

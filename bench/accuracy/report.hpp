@@ -61,5 +61,8 @@ void fusion_table(std::ostream& md);
 void keyer_table(std::ostream& md, const sim::SceneSettings& scene, const render::KeyerSettings& configured);
 // Section 8: the scene effects' quality knobs against their cost (bench/accuracy/effects_table.cpp).
 void effects_table(std::ostream& md, const sim::SceneSettings& scene);
+// Section 9: the ray-traced polygonal set's light samples and mirror against their cost
+// (bench/accuracy/ray_trace_table.cpp).
+void ray_trace_table(std::ostream& md);
 
 }  // namespace vset::bench

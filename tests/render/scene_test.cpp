@@ -18,6 +18,16 @@ Scene parse(const std::string& text, const std::string& base_dir = "/srv/sets") 
     return scene_from(root, base_dir, "fallback");
 }
 
+// The config error a scene text raises, or "accepted".
+std::string parse_error(const std::string& text) {
+    try {
+        parse(text);
+    } catch (const config::ConfigError& e) {
+        return std::string(e.what());
+    }
+    return std::string("accepted");
+}
+
 // A scratch directory for scene files, removed afterwards.
 class SceneFiles : public ::testing::Test {
 protected:
@@ -79,7 +89,8 @@ TEST(Scene, RejectsUnknownRepeatedEffectsAndUnknownKeys) {
         parse("[scene]\neffects = [\"lens_flare\"]\n");
         FAIL() << "accepted an unknown effect";
     } catch (const config::ConfigError& e) {
-        EXPECT_NE(std::string(e.what()).find("unknown effect \"lens_flare\" (known: shadow, colour_match)"), std::string::npos)
+        EXPECT_NE(std::string(e.what()).find("unknown effect \"lens_flare\" (known: shadow, colour_match)"),
+                  std::string::npos)
             << e.what();
     }
     EXPECT_THROW(parse("[scene]\neffects = [\"colour_match\", \"colour_match\"]\n"), config::ConfigError);
@@ -109,28 +120,21 @@ TEST(Scene, ColourMatchReadsItsReferences) {
 }
 
 TEST(Scene, ColourMatchWithoutOrWithBrokenReferencesIsAConfigErrorOnTheKey) {
-    const auto error = [](const std::string& text) {
-        try {
-            parse(text);
-        } catch (const config::ConfigError& e) {
-            return std::string(e.what());
-        }
-        return std::string("accepted");
-    };
-    EXPECT_NE(error("[scene]\neffects = [\"colour_match\"]\n").find("needs a [colour] table"), std::string::npos);
+    EXPECT_NE(parse_error("[scene]\neffects = [\"colour_match\"]\n").find("needs a [colour] table"), std::string::npos);
     // Black point = white point on one channel.
-    const std::string equal = error(
+    const std::string equal = parse_error(
         "[colour]\nlive_black = [0.1, 0.1, 0.1]\nlive_white = [0.8, 0.1, 0.8]\nset_black = [0, 0, 0]\nset_white = [1, "
         "1, "
         "1]\n");
     EXPECT_NE(equal.find("live_white"), std::string::npos) << equal;
     EXPECT_NE(equal.find("g"), std::string::npos) << equal;
+    EXPECT_NE(parse_error("[colour]\nlive_black = [0, 0, 0]\nlive_white = [1, 1, 1]\nset_black = [0, 0, 0]\n")
+                  .find("set_white"),
+              std::string::npos);
     EXPECT_NE(
-        error("[colour]\nlive_black = [0, 0, 0]\nlive_white = [1, 1, 1]\nset_black = [0, 0, 0]\n").find("set_white"),
-        std::string::npos);
-    EXPECT_NE(error("[colour]\nlive_black = [0, 0, 0]\nlive_white = [1, 1, 1]\nset_black = [0, 0, 0]\nset_white = "
+        parse_error("[colour]\nlive_black = [0, 0, 0]\nlive_white = [1, 1, 1]\nset_black = [0, 0, 0]\nset_white = "
                     "[1, 1, 1]\ngain = 2\n"),
-              "accepted");
+        "accepted");
 }
 
 TEST(Scene, TheExampleSceneFileReads) {
@@ -146,6 +150,66 @@ TEST(Scene, TheExampleSceneFileReads) {
     ASSERT_EQ(s.effects.size(), 2u);
     EXPECT_EQ(s.effects[0], Effect::shadow);
     EXPECT_EQ(s.effects[1], Effect::colour_match);
+}
+
+TEST(Scene, AGltfBackgroundReadsItsKeysWithTheFileRelativeToTheSceneFile) {
+    const Scene s = parse(R"(
+[background]
+type = "gltf"
+file = "sets/studio.glb"
+light_samples = 64
+mirror = false
+exposure = 2.5
+tone_map = "reinhard"
+ambient = [0.1, 0.2, 0.3]
+sky = [0, 0, 0.5]
+cache_budget = 51840
+)");
+    EXPECT_TRUE(s.background.ray_traced());
+    EXPECT_EQ(s.background.file, "/srv/sets/sets/studio.glb");
+    EXPECT_EQ(s.background.gltf.light_samples, 64);
+    EXPECT_FALSE(s.background.gltf.mirror);
+    EXPECT_DOUBLE_EQ(s.background.gltf.exposure, 2.5);
+    EXPECT_EQ(s.background.gltf.tone, ToneMap::reinhard);
+    EXPECT_FLOAT_EQ(s.background.gltf.ambient.g, 0.2f);
+    EXPECT_FLOAT_EQ(s.background.gltf.sky.b, 0.5f);
+    EXPECT_EQ(s.background.cache_budget, 51840);
+    const Scene d = parse("[background]\ntype = \"gltf\"\nfile = \"a.gltf\"\n");
+    EXPECT_EQ(d.background.gltf.light_samples, 16);
+    EXPECT_EQ(d.background.gltf.tone, ToneMap::aces);
+    EXPECT_TRUE(d.background.gltf.mirror);
+    EXPECT_EQ(d.background.cache_budget, 0);
+}
+
+TEST(Scene, AGltfBackgroundRefusesMissingFileBadKnobsAndTheOtherTypesKeys) {
+    EXPECT_NE(parse_error("[background]\ntype = \"gltf\"\n").find("file"), std::string::npos);
+    EXPECT_NE(
+        parse_error("[background]\ntype = \"gltf\"\nfile = \"a.gltf\"\nlight_samples = 0\n").find("light_samples"),
+        std::string::npos);
+    EXPECT_NE(parse_error("[background]\ntype = \"gltf\"\nfile = \"a.gltf\"\ntone_map = \"filmic\"\n").find("tone_map"),
+              std::string::npos);
+    EXPECT_NE(parse_error("[background]\ntype = \"gltf\"\nfile = \"a.gltf\"\nmap_step = 4\n").find("panorama key"),
+              std::string::npos);
+    EXPECT_NE(parse_error("[background]\nlight_samples = 4\n").find("type = \"gltf\""), std::string::npos);
+}
+
+TEST(Scene, TheExampleGltfSceneBuildsItsSet) {
+    RenderSettings settings = default_render_settings();
+    settings.scene = load_scene(std::string(VSET_SOURCE_DIR) + "/config/scenes/studio_gltf.toml");
+    ASSERT_TRUE(settings.scene.background.ray_traced());
+    const std::unique_ptr<GltfSet> set = make_polygon_set(settings.scene.background);
+    EXPECT_EQ(set->geometry().lights.size(), 2u);
+    EXPECT_EQ(set->settings().light_samples, 16);
+    EXPECT_DOUBLE_EQ(set->settings().exposure, 1.0);
+    // A broken set file fails when the set is built, naming the file.
+    BackgroundSettings missing = settings.scene.background;
+    missing.file = "/nonexistent/set.gltf";
+    try {
+        make_polygon_set(missing);
+        FAIL() << "built a set from a missing file";
+    } catch (const std::runtime_error& e) {
+        EXPECT_NE(std::string(e.what()).find("/nonexistent/set.gltf"), std::string::npos) << e.what();
+    }
 }
 
 TEST(Scene, ShadowNeedsItsLightAndReadsTheTalent) {

@@ -15,32 +15,15 @@
 
 #include "core/colour.hpp"
 #include "render/compositor.hpp"
+#include "view_helpers.hpp"
 
 namespace vset::render {
 namespace {
 
 using tracking::CameraState;
 
-VideoFormat test_format(int width, int height, bool interlaced) {
-    VideoFormat f;
-    f.name = interlaced ? "test-i" : "test-p";
-    f.width = width;
-    f.height = height;
-    f.frame_rate = Rational{25, 1};
-    f.scan = interlaced ? Scan::interlaced : Scan::progressive;
-    f.field_order = interlaced ? FieldOrder::top_first : FieldOrder::none;
-    return f;
-}
-
-CameraState look_at(const glm::dvec3& eye, const glm::dvec3& target, double hfov) {
-    const glm::dvec3 d = target - eye;
-    CameraState c;
-    c.pose.position = eye;
-    c.pose.orientation =
-        tracking::orientation_from_ptr({std::atan2(d.x, d.y), std::atan2(d.z, std::hypot(d.x, d.y)), 0});
-    c.hfov = hfov;
-    return c;
-}
+using testing::look_at;
+using testing::test_format;
 
 // Frame row of the centre of field row r (tracking/camera.hpp: field row r of parity p is frame row 2r + p).
 double frame_v(const VideoFormat& f, int parity, double field_y) {

@@ -1,0 +1,187 @@
+#include "render/render_cache.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include <glm/geometric.hpp>
+
+namespace vset::render {
+
+RenderCache::RenderCache(const GltfSet& set, int budget) : set_(&set), budget_(1) {
+    set_budget(budget);
+}
+
+void RenderCache::set_budget(int budget) {
+    if (budget < 1) {
+        throw std::invalid_argument("render cache: the budget must be at least one pixel per field");
+    }
+    budget_ = budget;
+}
+
+void RenderCache::trace(const GltfSet& set, const FieldRays& rays, int pixel, Sample& s) const {
+    const int col = pixel % rays.width;
+    const int row = pixel / rays.width;
+    const glm::dvec3 d = rays.direction(col, row);
+    float t = 0.f;
+    s.colour = set.display(set.radiance(rays.eye, d, rays.seed(col, row), &t));
+    const glm::dvec3 unit = glm::normalize(d);
+    s.at_infinity = std::isfinite(t) ? 0 : 1;
+    s.point = s.at_infinity != 0 ? glm::vec3(unit) : glm::vec3(rays.eye + static_cast<double>(t) * unit);
+    s.valid = 1;
+}
+
+template <typename Wanted>
+void RenderCache::pick_evenly(int count, Wanted wanted) {
+    const int take = std::min(count, budget_ - static_cast<int>(trace_list_.size()));
+    if (take <= 0) {
+        return;
+    }
+    const int end = static_cast<int>(trace_list_.size()) + take;
+    int seen = 0;
+    for (std::size_t i = 0; i < next_.size() && static_cast<int>(trace_list_.size()) < end; ++i) {
+        if (traced_[i] == 0 && wanted(next_[i])) {
+            // The k-th of `count` is taken when k * take / count steps to the next integer.
+            if (static_cast<long long>(seen) * take / count != static_cast<long long>(seen + 1) * take / count) {
+                trace_list_.push_back(static_cast<int>(i));
+                traced_[i] = 1;
+            }
+            ++seen;
+        }
+    }
+}
+
+void RenderCache::render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity,
+                                cv::Mat& out) {
+    const FieldRays rays(camera, format, parity);
+    const int width = rays.width;
+    const int rows = rays.rows;
+    const int n = width * rows;
+    out.create(rows, 3 * width, CV_32FC1);
+    stats_ = CacheFieldStats{};
+    const bool full = width != width_ || rows != rows_;
+    if (full) {
+        samples_.assign(static_cast<std::size_t>(n), Sample{});
+        next_.assign(static_cast<std::size_t>(n), Sample{});
+        depth_.assign(static_cast<std::size_t>(n), 0.f);
+        traced_.assign(static_cast<std::size_t>(n), 0);
+        next_filled_.assign(static_cast<std::size_t>(n), 0);
+        trace_list_.reserve(static_cast<std::size_t>(n));
+    }
+
+    trace_list_.clear();
+    if (full) {
+        stats_.full = true;
+        for (int i = 0; i < n; ++i) {
+            trace_list_.push_back(i);
+        }
+    } else {
+        // Reproject: every sample of the last field into the pixel it falls in, nearest first.
+        std::fill(depth_.begin(), depth_.end(), std::numeric_limits<float>::infinity());
+        std::fill(traced_.begin(), traced_.end(), 0);
+        for (Sample& s : next_) {
+            s.valid = 0;
+        }
+        const tracking::Pose pose{rays.eye, rays.orientation};
+        for (const Sample& s : samples_) {
+            if (s.valid == 0) {
+                continue;
+            }
+            const std::optional<glm::dvec2> uv = s.at_infinity != 0
+                                                     ? tracking::project_direction(rays.k, rays.orientation, s.point)
+                                                     : tracking::project_point(rays.k, pose, s.point);
+            if (!uv) {
+                continue;
+            }
+            const double field_v = rays.interlaced ? (uv->y - rays.parity) / 2.0 : uv->y;
+            if (!(uv->x >= 0.0 && uv->x < width && field_v >= 0.0 && field_v < rows)) {
+                continue;
+            }
+            const int j = static_cast<int>(field_v) * width + static_cast<int>(uv->x);
+            // Points at infinity lose to every surface.
+            const float depth = s.at_infinity != 0 ? std::numeric_limits<float>::max()
+                                                   : static_cast<float>(glm::distance(glm::dvec3(s.point), rays.eye));
+            const auto pj = static_cast<std::size_t>(j);
+            if (depth < depth_[pj]) {
+                depth_[pj] = depth;
+                next_[pj] = s;
+            }
+        }
+        // The holes first, evenly spread when they are more than the budget.
+        int holes = 0;
+        for (const Sample& s : next_) {
+            holes += s.valid == 0 ? 1 : 0;
+        }
+        stats_.holes = holes;
+        stats_.reprojected = n - holes;
+        pick_evenly(holes, [](const Sample& s) { return s.valid == 0; });
+        std::vector<int>& list = trace_list_;
+        // Then the refresh: every stride-th pixel from a phase that moves on each field (the
+        // following phases too when traced holes leave the budget unspent).
+        const int left = budget_ - static_cast<int>(list.size());
+        if (left > 0) {
+            const int stride = std::max(1, n / left);
+            int phase = static_cast<int>(refresh_phase_ % static_cast<std::uint32_t>(stride));
+            for (int k = 0; k < stride && static_cast<int>(list.size()) < budget_; ++k) {
+                for (int i = phase; i < n && static_cast<int>(list.size()) < budget_; i += stride) {
+                    if (traced_[static_cast<std::size_t>(i)] == 0) {
+                        list.push_back(i);
+                        traced_[static_cast<std::size_t>(i)] = 1;
+                    }
+                }
+                phase = (phase + 1) % stride;
+            }
+            refresh_phase_ = static_cast<std::uint32_t>(phase);
+        }
+    }
+    stats_.traced = static_cast<int>(trace_list_.size());
+
+    const GltfSet& set = *set_;
+    cv::parallel_for_(cv::Range(0, static_cast<int>(trace_list_.size())), [&](const cv::Range& range) {
+        for (int i = range.start; i < range.end; ++i) {
+            const int pixel = trace_list_[static_cast<std::size_t>(i)];
+            trace(set, rays, pixel, next_[static_cast<std::size_t>(pixel)]);
+        }
+    });
+
+    // Holes left untraced show the nearest reprojected or traced pixel of the row.
+    cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+        for (int r = range.start; r < range.end; ++r) {
+            Sample* row = next_.data() + static_cast<std::size_t>(r) * static_cast<std::size_t>(width);
+            float* red = out.ptr<float>(r);
+            float* green = red + width;
+            float* blue = green + width;
+            int* next_filled = next_filled_.data() + static_cast<std::size_t>(r) * static_cast<std::size_t>(width);
+            int next = width;  // none to the right
+            for (int c = width - 1; c >= 0; --c) {
+                next = row[c].valid != 0 ? c : next;
+                next_filled[c] = next;
+            }
+            int last = -1;  // the last filled pixel to the left
+            for (int c = 0; c < width; ++c) {
+                if (row[c].valid != 0) {
+                    last = c;
+                    continue;
+                }
+                const int right = next_filled[c];
+                const int from = last < 0 ? right : right >= width ? last : (c - last <= right - c ? last : right);
+                // Shown, not kept: the pixel stays a hole for the next field.
+                row[c].colour = from >= 0 && from < width ? row[from].colour : glm::vec3(0.f);
+            }
+            for (int c = 0; c < width; ++c) {
+                red[c] = row[c].colour.r;
+                green[c] = row[c].colour.g;
+                blue[c] = row[c].colour.b;
+            }
+        }
+    });
+    if (!full) {
+        stats_.filled = stats_.holes - std::min(stats_.holes, budget_);
+    }
+    std::swap(samples_, next_);
+    width_ = width;
+    rows_ = rows;
+}
+
+}  // namespace vset::render

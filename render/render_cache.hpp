@@ -1,0 +1,82 @@
+// Render cache for the ray-traced set (after Walter, Drettakis and Parker's render cache): for when
+// tracing every pixel of every field costs more than the field period.
+//
+// Each pixel of the last field keeps its sample: the displayed colour and the world point its
+// view ray met (or, for a ray that met nothing, its direction: a point at infinity). A new field
+// starts by reprojecting every sample through the new camera into the pixel it falls in (the
+// nearest sample wins a pixel: a depth test). Then at most `budget` pixels are traced: first the
+// holes no sample landed in (evenly spread when there are more holes than budget), then, with
+// what is left, a rotating interleaved subset of all pixels, so every sample is refreshed in
+// turn. A hole left untraced shows the colour of its nearest sampled neighbour in the row and
+// stays a hole (traced with priority) in the next field. The first field, and a field after reset() or a
+// format change, traces every pixel.
+//
+// What reprojection cannot know is repaired only by the refresh: light that depends on the view
+// (the mirror bounce), moving lights, and surfaces uncovered where the holes were filled. Known
+// weakness: samples keep their true points, so on a move they sit at different offsets inside
+// their pixels, and where two neighbours fall into one pixel a sample is lost and a crack opens;
+// on a steady pan the holes grow until the budget covers them (accuracy table, section 9).
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <glm/vec3.hpp>
+#include <opencv2/core.hpp>
+
+#include "core/video_format.hpp"
+#include "render/gltf_set.hpp"
+#include "tracking/camera.hpp"
+
+namespace vset::render {
+
+struct CacheFieldStats {
+    bool full = false;    // every pixel traced (first field, reset, format change)
+    int reprojected = 0;  // pixels that received a sample of the last field
+    int holes = 0;        // pixels that received none
+    int traced = 0;       // pixels traced this field (holes first, then the refresh)
+    int filled = 0;       // holes left untraced, filled from a neighbour
+};
+
+class RenderCache {
+public:
+    // `set` must outlive the cache. `budget`: pixels traced per field once the cache is warm, >= 1.
+    RenderCache(const GltfSet& set, int budget);
+
+    // Same output as GltfSet::render_planar (CV_32FC1, field rows of planar R, G, B).
+    void render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out);
+
+    // The next field traces every pixel (a cut, a set change).
+    void reset() { width_ = 0; }
+    int budget() const { return budget_; }
+    void set_budget(int budget);  // >= 1
+    const CacheFieldStats& last() const { return stats_; }
+
+private:
+    struct Sample {
+        glm::vec3 colour{0.f};
+        glm::vec3 point{0.f};  // world point, or the unit direction when at_infinity
+        std::uint8_t at_infinity = 0;
+        std::uint8_t valid = 0;  // 0: no sample (a hole)
+    };
+    // Appends to the trace list up to `count` pixels whose sample is `wanted`, spread evenly over
+    // the field, within the budget.
+    template <typename Wanted>
+    void pick_evenly(int count, Wanted wanted);
+    void trace(const GltfSet& set, const FieldRays& rays, int pixel, Sample& s) const;
+
+    const GltfSet* set_;
+    int budget_;
+    int width_ = 0;  // of the cached field; 0: nothing cached
+    int rows_ = 0;
+    std::vector<Sample> samples_;  // the last field's
+    std::vector<Sample> next_;     // the field being built
+    std::vector<float> depth_;     // the new field's depth test, distance from the eye
+    std::vector<std::uint8_t> traced_;
+    std::vector<int> next_filled_;  // per pixel: the next reprojected or traced pixel of its row
+    std::vector<int> trace_list_;
+    std::uint32_t refresh_phase_ = 0;
+    CacheFieldStats stats_;
+};
+
+}  // namespace vset::render

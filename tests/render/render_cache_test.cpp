@@ -1,0 +1,153 @@
+#include "render/render_cache.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <string>
+
+#include "gltf_builder.hpp"
+#include "view_helpers.hpp"
+
+namespace vset::render {
+namespace {
+
+using tracking::CameraState;
+
+using testing::test_format;
+
+CameraState camera(double pan_deg, double x = 0.3) {
+    CameraState c;
+    c.pose.position = {x, -1.0, 1.7};
+    c.pose.orientation =
+        tracking::orientation_from_ptr({tracking::deg_to_rad(pan_deg), tracking::deg_to_rad(-10.0), 0});
+    c.hfov = 1.0;
+    return c;
+}
+
+// The example studio (floor mirror off: reprojection carries only view-independent light).
+GltfSet studio(bool mirror) {
+    testing::GltfBuilder b = testing::studio_set();
+    const auto dir = std::filesystem::temp_directory_path() / "vset_render_cache";
+    std::filesystem::create_directories(dir);
+    const std::string path = (dir / "studio.gltf").string();
+    b.write_gltf(path);
+    GltfRenderSettings s;
+    s.light_samples = 4;
+    s.mirror = mirror;
+    s.sky = {0.05f, 0.06f, 0.09f};
+    return GltfSet(load_gltf(path), s);
+}
+
+double rms(const cv::Mat& a, const cv::Mat& b) {
+    return cv::norm(a, b, cv::NORM_L2) / std::sqrt(static_cast<double>(a.total()));
+}
+
+TEST(RenderCache, TheFirstFieldAndAFieldAfterResetAreTracedInFullAndAStillCameraKeepsItExactly) {
+    const GltfSet set = studio(true);
+    const VideoFormat f = test_format(64, 36, false);
+    RenderCache cache(set, 1);
+    cv::Mat full;
+    set.render_planar(camera(5.0), f, 0, full);
+    cv::Mat out;
+    cache.render_planar(camera(5.0), f, 0, out);
+    EXPECT_TRUE(cache.last().full);
+    EXPECT_EQ(cache.last().traced, 64 * 36);
+    EXPECT_EQ(cv::norm(out, full, cv::NORM_INF), 0.0);
+    // Still: every sample lands back in its own pixel, one pixel is traced again (to the same value).
+    for (int field = 0; field < 3; ++field) {
+        cache.render_planar(camera(5.0), f, 0, out);
+        EXPECT_FALSE(cache.last().full);
+        EXPECT_EQ(cache.last().holes, 0);
+        EXPECT_EQ(cache.last().reprojected, 64 * 36);
+        EXPECT_EQ(cache.last().traced, 1);
+        EXPECT_EQ(cv::norm(out, full, cv::NORM_INF), 0.0);
+    }
+    cache.reset();  // a cut: everything traced again
+    cache.render_planar(camera(5.0), f, 0, out);
+    EXPECT_TRUE(cache.last().full);
+    EXPECT_THROW(cache.set_budget(0), std::invalid_argument);
+}
+
+TEST(RenderCache, ABudgetOfEveryPixelIsTheFullRenderWhateverTheMove) {
+    const GltfSet set = studio(true);
+    const VideoFormat f = test_format(48, 32, true);
+    RenderCache cache(set, 48 * 16);
+    cv::Mat out;
+    cv::Mat full;
+    for (int field = 0; field < 4; ++field) {
+        const CameraState c = camera(2.0 * field, 0.3 + 0.05 * field);
+        cache.render_planar(c, f, field % 2, out);
+        set.render_planar(c, f, field % 2, full);
+        EXPECT_EQ(cv::norm(out, full, cv::NORM_INF), 0.0) << "field " << field;
+        EXPECT_EQ(cache.last().traced, 48 * 16);
+    }
+}
+
+TEST(RenderCache, APanReprojectsTheSeenAndTracesTheRevealedStrip) {
+    const GltfSet set = studio(false);
+    const VideoFormat f = test_format(96, 54, false);
+    const int n = 96 * 54;
+    RenderCache cache(set, n / 4);
+    cv::Mat out;
+    cv::Mat previous;
+    cache.render_planar(camera(0.0), f, 0, previous);
+    // Pan right by about 3 pixels (1 rad over 96 pixels: 0.6 deg per pixel).
+    const CameraState moved = camera(1.8);
+    cache.render_planar(moved, f, 0, out);
+    cv::Mat full;
+    set.render_planar(moved, f, 0, full);
+    const CacheFieldStats& st = cache.last();
+    EXPECT_GE(st.holes, 2 * 54);  // at least the strip the pan reveals on the right
+    EXPECT_LT(st.holes, n / 4);   // all of them traced
+    EXPECT_EQ(st.filled, 0);
+    EXPECT_EQ(st.traced, n / 4);
+    EXPECT_EQ(st.reprojected + st.holes, n);
+    // The revealed strip (the right 2 columns) is exactly the full render.
+    for (int ch = 0; ch < 3; ++ch) {
+        const cv::Rect strip(ch * 96 + 94, 0, 2, 54);
+        EXPECT_EQ(cv::norm(out(strip), full(strip), cv::NORM_INF), 0.0);
+    }
+    // Reprojected samples are close to the truth, far closer than the last field unmoved; what
+    // differs is sub-pixel resampling at edges.
+    const double cached = rms(out, full);
+    const double stale = rms(previous, full);
+    EXPECT_LT(cached, 0.5 * stale) << cached << " vs " << stale;
+}
+
+TEST(RenderCache, HolesBeyondTheBudgetShowTheirNeighboursAndAreTracedFirstAfter) {
+    const GltfSet set = studio(false);
+    const VideoFormat f = test_format(64, 36, false);
+    RenderCache cache(set, 20);
+    cv::Mat out;
+    cache.render_planar(camera(0.0), f, 0, out);
+    // A 12 degree pan: a strip of ~20 columns revealed, far more holes than 20 pixels.
+    cache.render_planar(camera(12.0), f, 0, out);
+    const CacheFieldStats st = cache.last();
+    EXPECT_GT(st.holes, 300);
+    EXPECT_EQ(st.traced, 20);
+    EXPECT_EQ(st.filled, st.holes - 20);
+    // Filled from neighbours, the picture is nearer the truth than the last field unmoved.
+    cv::Mat full;
+    set.render_planar(camera(12.0), f, 0, full);
+    cv::Mat stale;
+    set.render_planar(camera(0.0), f, 0, stale);
+    EXPECT_LT(rms(out, full), rms(stale, full));
+    // The filled holes stay holes, traced first: a still camera has exactly them as holes next.
+    cache.render_planar(camera(12.0), f, 0, out);
+    EXPECT_EQ(cache.last().holes, st.filled);
+    EXPECT_EQ(cache.last().traced, 20);
+    // Once every hole is traced and the refresh has gone round every pixel, the still picture
+    // is the full render.
+    for (int field = 0; field < st.filled / 20 + 2; ++field) {
+        cache.render_planar(camera(12.0), f, 0, out);
+    }
+    EXPECT_EQ(cache.last().holes, 0);
+    for (int field = 0; field < 64 * 36 / 20 + 2; ++field) {
+        cache.render_planar(camera(12.0), f, 0, out);
+    }
+    EXPECT_EQ(cv::norm(out, full, cv::NORM_INF), 0.0);
+}
+
+}  // namespace
+}  // namespace vset::render
