@@ -112,6 +112,7 @@ struct GltfRenderSettings {
 // (col, row) of field parity p through frame coordinates (col + 0.5, 2 row + p + 0.5) (row + 0.5
 // for progressive formats). Throws std::invalid_argument for an empty format or hfov outside (0, pi).
 struct FieldRays {
+    FieldRays() = default;
     FieldRays(const tracking::CameraState& camera, const VideoFormat& format, int parity);
     glm::dvec3 direction(int col, int row) const;  // world, not normalised
     std::uint32_t seed(int col, int row) const;    // the pixel's jitter seed: its index in the field

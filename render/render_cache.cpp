@@ -3,11 +3,32 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 
 #include <glm/geometric.hpp>
 
 namespace vset::render {
+
+namespace {
+
+// The index of the field pixel a world point (or, at infinity, a direction) falls in for `rays`'
+// camera; -1 outside the field or behind the camera.
+int pixel_of(const FieldRays& rays, const glm::dvec3& p, bool at_infinity) {
+    const std::optional<glm::dvec2> uv =
+        at_infinity ? tracking::project_direction(rays.k, rays.orientation, p)
+                    : tracking::project_point(rays.k, tracking::Pose{rays.eye, rays.orientation}, p);
+    if (!uv) {
+        return -1;
+    }
+    const double field_v = rays.interlaced ? (uv->y - rays.parity) / 2.0 : uv->y;
+    if (!(uv->x >= 0.0 && uv->x < rays.width && field_v >= 0.0 && field_v < rays.rows)) {
+        return -1;
+    }
+    return static_cast<int>(field_v) * rays.width + static_cast<int>(uv->x);
+}
+
+}  // namespace
 
 RenderCache::RenderCache(const GltfSet& set, int budget) : set_(&set), budget_(1) {
     set_budget(budget);
@@ -67,6 +88,7 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
         depth_.assign(static_cast<std::size_t>(n), 0.f);
         traced_.assign(static_cast<std::size_t>(n), 0);
         next_filled_.assign(static_cast<std::size_t>(n), 0);
+        recovered_rows_.assign(static_cast<std::size_t>(rows), 0);
         trace_list_.reserve(static_cast<std::size_t>(n));
     }
 
@@ -83,22 +105,11 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
         for (Sample& s : next_) {
             s.valid = 0;
         }
-        const tracking::Pose pose{rays.eye, rays.orientation};
         for (const Sample& s : samples_) {
-            if (s.valid == 0) {
+            const int j = s.valid != 0 ? pixel_of(rays, s.point, s.at_infinity != 0) : -1;
+            if (j < 0) {
                 continue;
             }
-            const std::optional<glm::dvec2> uv = s.at_infinity != 0
-                                                     ? tracking::project_direction(rays.k, rays.orientation, s.point)
-                                                     : tracking::project_point(rays.k, pose, s.point);
-            if (!uv) {
-                continue;
-            }
-            const double field_v = rays.interlaced ? (uv->y - rays.parity) / 2.0 : uv->y;
-            if (!(uv->x >= 0.0 && uv->x < width && field_v >= 0.0 && field_v < rows)) {
-                continue;
-            }
-            const int j = static_cast<int>(field_v) * width + static_cast<int>(uv->x);
             // Points at infinity lose to every surface.
             const float depth = s.at_infinity != 0 ? std::numeric_limits<float>::max()
                                                    : static_cast<float>(glm::distance(glm::dvec3(s.point), rays.eye));
@@ -108,13 +119,47 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
                 next_[pj] = s;
             }
         }
-        // The holes first, evenly spread when they are more than the budget.
+        // A hole whose view ray meets a surface the last field had a sample of (a crack between
+        // reprojected samples, not a surface coming into view) takes that sample: one view ray,
+        // no shading.
+        const GltfSet& traced_set = *set_;
+        cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+            for (int r = range.start; r < range.end; ++r) {
+                for (int c = 0; c < width; ++c) {
+                    Sample& hole = next_[static_cast<std::size_t>(r * width + c)];
+                    if (hole.valid != 0) {
+                        continue;
+                    }
+                    const glm::dvec3 d = glm::normalize(rays.direction(c, r));
+                    const double t = traced_set.hit_distance(rays.eye, d);
+                    const bool sky = !std::isfinite(t);
+                    const glm::dvec3 p = sky ? d : rays.eye + t * d;
+                    const int last = pixel_of(last_rays_, p, sky);
+                    if (last < 0) {
+                        continue;
+                    }
+                    const Sample& old = samples_[static_cast<std::size_t>(last)];
+                    const bool same = old.valid != 0 && (old.at_infinity != 0) == sky &&
+                                      (sky || glm::distance(glm::dvec3(old.point), p) < 0.01 * t);
+                    if (same) {
+                        hole = old;
+                        hole.point = glm::vec3(p);
+                        ++recovered_rows_[static_cast<std::size_t>(r)];
+                    }
+                }
+            }
+        });
+        for (int& k : recovered_rows_) {
+            stats_.recovered += k;
+            k = 0;
+        }
+        // The holes left first, evenly spread when they are more than the budget.
         int holes = 0;
         for (const Sample& s : next_) {
             holes += s.valid == 0 ? 1 : 0;
         }
         stats_.holes = holes;
-        stats_.reprojected = n - holes;
+        stats_.reprojected = n - holes - stats_.recovered;
         pick_evenly(holes, [](const Sample& s) { return s.valid == 0; });
         std::vector<int>& list = trace_list_;
         // Then the refresh: every stride-th pixel from a phase that moves on each field (the
@@ -180,6 +225,7 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
         stats_.filled = stats_.holes - std::min(stats_.holes, budget_);
     }
     std::swap(samples_, next_);
+    last_rays_ = rays;
     width_ = width;
     rows_ = rows;
 }

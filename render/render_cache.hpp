@@ -4,7 +4,10 @@
 // Each pixel of the last field keeps its sample: the displayed colour and the world point its
 // view ray met (or, for a ray that met nothing, its direction: a point at infinity). A new field
 // starts by reprojecting every sample through the new camera into the pixel it falls in (the
-// nearest sample wins a pixel: a depth test). Then at most `budget` pixels are traced: first the
+// nearest sample wins a pixel: a depth test). A pixel that got none casts its view ray (one ray,
+// no shading) and takes the last field's sample of the point it meets, if that sample is of the
+// same surface (a crack between reprojected samples, not a surface coming into view). Then at
+// most `budget` pixels are traced: first the
 // holes no sample landed in (evenly spread when there are more holes than budget), then, with
 // what is left, a rotating interleaved subset of all pixels, so every sample is refreshed in
 // turn. A hole left untraced shows the colour of its nearest sampled neighbour in the row and
@@ -12,10 +15,7 @@
 // format change, traces every pixel.
 //
 // What reprojection cannot know is repaired only by the refresh: light that depends on the view
-// (the mirror bounce), moving lights, and surfaces uncovered where the holes were filled. Known
-// weakness: samples keep their true points, so on a move they sit at different offsets inside
-// their pixels, and where two neighbours fall into one pixel a sample is lost and a crack opens;
-// on a steady pan the holes grow until the budget covers them (accuracy table, section 9).
+// (the mirror bounce), moving lights, and surfaces uncovered where the holes were filled.
 #pragma once
 
 #include <cstdint>
@@ -33,7 +33,8 @@ namespace vset::render {
 struct CacheFieldStats {
     bool full = false;    // every pixel traced (first field, reset, format change)
     int reprojected = 0;  // pixels that received a sample of the last field
-    int holes = 0;        // pixels that received none
+    int recovered = 0;    // holes whose view ray met a sample of the last field (a crack filled)
+    int holes = 0;        // pixels that received none, even through their view ray
     int traced = 0;       // pixels traced this field (holes first, then the refresh)
     int filled = 0;       // holes left untraced, filled from a neighbour
 };
@@ -73,7 +74,9 @@ private:
     std::vector<Sample> next_;     // the field being built
     std::vector<float> depth_;     // the new field's depth test, distance from the eye
     std::vector<std::uint8_t> traced_;
-    std::vector<int> next_filled_;  // per pixel: the next reprojected or traced pixel of its row
+    std::vector<int> next_filled_;     // per pixel: the next reprojected or traced pixel of its row
+    std::vector<int> recovered_rows_;  // per row: holes recovered from the last field's samples
+    FieldRays last_rays_;              // the cached field's camera
     std::vector<int> trace_list_;
     std::uint32_t refresh_phase_ = 0;
     CacheFieldStats stats_;

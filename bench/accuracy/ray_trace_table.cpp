@@ -78,8 +78,10 @@ void render_cache_rows(std::ostream& md, render::GltfSet& set, const tracking::C
           "a "
           "20 deg/s pan, "
        << kFields
-       << " fields, field parity alternating on 1080i. Each field reprojects the last field's samples and traces "
-          "a budget of pixels (holes first, then a rotating refresh). Error: the last field against the full "
+       << " fields, field parity alternating on 1080i. Each field reprojects the last field's samples, gives each "
+          "pixel "
+          "left without one the last field's sample its view ray meets (one ray, no shading), and traces a budget of "
+          "pixels (the remaining holes first, then a rotating refresh). Error: the last field against the full "
           "render of that field, RMS over R, G, B of every pixel, PSNR of it; in that field the share of pixels that "
           "were holes left to neighbour filling. "
           "Time: median and max of fields 2 to "

@@ -102,7 +102,7 @@ TEST(RenderCache, APanReprojectsTheSeenAndTracesTheRevealedStrip) {
     EXPECT_LT(st.holes, n / 4);   // all of them traced
     EXPECT_EQ(st.filled, 0);
     EXPECT_EQ(st.traced, n / 4);
-    EXPECT_EQ(st.reprojected + st.holes, n);
+    EXPECT_EQ(st.reprojected + st.recovered + st.holes, n);
     // The revealed strip (the right 2 columns) is exactly the full render.
     for (int ch = 0; ch < 3; ++ch) {
         const cv::Rect strip(ch * 96 + 94, 0, 2, 54);
