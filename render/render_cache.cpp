@@ -139,8 +139,12 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
                         continue;
                     }
                     const Sample& old = samples_[static_cast<std::size_t>(last)];
+                    // Same surface: the old sample and the point are as far from the old eye,
+                    // within 3 % (the sample lies up to a pixel off the point).
+                    const double old_depth = glm::distance(glm::dvec3(old.point), last_rays_.eye);
+                    const double new_depth = glm::distance(p, last_rays_.eye);
                     const bool same = old.valid != 0 && (old.at_infinity != 0) == sky &&
-                                      (sky || glm::distance(glm::dvec3(old.point), p) < 0.01 * t);
+                                      (sky || std::abs(old_depth - new_depth) < 0.03 * new_depth);
                     if (same) {
                         hole = old;
                         hole.point = glm::vec3(p);

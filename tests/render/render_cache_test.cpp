@@ -115,6 +115,27 @@ TEST(RenderCache, APanReprojectsTheSeenAndTracesTheRevealedStrip) {
     EXPECT_LT(cached, 0.5 * stale) << cached << " vs " << stale;
 }
 
+TEST(RenderCache, CracksBetweenDriftedSamplesAreRecoveredThroughTheirViewRaysSoHolesDoNotGrow) {
+    const GltfSet set = studio(false);
+    const VideoFormat f = test_format(96, 54, false);
+    RenderCache cache(set, 96 * 54 / 20);  // 5 %: samples drift inside their pixels between refreshes
+    cv::Mat out;
+    cache.render_planar(camera(0.0), f, 0, out);
+    int first_holes = 0;
+    int recovered = 0;
+    for (int field = 1; field <= 12; ++field) {
+        cache.render_planar(camera(1.1 * field), f, 0, out);  // about 1.8 pixels per field
+        first_holes = field == 1 ? cache.last().holes : first_holes;
+        recovered += cache.last().recovered;
+        EXPECT_LE(cache.last().holes, 2 * first_holes) << "field " << field;
+        EXPECT_EQ(cache.last().filled, 0) << "field " << field;
+    }
+    EXPECT_GT(recovered, 0);
+    cv::Mat full;
+    set.render_planar(camera(1.1 * 12), f, 0, full);
+    EXPECT_LT(rms(out, full), 0.05);
+}
+
 TEST(RenderCache, HolesBeyondTheBudgetShowTheirNeighboursAndAreTracedFirstAfter) {
     const GltfSet set = studio(false);
     const VideoFormat f = test_format(64, 36, false);
