@@ -12,6 +12,7 @@
 //   image = "newsroom.png"            # relative paths are relative to the scene file
 //   # or type = "light_field", light_field = "track/index.toml", interpolation = "linear",
 //   # focal_depth_m = 4.0
+//   # or type = "gltf", file = "set.gltf": a ray-traced set
 //   [colour]                          # colour_match: the black and white references, linear RGB
 //   live_black = [0.03, 0.025, 0.04]  # ... see config/scenes/example.toml
 //   [talent]                          # the video polygon: where the talent stands
@@ -30,6 +31,7 @@
 #include "config/reader.hpp"
 #include "render/colour_match.hpp"
 #include "render/garbage_matte_settings.hpp"
+#include "render/gltf_set.hpp"
 #include "render/light_field.hpp"
 #include "render/panorama.hpp"
 #include "render/reflection_settings.hpp"
@@ -38,7 +40,7 @@
 namespace vset::render {
 
 struct BackgroundSettings {
-    std::string type = "panorama";       // "panorama" | "light_field"
+    std::string type = "panorama";       // "panorama" | "light_field" | "gltf" (the ray-traced polygonal set)
     std::string image;                   // panorama: equirectangular image file; empty: the built-in studio
     Transfer transfer = Transfer::srgb;  // how `image` is encoded (8-bit sRGB or BT.709)
     int width = 4096;                    // built-in panorama width (height = width / 2)
@@ -47,12 +49,22 @@ struct BackgroundSettings {
     std::string light_field;
     LightFieldInterpolation interpolation = LightFieldInterpolation::linear;
     double focal_depth_m = 0.0;  // the focal plane's distance from the track; 0: at infinity
+    // type = "gltf": the set's file (.gltf or .glb) and how it is lit and tone mapped.
+    std::string file;
+    GltfRenderSettings gltf;
+    int cache_budget = 0;  // > 0: the render cache, tracing this many pixels per field (render_cache.hpp)
+
+    bool ray_traced() const { return type == "gltf"; }
 };
 
-// Reads a background table: type = "panorama" | "light_field", map_step 1..64; for a panorama
-// image = "", transfer = "srgb" | "bt709", width 1024..16384 (even); for a light field
-// light_field = "index.toml" (required), interpolation = "linear" | "nearest" and focal_depth_m
-// (0 or 0.1..1000). Calls finish().
+// Reads a background table: type = "panorama" | "light_field" | "gltf", map_step 1..64 (not for
+// gltf); for a panorama image = "", transfer = "srgb" | "bt709", width 1024..16384 (even); for a
+// light field light_field = "index.toml" (required), interpolation = "linear" | "nearest" and
+// focal_depth_m (0 or 0.1..1000); for gltf (render/gltf_set.hpp) file (required), light_samples
+// 1..1024 (default 16, per area light and pixel), mirror (default true), exposure (0.001..1000,
+// default 1), tone_map = "aces" | "reinhard" | "clamp", ambient and sky (linear RGB, default
+// black), cache_budget (0..16777216 pixels per field, default 0: every pixel traced every field).
+// The keys of another type are refused. Calls finish().
 BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {

@@ -1,5 +1,7 @@
 #include "render/settings.hpp"
 
+#include "render/gltf_background.hpp"
+
 #include <stdexcept>
 
 namespace vset::render {
@@ -34,6 +36,9 @@ std::unique_ptr<Background> make_background(const BackgroundSettings& settings) 
         return std::make_unique<LightField>(LightField::from_index(settings.light_field, settings.interpolation,
                                                                    settings.map_step, settings.focal_depth_m));
     }
+    if (settings.ray_traced()) {
+        return std::make_unique<GltfBackground>(make_polygon_set(settings), settings.cache_budget);
+    }
     return std::make_unique<Panorama>(make_panorama(settings));
 }
 
@@ -45,6 +50,10 @@ Panorama make_panorama(const BackgroundSettings& settings) {
         return make_builtin_panorama(settings.width, settings.map_step);
     }
     return Panorama::from_file(settings.image, settings.transfer, settings.map_step);
+}
+
+std::unique_ptr<GltfSet> make_polygon_set(const BackgroundSettings& settings) {
+    return std::make_unique<GltfSet>(load_gltf(settings.file), settings.gltf);
 }
 
 }  // namespace vset::render

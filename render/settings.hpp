@@ -32,5 +32,8 @@ RenderSettings render_settings_from(config::Table& render, const std::string& co
 std::unique_ptr<Background> make_background(const BackgroundSettings& settings);
 // The configured panorama (settings.type must be "panorama").
 Panorama make_panorama(const BackgroundSettings& settings);
+// Loads and builds the ray-traced set of a type = "gltf" background; throws std::runtime_error
+// naming the file and the glTF object on a broken file.
+std::unique_ptr<GltfSet> make_polygon_set(const BackgroundSettings& settings);
 
 }  // namespace vset::render

@@ -63,5 +63,8 @@ void keyer_table(std::ostream& md, const sim::SceneSettings& scene, const render
 void effects_table(std::ostream& md, const sim::SceneSettings& scene);
 // Section 9: the light field background against a direct render (bench/accuracy/light_field_table.cpp).
 void light_field_table(std::ostream& md);
+// Section 10: the ray-traced polygonal set's light samples and mirror against their cost
+// (bench/accuracy/ray_trace_table.cpp).
+void ray_trace_table(std::ostream& md);
 
 }  // namespace vset::bench

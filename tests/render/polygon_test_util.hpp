@@ -9,6 +9,7 @@
 
 #include "config/reader.hpp"
 #include "core/video_format.hpp"
+#include "sim/look_at.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::render::test {
@@ -24,15 +25,7 @@ inline VideoFormat test_format(int width, int height, bool interlaced) {
     return f;
 }
 
-inline tracking::CameraState look_at(const glm::dvec3& eye, const glm::dvec3& target, double hfov) {
-    const glm::dvec3 d = target - eye;
-    tracking::CameraState c;
-    c.pose.position = eye;
-    c.pose.orientation =
-        tracking::orientation_from_ptr({std::atan2(d.x, d.y), std::atan2(d.z, std::hypot(d.x, d.y)), 0});
-    c.hfov = hfov;
-    return c;
-}
+using sim::look_at;
 
 // Frame row of the centre of field row r (tracking/camera.hpp: field row r of parity p is frame row 2r + p).
 inline double frame_v(const VideoFormat& f, int parity, double field_y) {

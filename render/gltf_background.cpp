@@ -1,0 +1,40 @@
+#include "render/gltf_background.hpp"
+
+#include <algorithm>
+#include <stdexcept>
+
+namespace vset::render {
+
+GltfBackground::GltfBackground(std::unique_ptr<GltfSet> set, int cache_budget) : set_(std::move(set)) {
+    if (!set_) {
+        throw std::invalid_argument("GltfBackground: no set");
+    }
+    if (cache_budget > 0) {
+        cache_ = std::make_unique<RenderCache>(*set_, cache_budget);
+    }
+}
+
+void GltfBackground::prepare(const tracking::CameraState& camera, const VideoFormat& format, int parity) {
+    if (cache_) {
+        cache_->render_planar(camera, format, parity, field_);
+    } else {
+        set_->render_planar(camera, format, parity, field_);
+    }
+    width_ = format.width;
+}
+
+void GltfBackground::render_row(int row, float* r, float* g, float* b, float*) const {
+    const float* src = field_.ptr<float>(row);
+    std::copy(src, src + width_, r);
+    std::copy(src + width_, src + 2 * width_, g);
+    std::copy(src + 2 * width_, src + 3 * width_, b);
+}
+
+std::string GltfBackground::status() const {
+    if (!cache_) {
+        return {};
+    }
+    return "render cache traced " + std::to_string(cache_->last().traced) + " pixels last field";
+}
+
+}  // namespace vset::render
