@@ -185,12 +185,13 @@ void GarbageMattePass::begin_field(const tracking::CameraState& camera, int pari
         cv::GaussianBlur(matte_, matte_, cv::Size(0, 0), settings_.feather_px, settings_.feather_px / lines.a,
                          cv::BORDER_REPLICATE);
     }
-    cv::Mat row_min;
-    cv::reduce(matte_, row_min, 1, cv::REDUCE_MIN);
     bool all = true;
     for (int r = 0; r < matte_.rows; ++r) {
-        row_open_[static_cast<std::size_t>(r)] = row_min.at<std::uint8_t>(r) == 255 ? 1 : 0;
-        all = all && row_open_[static_cast<std::size_t>(r)] != 0;
+        // Stops at the first pixel off the screen: a row with studio in it costs a few bytes.
+        const std::uint8_t* m = matte_.ptr<std::uint8_t>(r);
+        const bool open = std::all_of(m, m + matte_.cols, [](std::uint8_t v) { return v == 255; });
+        row_open_[static_cast<std::size_t>(r)] = open ? 1 : 0;
+        all = all && open;
     }
     stats_.all_screen += all ? 1 : 0;
 }
