@@ -417,7 +417,20 @@ TEST(CanEncoderDevice, AdapterAnswersLikeALawicelDevice) {
     // A transmit is acknowledged with z; NMT start makes node 1 send TPDOs, with 4-digit stamps.
     send("t00020101\r");
     ASSERT_TRUE(read_until("t1814")) << in;
-    EXPECT_EQ(in.substr(0, 2), "z\r");
+    // The acknowledgement is a line of its own before the first TPDO; the nodes' own frames
+    // (heartbeats, t7..) may come before or after it, the channel being open.
+    {
+        bool acknowledged = false;
+        std::size_t from = 0;
+        const std::size_t tpdo = in.find("t1814");
+        for (std::size_t end = in.find('\r'); end != std::string::npos && end < tpdo; end = in.find('\r', from)) {
+            const std::string reply = in.substr(from, end - from);
+            acknowledged = acknowledged || reply == "z";
+            EXPECT_TRUE(reply == "z" || reply.rfind('t', 0) == 0) << reply;  // the answer or a frame
+            from = end + 1;
+        }
+        EXPECT_TRUE(acknowledged) << in;
+    }
     ASSERT_TRUE(read_until("\r"));
     const std::size_t at = in.find("t1814");
     ASSERT_TRUE(read_until("\r"));
