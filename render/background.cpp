@@ -1,5 +1,7 @@
 #include "render/background.hpp"
 
+#include <algorithm>
+#include <limits>
 #include <numbers>
 #include <stdexcept>
 #include <string>
@@ -11,8 +13,12 @@ namespace {
 constexpr int kBands = 16;
 }  // namespace
 
+void Background::depth_row(int, int width, float* depth) const {
+    std::fill(depth, depth + width, std::numeric_limits<float>::infinity());
+}
+
 void render_background_planar(Background& background, const tracking::CameraState& camera, const VideoFormat& format,
-                              int parity, cv::Mat& out, std::vector<float>& scratch) {
+                              int parity, cv::Mat& out, std::vector<float>& scratch, cv::Mat* depth) {
     background.prepare(camera, format, parity);
     const int width = format.width;
     const int rows = format.field_height();
@@ -22,12 +28,18 @@ void render_background_planar(Background& background, const tracking::CameraStat
     if (scratch.size() < per_band * kBands) {
         scratch.resize(per_band * kBands);
     }
+    if (depth != nullptr) {
+        depth->create(rows, width, CV_32FC1);
+    }
     cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
         for (int band = bands.start; band < bands.end; ++band) {
             float* s = scratch.data() + per_band * static_cast<std::size_t>(band);
             for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
                 float* o = out.ptr<float>(r);
                 background.render_row(r, o, o + w, o + 2 * w, s);
+                if (depth != nullptr) {
+                    background.depth_row(r, width, depth->ptr<float>(r));
+                }
             }
         }
     });

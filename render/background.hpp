@@ -30,12 +30,22 @@ public:
     virtual void set_map_step(int step) = 0;
     // What the status line should say about the fields rendered so far; empty: nothing.
     virtual std::string status() const { return {}; }
+    // Whether depth_row() knows the set's depth; a background that does not (a panorama, a light
+    // field: pictures without geometry) is infinitely far away everywhere.
+    virtual bool has_depth() const { return false; }
+    // The prepared field's depth along one row: for each pixel the distance (metres) from the
+    // eye to the surface it shows, measured along the optical axis (camera-space depth, as a
+    // z-buffer holds it); +infinity where it shows nothing (the sky, a picture at infinity).
+    // `width` is the prepared field's. Thread-safe like render_row(); the default fills +infinity.
+    virtual void depth_row(int row, int width, float* depth) const;
 };
 
 // prepare() then every row in parallel bands into `out` (CV_32FC1, field_height rows of
 // 3 * width floats: all R of the row, then all G, then all B). `scratch` grows on first use only.
+// With `depth`, also the field's depth (Background::depth_row) into it: CV_32FC1, field_height
+// rows of width floats, allocated only when its size changes.
 void render_background_planar(Background& background, const tracking::CameraState& camera, const VideoFormat& format,
-                              int parity, cv::Mat& out, std::vector<float>& scratch);
+                              int parity, cv::Mat& out, std::vector<float>& scratch, cv::Mat* depth = nullptr);
 
 // The pinhole of one output field: intrinsics of the frame raster, and which frame rows the
 // field's rows are.

@@ -108,7 +108,9 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
 
 void FieldCompositor::update_foreground_step() {
     int step = 0;
+    want_depth_ = false;
     for (const auto& pass : passes_) {
+        want_depth_ = want_depth_ || pass->wants_set_depth();
         const int wanted = pass->previous_foreground_step();
         if (wanted > 0 && (step == 0 || wanted < step)) {
             step = wanted;
@@ -138,7 +140,8 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     const int parity = format_.interlaced() ? (live.parity != 0 ? 1 : 0) : 0;
 
     const MonoInstant t0 = now_monotonic();
-    render_background_planar(*source_, camera, format_, parity, background_, background_scratch_);
+    render_background_planar(*source_, camera, format_, parity, background_, background_scratch_,
+                             want_depth_ ? &set_depth_ : nullptr);
     for (const auto& pass : passes_) {
         pass->begin_field(
             camera, parity,
@@ -175,6 +178,7 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
                 std::uint8_t* __restrict m = matte.ptr<std::uint8_t>(r);
                 if (general) {
                     KeyedRow row{r, width, s + 9 * w, s + 10 * w, s + 11 * w, s + 12 * w, bg, bg + w, bg + 2 * w};
+                    row.set_depth = want_depth_ ? set_depth_.ptr<float>(r) : nullptr;
                     if (row_keyer_) {
                         row.shadow = row_keyer_->has_shadow_matte() ? s + 13 * w : nullptr;
                         row_keyer_->key_planar_row(parity, r, lr, lg, lb, width, row.fg_r, row.fg_g, row.fg_b,

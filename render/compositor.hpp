@@ -73,11 +73,13 @@ private:
     std::unique_ptr<Keyer> row_keyer_;  // binary or clean plate; null: the linear keyer_ (fused)
     RowPasses passes_;
     cv::Mat background_;
+    cv::Mat set_depth_;                      // the background's depth, kept only when a pass reads it
+    bool want_depth_ = false;                // some pass wants_set_depth()
     std::vector<float> background_scratch_;  // the background's per-band rows
     cv::Mat previous_matte_;                 // the last field's matte, for passes that cast it (the shadow)
     // The last field's foreground and alpha at foreground_step_ (PreviousField), kept only when a
     // pass asks for it (the reflection); allocated when the step changes.
-    void update_foreground_step();
+    void update_foreground_step();  // and want_depth_
     int foreground_step_ = 0;
     cv::Mat previous_foreground_;
     bool have_previous_foreground_ = false;

@@ -16,9 +16,9 @@ GltfBackground::GltfBackground(std::unique_ptr<GltfSet> set, int cache_budget) :
 
 void GltfBackground::prepare(const tracking::CameraState& camera, const VideoFormat& format, int parity) {
     if (cache_) {
-        cache_->render_planar(camera, format, parity, field_);
+        cache_->render_planar(camera, format, parity, field_, &depth_);
     } else {
-        set_->render_planar(camera, format, parity, field_);
+        set_->render_planar(camera, format, parity, field_, &depth_);
     }
     width_ = format.width;
 }
@@ -28,6 +28,11 @@ void GltfBackground::render_row(int row, float* r, float* g, float* b, float*) c
     std::copy(src, src + width_, r);
     std::copy(src + width_, src + 2 * width_, g);
     std::copy(src + 2 * width_, src + 3 * width_, b);
+}
+
+void GltfBackground::depth_row(int row, int width, float* depth) const {
+    const float* src = depth_.ptr<float>(row);
+    std::copy(src, src + std::min(width, width_), depth);
 }
 
 std::string GltfBackground::status() const {

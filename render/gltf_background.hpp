@@ -1,6 +1,6 @@
 // The ray-traced polygonal set as the compositor's background (render/background.hpp): each field
 // is traced whole in prepare() (GltfSet::render_planar, or the render cache's), which spreads its
-// rays over OpenCV's pool itself; render_row() hands out the traced rows.
+// rays over OpenCV's pool itself; render_row() and depth_row() hand out the traced rows.
 #pragma once
 
 #include <memory>
@@ -28,6 +28,8 @@ public:
     int map_step() const override { return 1; }
     void set_map_step(int) override {}
     std::string status() const override;
+    bool has_depth() const override { return true; }
+    void depth_row(int row, int width, float* depth) const override;
 
     const GltfSet& set() const { return *set_; }
     const RenderCache* cache() const { return cache_.get(); }
@@ -36,6 +38,7 @@ private:
     std::unique_ptr<GltfSet> set_;
     std::unique_ptr<RenderCache> cache_;
     cv::Mat field_;  // the traced field, planar rows
+    cv::Mat depth_;  // its depth, traced with it
     int width_ = 0;
 };
 

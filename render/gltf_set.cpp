@@ -692,21 +692,32 @@ glm::vec3 GltfSet::display(const glm::vec3& radiance) const {
             tone_map(settings_.tone, e * radiance.b)};
 }
 
-void GltfSet::render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity,
-                            cv::Mat& out) const {
+void GltfSet::render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out,
+                            cv::Mat* depth) const {
     const FieldRays rays(camera, format, parity);
     const int width = rays.width;
     out.create(rays.rows, 3 * width, CV_32FC1);
+    if (depth != nullptr) {
+        depth->create(rays.rows, width, CV_32FC1);
+    }
     cv::parallel_for_(cv::Range(0, rays.rows), [&](const cv::Range& range) {
         for (int r = range.start; r < range.end; ++r) {
             float* red = out.ptr<float>(r);
             float* green = red + width;
             float* blue = green + width;
+            float* z = depth != nullptr ? depth->ptr<float>(r) : nullptr;
             for (int c = 0; c < width; ++c) {
-                const glm::vec3 l = display(radiance(rays.eye, rays.direction(c, r), rays.seed(c, r)));
+                const glm::dvec3 d = rays.direction(c, r);
+                float t = 0.f;
+                const glm::vec3 l = display(radiance(rays.eye, d, rays.seed(c, r), &t));
                 red[c] = l.r;
                 green[c] = l.g;
                 blue[c] = l.b;
+                if (z != nullptr) {
+                    // t runs along the unit ray; the direction's forward component is 1, so the
+                    // depth along the optical axis is t / |d| (infinity stays infinity).
+                    z[c] = static_cast<float>(t / glm::length(d));
+                }
             }
         }
     });

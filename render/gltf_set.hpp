@@ -140,8 +140,11 @@ public:
     // Panorama::render_planar: CV_32FC1, format.field_height() rows of 3 * width floats (all R,
     // then all G, then all B), exposed and tone mapped linear light. Same pinhole as the
     // panorama (tracking::Intrinsics::from_hfov, field row r of parity p at frame row 2r + p).
-    // Allocates only when `out` changes size.
-    void render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out) const;
+    // Allocates only when `out` changes size. With `depth`: each pixel's camera-space depth
+    // (Background::depth_row: metres along the optical axis, +infinity where no surface),
+    // CV_32FC1 of field rows x width.
+    void render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out,
+                       cv::Mat* depth = nullptr) const;
 
     // The radiance (before exposure and tone mapping) seen along one ray; `seed` picks the
     // jitter of the area-light samples (render_planar uses the pixel index). `distance`, when

@@ -35,6 +35,10 @@ struct KeyedRow {
     // The shadow the talent casts on the screen, from a keyer that separates it (the clean-plate
     // keyer), else null: the composite is fg + (1 - alpha) * (1 - shadow) * bg.
     float* shadow = nullptr;
+    // The set's depth along the row (Background::depth_row: metres along the optical axis,
+    // +infinity where the set shows nothing), when a pass asks for it (RowPass::wants_set_depth),
+    // else null.
+    const float* set_depth = nullptr;
 };
 
 // What the compositor kept of the field before this one, for passes that work one field late.
@@ -68,6 +72,8 @@ public:
     // The column step at which this pass wants the previous field's foreground (PreviousField::
     // foreground): 1, 2, 4 or 8; 0 (the default): not wanted, and the compositor keeps none.
     virtual int previous_foreground_step() const { return 0; }
+    // Whether run() reads KeyedRow::set_depth; the compositor fills it only when a pass does.
+    virtual bool wants_set_depth() const { return false; }
     // One row; called from several threads at once for different rows.
     virtual void run(const KeyedRow& row) const = 0;
     // This pass at another rung of the field budget's quality ladder (render/governor.hpp), built

@@ -74,12 +74,15 @@ void RenderCache::pick_evenly(int count, Wanted wanted) {
 }
 
 void RenderCache::render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity,
-                                cv::Mat& out) {
+                                cv::Mat& out, cv::Mat* depth_out) {
     const FieldRays rays(camera, format, parity);
     const int width = rays.width;
     const int rows = rays.rows;
     const int n = width * rows;
     out.create(rows, 3 * width, CV_32FC1);
+    if (depth_out != nullptr) {
+        depth_out->create(rows, width, CV_32FC1);
+    }
     stats_ = CacheFieldStats{};
     const bool full = width != width_ || rows != rows_;
     if (full) {
@@ -216,12 +219,24 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
                 const int right = next_filled[c];
                 const int from = last < 0 ? right : right >= width ? last : (c - last <= right - c ? last : right);
                 // Shown, not kept: the pixel stays a hole for the next field.
-                row[c].colour = from >= 0 && from < width ? row[from].colour : glm::vec3(0.f);
+                const bool any = from >= 0 && from < width;
+                row[c].colour = any ? row[from].colour : glm::vec3(0.f);
+                next_filled[c] = any ? from : -1;  // whose depth it shows
             }
             for (int c = 0; c < width; ++c) {
                 red[c] = row[c].colour.r;
                 green[c] = row[c].colour.g;
                 blue[c] = row[c].colour.b;
+            }
+            if (depth_out != nullptr) {
+                float* z = depth_out->ptr<float>(r);
+                for (int c = 0; c < width; ++c) {
+                    const int from = row[c].valid != 0 ? c : next_filled[c];
+                    const Sample* s = from >= 0 ? &row[from] : nullptr;
+                    z[c] = s == nullptr || s->at_infinity != 0
+                               ? std::numeric_limits<float>::infinity()
+                               : static_cast<float>(glm::dot(glm::dvec3(s->point) - rays.eye, rays.rot[1]));
+                }
             }
         }
     });

@@ -44,8 +44,10 @@ public:
     // `set` must outlive the cache. `budget`: pixels traced per field once the cache is warm, >= 1.
     RenderCache(const GltfSet& set, int budget);
 
-    // Same output as GltfSet::render_planar (CV_32FC1, field rows of planar R, G, B).
-    void render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out);
+    // Same output as GltfSet::render_planar (CV_32FC1, field rows of planar R, G, B), and the
+    // same `depth` when asked: each pixel's sample's (a filled hole's: its neighbour's).
+    void render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out,
+                       cv::Mat* depth = nullptr);
 
     // The next field traces every pixel (a cut, a set change).
     void reset() { width_ = 0; }

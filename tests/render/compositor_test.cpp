@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <functional>
+#include <limits>
 #include <vector>
 
 #include "core/colour.hpp"
@@ -312,6 +313,18 @@ public:
         std::fill(row.fg_b, row.fg_b + row.width, 0.f);
     }
 };
+
+TEST(CompositorPipeline, APictureSetWithoutGeometryIsInfinitelyFarEverywhere) {
+    Panorama pano = flat_background();
+    EXPECT_FALSE(pano.has_depth());
+    const VideoFormat f = fmt("720p59.94");
+    cv::Mat planar;
+    cv::Mat depth(2, 2, CV_32FC1, cv::Scalar(1.f));
+    std::vector<float> scratch;
+    render_background_planar(pano, any_camera(), f, 0, planar, scratch, &depth);
+    ASSERT_EQ(depth.size(), cv::Size(f.width, f.field_height()));
+    EXPECT_EQ(cv::countNonZero(depth < std::numeric_limits<float>::infinity()), 0);
+}
 
 TEST(CompositorPipeline, ASceneWithoutEffectsBuildsNoPasses) {
     const VideoFormat f = fmt("1080i59.94");

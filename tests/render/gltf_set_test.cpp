@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -427,6 +428,117 @@ TEST(GltfSet, TheCompositorOfAGltfSceneComposesOverTheRayTracedSet) {
     }
     EXPECT_FALSE(cached_set->cache()->last().full);
     EXPECT_EQ(cached_set->cache()->last().traced, 10);
+}
+
+TEST(GltfSet, DepthIsTheDistanceAlongTheOpticalAxisToTheSurfaceEachPixelShows) {
+    // A wall across the view 6 m ahead (its near face at y = 5 from an eye at y = -1) standing on
+    // a floor, seen level from 1.2 m: the wall's pixels are 6 m deep wherever they are in the
+    // picture (depth is along the axis, not along the ray), the floor's h / tan(angle below the
+    // axis), and the sky above the wall is infinitely far.
+    GltfBuilder b;
+    const int grey = b.material({0.5, 0.5, 0.5});
+    b.mesh_node(b.floor(50.0, grey));
+    b.mesh_node(b.box({-2.0, 5.0, 0.0}, {2.0, 5.5, 1.5}, grey));
+    const GltfSet set(load_built(b), linear_settings(1));
+    CameraState cam;
+    cam.pose.position = {0.0, -1.0, 1.2};
+    cam.hfov = 1.0;
+    const VideoFormat f = test_format(64, 48, true);
+    cv::Mat picture;
+    cv::Mat depth;
+    set.render_planar(cam, f, 1, picture, &depth);
+    ASSERT_EQ(depth.rows, f.field_height());
+    ASSERT_EQ(depth.cols, f.width);
+    ASSERT_EQ(depth.type(), CV_32FC1);
+    const tracking::Intrinsics k = tracking::Intrinsics::from_hfov(1.0, f.width, f.height);
+    int wall = 0, floor = 0, sky = 0;
+    for (int r = 0; r < depth.rows; ++r) {
+        const double v = 2.0 * r + 1 + 0.5;     // parity 1
+        const double down = (v - k.cy) / k.fy;  // tan of the angle below the axis, per unit forward
+        for (int c = 0; c < depth.cols; ++c) {
+            const double right = (c + 0.5 - k.cx) / k.fx;
+            const float z = depth.at<float>(r, c);
+            // Where the ray meets the wall's plane (6 m ahead): on the wall; else the floor when it
+            // descends (within the floor), else nothing. Rays near an edge are not judged.
+            const double x_at_wall = 6.0 * right;
+            const double z_at_wall = 1.2 - 6.0 * down;
+            if (std::abs(x_at_wall) < 1.95 && z_at_wall > 0.05 && z_at_wall < 1.45) {
+                EXPECT_NEAR(z, 6.0, 1e-4) << r << "," << c;
+                ++wall;
+            } else if (std::abs(x_at_wall) > 2.05 || z_at_wall < -0.05 || z_at_wall > 1.55) {
+                const double to_floor = down > 0.0 ? 1.2 / down : std::numeric_limits<double>::infinity();
+                if (to_floor < 45.0 && std::abs(right * to_floor) < 45.0) {
+                    EXPECT_NEAR(z, to_floor, 1e-4 * to_floor) << r << "," << c;
+                    ++floor;
+                } else if (down < 0.0) {
+                    EXPECT_TRUE(std::isinf(z)) << r << "," << c;
+                    ++sky;
+                }
+            }
+        }
+    }
+    EXPECT_GT(wall, 100);
+    EXPECT_GT(floor, 100);
+    EXPECT_GT(sky, 100);
+    // Asking for depth changes nothing of the picture.
+    cv::Mat plain;
+    set.render_planar(cam, f, 1, plain);
+    EXPECT_EQ(cv::norm(plain, picture, cv::NORM_INF), 0.0);
+}
+
+// Keeps the set depth each row was given (rows are run concurrently, each writes its own row).
+class DepthProbe : public RowPass {
+public:
+    DepthProbe(bool wants, int rows, int width) : wants_(wants), seen(rows, width, CV_32FC1, cv::Scalar(-1.f)) {}
+    std::string_view name() const override { return "depth probe"; }
+    bool wants_set_depth() const override { return wants_; }
+    void run(const KeyedRow& row) const override {
+        if (row.set_depth == nullptr) {
+            nulls.fetch_add(1);
+            return;
+        }
+        std::copy(row.set_depth, row.set_depth + row.width, seen.ptr<float>(row.row));
+    }
+    bool wants_;
+    mutable cv::Mat seen;
+    mutable std::atomic<int> nulls{0};
+};
+
+TEST(GltfSet, APassThatAsksForTheSetsDepthGetsTheRayTracedDepthAndOthersGetNone) {
+    GltfBuilder b;
+    const int grey = b.material({0.5, 0.5, 0.5});
+    b.mesh_node(b.floor(50.0, grey));
+    b.mesh_node(b.box({-2.0, 5.0, 0.0}, {2.0, 5.5, 1.5}, grey));
+    const VideoFormat f = test_format(48, 32, true);
+    const CameraState cam = look_at({0.0, -1.0, 1.6}, {0.0, 5.0, 0.6}, 0.9);
+    VideoField live;
+    live.parity = 0;
+    live.interlaced = true;
+    live.image.create(f.width, f.field_height());
+    live.image.y.setTo(100);
+    live.image.cb.setTo(128);
+    live.image.cr.setTo(128);
+    VideoField out;
+    cv::Mat matte;
+    for (const bool wants : {true, false}) {
+        auto set = std::make_unique<GltfSet>(load_built(b), linear_settings(1));
+        cv::Mat picture, expected;
+        set->render_planar(cam, f, 0, picture, &expected);
+        RowPasses passes;
+        auto probe = std::make_unique<DepthProbe>(wants, f.field_height(), f.width);
+        const DepthProbe* seen = probe.get();
+        passes.push_back(std::move(probe));
+        FieldCompositor comp(default_render_settings(), f, std::make_unique<GltfBackground>(std::move(set), 0),
+                             std::move(passes));
+        comp.process(live, cam, out, matte);
+        if (wants) {
+            EXPECT_EQ(seen->nulls.load(), 0);
+            EXPECT_EQ(cv::norm(seen->seen, expected, cv::NORM_INF), 0.0);
+            EXPECT_GT(cv::countNonZero(expected < 100.f), f.width * f.field_height() / 2);
+        } else {
+            EXPECT_EQ(seen->nulls.load(), f.field_height());
+        }
+    }
 }
 
 TEST(GltfSet, BadRenderSettingsAreRefused) {

@@ -69,6 +69,37 @@ TEST(RenderCache, TheFirstFieldAndAFieldAfterResetAreTracedInFullAndAStillCamera
     EXPECT_THROW(cache.set_budget(0), std::invalid_argument);
 }
 
+TEST(RenderCache, TheDepthIsTheFullRendersForAStillCameraAndFollowsTheSamplesOnAPan) {
+    const GltfSet set = studio(false);
+    const VideoFormat f = test_format(64, 36, false);
+    RenderCache cache(set, 64);
+    cv::Mat out, depth, full, full_depth;
+    set.render_planar(camera(5.0), f, 0, full, &full_depth);
+    cache.render_planar(camera(5.0), f, 0, out, &depth);
+    const auto close = [](const cv::Mat& a, const cv::Mat& b, double rel) {
+        int bad = 0;
+        for (int r = 0; r < a.rows; ++r) {
+            for (int c = 0; c < a.cols; ++c) {
+                const float x = a.at<float>(r, c), y = b.at<float>(r, c);
+                const bool ok = std::isinf(x) || std::isinf(y) ? x == y : std::abs(x - y) <= rel * y;
+                bad += ok ? 0 : 1;
+            }
+        }
+        return bad;
+    };
+    // Traced in full: the same rays (the depth recomputed from each sample's float point).
+    EXPECT_EQ(close(depth, full_depth, 1e-5), 0);
+    // Still: every pixel keeps its sample, and its depth.
+    cache.render_planar(camera(5.0), f, 0, out, &depth);
+    EXPECT_EQ(close(depth, full_depth, 1e-5), 0);
+    EXPECT_GT(cv::countNonZero(full_depth < 1e6), 64 * 36 / 2);  // mostly surfaces
+    // A small pan: reprojected samples carry their own depth, which is the full render's within
+    // the pixel they drifted by (a few per cent at most on the floor's slope), nearly everywhere.
+    cache.render_planar(camera(5.5), f, 0, out, &depth);
+    set.render_planar(camera(5.5), f, 0, full, &full_depth);
+    EXPECT_LT(close(depth, full_depth, 0.05), 64 * 36 / 50);
+}
+
 TEST(RenderCache, ABudgetOfEveryPixelIsTheFullRenderWhateverTheMove) {
     const GltfSet set = studio(true);
     const VideoFormat f = test_format(48, 32, true);
