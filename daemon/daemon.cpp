@@ -15,9 +15,6 @@ namespace vset::daemon {
 
 namespace {
 
-constexpr int kExitConfig = 78;
-constexpr int kExitDevice = 69;  // EX_UNAVAILABLE: a device could not be opened
-
 std::atomic<bool> g_stop{false};
 std::atomic<bool> g_reload_requested{false};
 
@@ -116,11 +113,11 @@ void print_latency(FieldLoop& loop) {
 
 }  // namespace
 
-Studio load_config(const std::string& path) {
+Studio load_config(const std::string& path, const LoadOptions& options) {
     const auto doc = path.empty()
                          ? config::Document::parse_string(embedded_default_config(), "<built-in studio-sim.toml>")
                          : config::Document::parse_file(path);
-    return load_studio(*doc);
+    return load_studio(*doc, options);
 }
 
 std::string describe(const Studio& studio) {

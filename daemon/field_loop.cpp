@@ -63,6 +63,9 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
         const render::Scene& scene = studio_.render.scene;
         log::info("scene " + scene.name + (scene.file.empty() ? " (built in)" : " from " + scene.file) +
                   ": background " + scene.background.type + ", effects: " + (passes.empty() ? "none" : passes));
+        if (studio_.render.keyer.type == render::KeyerType::clean_plate) {
+            log::info("keyer: clean plate " + studio_.render.keyer.clean_plate);
+        }
         for (const auto& pass : compositor_.passes()) {
             if (const std::string d = pass->describe(); !d.empty()) {
                 log::info(std::string(pass->name()) + ": " + d);

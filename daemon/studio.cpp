@@ -7,6 +7,7 @@
 #include "core/log.hpp"
 #include "drivers/grid_source.hpp"
 #include "drivers/source_settings.hpp"
+#include "render/clean_plate_file.hpp"
 #include "render/keyer.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/sim_camera_input.hpp"
@@ -113,7 +114,7 @@ RunSettings read_run(config::Table& root) {
 
 }  // namespace
 
-Studio load_studio(const config::Document& doc) {
+Studio load_studio(const config::Document& doc, const LoadOptions& options) {
     config::Table root = doc.root();
     Studio s;
     s.config_name = doc.file();
@@ -224,9 +225,14 @@ Studio load_studio(const config::Document& doc) {
     if (auto render = root.table("render")) {
         // A scene file is relative to the config file, as an engineer reads the config.
         s.render = render::render_settings_from(*render, std::filesystem::path(doc.file()).parent_path().string());
-        if (s.render.keyer.type == render::KeyerType::clean_plate) {
-            // The keyer exists (tools, the bench); capturing or loading its plate does not yet.
-            render->table("keyer")->fail("type", "\"clean_plate\" needs a clean plate, which vsetd cannot capture yet");
+        if (s.render.keyer.type == render::KeyerType::clean_plate && options.load_clean_plate) {
+            // Loaded here, so a missing or mismatched plate fails the config check, not the start.
+            try {
+                s.render.clean_plate = std::make_shared<const render::CleanPlate>(
+                    render::load_clean_plate(s.render.keyer.clean_plate, s.format));
+            } catch (const std::exception& e) {
+                render->table("keyer")->fail("clean_plate", e.what());
+            }
         }
     } else {
         s.render = render::default_render_settings();

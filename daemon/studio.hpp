@@ -77,8 +77,13 @@ struct Studio {
     std::vector<std::unique_ptr<sim::SimulatedDevice>> simulated_devices;
 };
 
+struct LoadOptions {
+    // Read the clean-plate keyer's plate file; off when the run is to capture it.
+    bool load_clean_plate = true;
+};
+
 // Validates and builds; throws config::ConfigError (file:line:col: key: expectation).
-Studio load_studio(const config::Document& doc);
+Studio load_studio(const config::Document& doc, const LoadOptions& options = {});
 
 // The built-in simulated studio (config/examples/studio-sim.toml, compiled in).
 std::string_view embedded_default_config();

@@ -16,10 +16,9 @@
 
 namespace {
 
-// sysexits.h EX_CONFIG; the unit's RestartPreventExitStatus keeps systemd from looping on it.
-constexpr int kExitConfig = 78;
-constexpr int kExitUsage = 64;
-constexpr int kExitDevice = 69;  // EX_UNAVAILABLE, as run_daemon for a device that cannot open
+using vset::daemon::kExitConfig;
+using vset::daemon::kExitDevice;
+using vset::daemon::kExitUsage;
 
 void usage(std::FILE* to) {
     std::fputs(
@@ -29,6 +28,10 @@ void usage(std::FILE* to) {
         "  --duration SECONDS     stop after this long (overrides run.duration_s)\n"
         "  --output FILE.y4m      also write the program to a Y4M file ('-' for stdout)\n"
         "  --field-log FILE       write one JSON line per field (overrides run.field_log)\n"
+        "  --capture-clean-plate FILE.png\n"
+        "                         average fields of the configured input (clear the set first) into\n"
+        "                         the clean plate [render.keyer] clean_plate names, and exit\n"
+        "  --plate-fields N       how many fields to average (default 32; noise falls as 1/sqrt(N))\n"
         "  --print-default-config print the built-in config and exit\n"
         "  --list-drivers         print the tracking drivers ([[source]] type) and simulated devices\n"
         "                         ([[sim.<kind>]]) of this build and exit\n"
@@ -72,6 +75,17 @@ int main(int argc, char** argv) {
             opt.extra_y4m_output = value("a file");
         } else if (a == "--field-log") {
             opt.field_log = value("a file");
+        } else if (a == "--capture-clean-plate") {
+            opt.capture_clean_plate = value("a file");
+        } else if (a == "--plate-fields") {
+            const std::string v = value("a number of fields");
+            char* end = nullptr;
+            const long n = std::strtol(v.c_str(), &end, 10);
+            if (end == v.c_str() || *end != '\0' || n < 1 || n > 10000) {
+                std::fprintf(stderr, "vsetd: --plate-fields needs 1..10000 fields, got '%s'\n", v.c_str());
+                return kExitUsage;
+            }
+            opt.plate_fields = static_cast<int>(n);
         } else if (a == "--print-default-config") {
             std::fwrite(vset::daemon::embedded_default_config().data(), 1,
                         vset::daemon::embedded_default_config().size(), stdout);
@@ -108,6 +122,9 @@ int main(int argc, char** argv) {
             std::fprintf(stderr, "vsetd: error: %s\n", e.what());
             return kExitDevice;
         }
+    }
+    if (!opt.capture_clean_plate.empty()) {
+        return vset::daemon::capture_clean_plate(opt);
     }
     return vset::daemon::run_daemon(opt);
 }

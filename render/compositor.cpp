@@ -89,7 +89,8 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
       codec_(format.matrix),
       passes_(std::move(passes)) {
     if (settings.keyer.type != KeyerType::linear) {
-        row_keyer_ = make_keyer(settings.keyer, format.matrix, clean_plate);
+        row_keyer_ = make_keyer(settings.keyer, format.matrix,
+                                clean_plate != nullptr ? clean_plate : settings.clean_plate.get());
     }
     if (format.width <= 0 || format.width % 2 != 0 || format.field_height() <= 0) {
         throw std::invalid_argument("compositor: format " + format.name + " needs an even width and rows");

@@ -34,7 +34,8 @@ public:
     // Same, with an already built background (tests, tools, shared panoramas).
     FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background);
     // Same, with the row passes given instead of built from the scene, and the clean plate the
-    // clean-plate keyer needs (read only for [render.keyer] type = "clean_plate").
+    // clean-plate keyer needs (read only for [render.keyer] type = "clean_plate"; null: the
+    // settings' clean_plate).
     FieldCompositor(const RenderSettings& settings, const VideoFormat& format, Panorama background, RowPasses passes,
                     const CleanPlate* clean_plate = nullptr);
     // Any background (not null), the scene's passes or the given ones.

@@ -58,6 +58,16 @@ KeyerSettings keyer_settings_from(config::Table& t) {
     s.threshold = static_cast<float>(t.number("threshold", s.threshold, 0.0, 1.0));
     s.shadow_floor = static_cast<float>(t.number("shadow_floor", s.shadow_floor, 0.0, 0.5));
     validate(s, [&](const char* key, const std::string& what) { t.fail(key, what); });
+    const std::string plate = t.string("clean_plate", "");
+    if (s.type == KeyerType::clean_plate && plate.empty()) {
+        t.fail("clean_plate",
+               "type = \"clean_plate\" needs the plate of the empty screen: clean_plate = \"plate.png\", captured "
+               "with vsetd --config <this file> --capture-clean-plate plate.png");
+    }
+    if (s.type != KeyerType::clean_plate && !plate.empty()) {
+        t.fail("clean_plate", "only the clean-plate keyer reads a plate: set type = \"clean_plate\" or remove it");
+    }
+    s.clean_plate = plate;
     t.finish();
     return s;
 }

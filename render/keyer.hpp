@@ -18,6 +18,7 @@
 
 #include <algorithm>
 #include <memory>
+#include <string>
 
 #include <opencv2/core/hal/intrin.hpp>
 
@@ -55,6 +56,9 @@ struct KeyerSettings {
     // Clean-plate keyer: shadow matte values below this are sensor noise (cored to 0; values
     // above twice it are kept exactly, a ramp between).
     float shadow_floor = 0.02f;
+    // Clean-plate keyer: the plate's file (render/clean_plate_file.hpp); required for
+    // type = "clean_plate", refused for the others.
+    std::string clean_plate;
 };
 
 // The colour-difference maths on one value type (float, or 4 float lanes of cv::v_float32x4),
@@ -137,7 +141,9 @@ keying::Terms key_terms(const KeyerSettings& settings, Matrix matrix);
 
 // Reads [render.keyer]: type = "linear" | "binary" | "clean_plate", backing = [r, g, b] (linear,
 // 0..1, with G - max(R, B) >= 0.02), gain, black_clip, white_clip, spill, desaturation,
-// threshold (binary, (0, 1]), shadow_floor (clean plate, 0..0.5). Calls finish() on the table.
+// threshold (binary, (0, 1]), shadow_floor (clean plate, 0..0.5), clean_plate (the plate's
+// file, as written: render_settings_from resolves it against the config's folder; required for
+// and only for type = "clean_plate"). Calls finish() on the table.
 KeyerSettings keyer_settings_from(config::Table& keyer);
 
 class LinearKeyer {

@@ -23,6 +23,7 @@ RenderSettings render_settings_from(config::Table& render, const std::string& co
     }
     if (auto keyer = render.table("keyer")) {
         s.keyer = keyer_settings_from(*keyer);
+        s.keyer.clean_plate = resolve_path(s.keyer.clean_plate, config_dir);
     }
     if (auto budget = render.table("budget")) {
         s.budget = budget_settings_from(*budget);

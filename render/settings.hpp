@@ -7,6 +7,7 @@
 #include "config/reader.hpp"
 #include "render/governor.hpp"
 #include "render/keyer.hpp"
+#include "render/keyers.hpp"
 #include "render/panorama.hpp"
 #include "render/scene.hpp"
 
@@ -16,13 +17,17 @@ struct RenderSettings {
     Scene scene;  // from the scene file, or the built-in set with [render.background]
     KeyerSettings keyer;
     BudgetSettings budget;  // [render.budget]: the field budget's governor
+    // The clean-plate keyer's plate (keyer.clean_plate, loaded by the daemon for its format); the
+    // compositor keys with it when keyer.type is clean_plate. Shared: it is read-only.
+    std::shared_ptr<const CleanPlate> clean_plate;
 };
 
 RenderSettings default_render_settings();
 // Reads the [render] table: `scene` (a scene file, relative to `config_dir`; see
 // render/scene.hpp) or the sub-table [render.background] (a scene of that background and no
 // effects; see background_settings_from), not both; [render.keyer] (see keyer_settings_from) and
-// [render.budget] (see budget_settings_from).
+// [render.budget] (see budget_settings_from). The keyer's clean_plate is resolved against
+// `config_dir` but not loaded (that needs the video format: render/clean_plate_file.hpp).
 // Calls finish() on every table it reads, including `render`. The scene file is read here, so a
 // missing or broken one fails the config check.
 RenderSettings render_settings_from(config::Table& render, const std::string& config_dir = "");

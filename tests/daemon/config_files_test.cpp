@@ -153,7 +153,8 @@ TEST_F(ConfigFiles, ASceneFileIsReadByCheckConfig) {
 
     const ProcessResult plate = check_config(write("plate.toml", "[render.keyer]\ntype = \"clean_plate\"\n"));
     EXPECT_EQ(plate.exit_code, 78);
-    EXPECT_THAT(plate.err, HasSubstr("needs a clean plate")) << plate.err;
+    EXPECT_THAT(plate.err, HasSubstr("needs the plate of the empty screen")) << plate.err;
+    EXPECT_THAT(plate.err, HasSubstr("--capture-clean-plate")) << plate.err;
 }
 
 // The reference's commented-out blocks ("#key = ..." and "#[table]", no space after '#') are real

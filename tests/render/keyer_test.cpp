@@ -250,8 +250,10 @@ TEST(KeyerSettings, TypeAndItsSettingsDefaultToTheLinearKeyer) {
     const KeyerSettings b = parse_keyer("type = \"binary\"\nthreshold = 0.35\n");
     EXPECT_EQ(b.type, KeyerType::binary);
     EXPECT_FLOAT_EQ(b.threshold, 0.35f);
-    const KeyerSettings c = parse_keyer("type = \"clean_plate\"\nshadow_floor = 0.05\ngain = 1.2\n");
+    const KeyerSettings c =
+        parse_keyer("type = \"clean_plate\"\nshadow_floor = 0.05\ngain = 1.2\nclean_plate = \"wide.png\"\n");
     EXPECT_EQ(c.type, KeyerType::clean_plate);
+    EXPECT_EQ(c.clean_plate, "wide.png");
     EXPECT_FLOAT_EQ(c.shadow_floor, 0.05f);
     EXPECT_FLOAT_EQ(c.gain, 1.2f);
     EXPECT_FLOAT_EQ(parse_keyer("threshold = 1\nshadow_floor = 0\n").threshold, 1.f);
