@@ -18,6 +18,7 @@
 #include "core/video_format.hpp"
 #include "render/garbage_matte_settings.hpp"
 #include "render/pipeline.hpp"
+#include "render/quad_raster.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::render {
@@ -49,17 +50,9 @@ public:
     const GarbageMatteStats& stats() const { return stats_; }
 
 private:
-    // A screen in its own plane: origin, two orthonormal in-plane axes, the corners in them.
-    struct Plane {
-        glm::dvec3 origin{0.0};
-        glm::dvec3 axis_a{0.0};
-        glm::dvec3 axis_b{0.0};
-        std::array<cv::Vec2d, 4> corners{};
-    };
-
     GarbageMatteSettings settings_;
     VideoFormat format_;
-    std::vector<Plane> planes_;
+    std::vector<QuadPlane> planes_;
     cv::Mat matte_;
     std::vector<std::uint8_t> row_open_;  // 1: the row is all screen, run() leaves it alone
     GarbageMatteStats stats_;

@@ -1,6 +1,7 @@
 #include "render/garbage_matte_settings.hpp"
 
 #include <cmath>
+#include <string>
 
 #include <glm/geometric.hpp>
 
@@ -42,24 +43,28 @@ const char* screen_problem(const ScreenQuad& q) {
     return nullptr;
 }
 
+ScreenQuad screen_quad_from(config::Table& quad, const char* what) {
+    ScreenQuad q;
+    const char* names[] = {"a", "b", "c", "d"};
+    for (std::size_t i = 0; i < 4; ++i) {
+        if (!quad.has(names[i])) {
+            quad.fail(names[i], std::string(what) + " needs its four corners a, b, c, d ([x, y, z] metres, in order)");
+        }
+        const std::array<double, 3> c = quad.triple(names[i], {0.0, 0.0, 0.0}, -1e4, 1e4);
+        q.corners[i] = {c[0], c[1], c[2]};
+    }
+    if (const char* problem = screen_problem(q)) {
+        quad.fail("d", problem);
+    }
+    quad.finish();
+    return q;
+}
+
 GarbageMatteSettings garbage_matte_settings_from(config::Table& t) {
     GarbageMatteSettings s;
     s.feather_px = t.number("feather_px", s.feather_px, 0.0, kMaxGarbageFeatherPx);
     for (config::Table& screen : t.tables("screen")) {
-        ScreenQuad q;
-        const char* names[] = {"a", "b", "c", "d"};
-        for (std::size_t i = 0; i < 4; ++i) {
-            if (!screen.has(names[i])) {
-                screen.fail(names[i], "a screen needs its four corners a, b, c, d ([x, y, z] metres, in order)");
-            }
-            const std::array<double, 3> c = screen.triple(names[i], {0.0, 0.0, 0.0}, -1e4, 1e4);
-            q.corners[i] = {c[0], c[1], c[2]};
-        }
-        if (const char* problem = screen_problem(q)) {
-            screen.fail("d", problem);
-        }
-        screen.finish();
-        s.screens.push_back(q);
+        s.screens.push_back(screen_quad_from(screen, "a screen"));
     }
     if (s.screens.empty()) {
         t.fail("screen", "the garbage matte needs at least one [[garbage_matte.screen]]");

@@ -33,6 +33,10 @@ inline constexpr double kMaxGarbageFeatherPx = 32.0;
 // At least one screen. Calls finish() on every table.
 GarbageMatteSettings garbage_matte_settings_from(config::Table& t);
 
+// Reads one quad table: corners a, b, c, d (each [x, y, z] metres, required, in order round it),
+// checked by screen_problem(); `what` names the quad in the error ("a screen"). Calls finish().
+ScreenQuad screen_quad_from(config::Table& quad, const char* what);
+
 // What is wrong with `quad` (nullptr: nothing): not planar, not convex, degenerate, not finite.
 const char* screen_problem(const ScreenQuad& quad);
 
