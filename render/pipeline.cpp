@@ -8,6 +8,7 @@
 
 #include "render/colour_match.hpp"
 #include "render/garbage_matte.hpp"
+#include "render/occlusion.hpp"
 #include "render/reflection.hpp"
 #include "render/shadow.hpp"
 
@@ -53,6 +54,11 @@ std::unique_ptr<RowPass> make_garbage_matte(const Scene& scene, const VideoForma
     return std::make_unique<GarbageMattePass>(*scene.garbage_matte, format);
 }
 
+std::unique_ptr<RowPass> make_occlusion(const Scene& scene, const VideoFormat& format) {
+    // The ray-traced set is the background with depth (Background::has_depth).
+    return std::make_unique<OcclusionPass>(scene.occlusion, scene.talent, format, scene.background.ray_traced());
+}
+
 std::unique_ptr<RowPass> make_shadow(const Scene& scene, const VideoFormat& format) {
     if (!scene.shadow) {
         throw std::invalid_argument("scene " + scene.name + ": shadow needs the [shadow] light");
@@ -74,6 +80,7 @@ struct Registered {
 // One entry per effect that works on keyed rows, in pipeline order.
 const Registered kRowPasses[] = {
     {Effect::garbage_matte, make_garbage_matte},
+    {Effect::occlusion, make_occlusion},
     {Effect::shadow, make_shadow},
     {Effect::reflection, make_reflection},
     {Effect::colour_match, make_colour_match},

@@ -65,6 +65,8 @@ std::string_view effect_name(Effect e) {
     switch (e) {
         case Effect::garbage_matte:
             return "garbage_matte";
+        case Effect::occlusion:
+            return "occlusion";
         case Effect::shadow:
             return "shadow";
         case Effect::reflection:
@@ -78,10 +80,11 @@ std::string_view effect_name(Effect e) {
 const std::vector<Effect>& all_effects() {
     // The garbage matte first: it decides what of the live element is the talent, which the
     // others cast, mirror and match. Then the thesis's order: shadows on the set, then the live
-    // element. The reflection after the shadow: the shadow takes the scene's light off the floor,
-    // the mirrored talent is its own light (render/reflection.hpp).
-    static const std::vector<Effect> effects = {Effect::garbage_matte, Effect::shadow, Effect::reflection,
-                                                Effect::colour_match};
+    // element. Occlusion next: what the set hides is not cast, mirrored or matched
+    // (render/occlusion.hpp says why). The reflection after the shadow: the shadow takes the scene's light off the
+    // floor, the mirrored talent is its own light (render/reflection.hpp).
+    static const std::vector<Effect> effects = {Effect::garbage_matte, Effect::occlusion, Effect::shadow,
+                                                Effect::reflection, Effect::colour_match};
     return effects;
 }
 
@@ -162,6 +165,14 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
     }
     if (auto garbage = root.table("garbage_matte")) {
         s.garbage_matte = garbage_matte_settings_from(*garbage);
+    }
+    if (auto occlusion = root.table("occlusion")) {
+        s.occlusion = occlusion_settings_from(*occlusion);
+    }
+    if (s.wants(Effect::occlusion) && !s.background.ray_traced() && s.occlusion.occluders.empty()) {
+        root.fail("occlusion",
+                  "the scene asks for occlusion but its set has no depth (not type = \"gltf\"): it needs "
+                  "[[occlusion.occluder]] quads");
     }
     if (s.wants(Effect::garbage_matte) && !s.garbage_matte) {
         root.fail("garbage_matte",

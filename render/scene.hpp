@@ -20,6 +20,8 @@
 //   [reflection]                      # reflection: opacity, fade, floor extent, blur, resolution
 //   [garbage_matte]                   # garbage_matte: feather_px and the screen's quads
 //   [[garbage_matte.screen]]          # a = [x, y, z], b, c, d: one flat piece of the green screen
+//   [occlusion]                       # occlusion: bias_m, feather_m, feather_px (the set's depth, if any)
+//   [[occlusion.occluder]]            # a, b, c, d: a flat set piece the picture has no depth for
 #pragma once
 
 #include <cstdint>
@@ -33,6 +35,7 @@
 #include "render/garbage_matte_settings.hpp"
 #include "render/gltf_set.hpp"
 #include "render/light_field.hpp"
+#include "render/occlusion_settings.hpp"
 #include "render/panorama.hpp"
 #include "render/reflection_settings.hpp"
 #include "render/shadow_settings.hpp"
@@ -69,6 +72,7 @@ BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {
     garbage_matte,  // what the camera sees past the green screen's edges is cut from the live element
+    occlusion,      // the set hides the talent where it is nearer than the video polygon, per pixel
     shadow,         // the talent's silhouette cast on the floor by the scene's light (negative light)
     reflection,     // the talent mirrored in the floor in front of it, at partial opacity
     colour_match,   // the live element's black and white points from the scene's references
@@ -95,6 +99,9 @@ struct Scene {
     ReflectionSettings reflection;
     // [garbage_matte]: where the green screen is (garbage_matte needs it).
     std::optional<GarbageMatteSettings> garbage_matte;
+    // [occlusion]: the depth test's bias and feathers, the occluder quads (occlusion; every key
+    // has a default, but a set without depth needs occluders).
+    OcclusionSettings occlusion;
 
     bool wants(Effect e) const;
 };

@@ -79,9 +79,10 @@ TEST(Scene, RejectsUnknownRepeatedEffectsAndUnknownKeys) {
         parse("[scene]\neffects = [\"lens_flare\"]\n");
         FAIL() << "accepted an unknown effect";
     } catch (const config::ConfigError& e) {
-        EXPECT_NE(std::string(e.what()).find(
-                      "unknown effect \"lens_flare\" (known: garbage_matte, shadow, reflection, colour_match)"),
-                  std::string::npos)
+        EXPECT_NE(
+            std::string(e.what()).find(
+                "unknown effect \"lens_flare\" (known: garbage_matte, occlusion, shadow, reflection, colour_match)"),
+            std::string::npos)
             << e.what();
     }
     EXPECT_THROW(parse("[scene]\neffects = [\"colour_match\", \"colour_match\"]\n"), config::ConfigError);
