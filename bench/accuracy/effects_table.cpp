@@ -4,6 +4,7 @@
 // reflection (`[reflection] resolution`, `blur_px`): the pass against the mirror chain traced per
 // pixel on the simulator's ground-truth foreground, and its time per field.
 #include <cmath>
+#include <limits>
 #include <ostream>
 #include <string>
 #include <vector>
@@ -11,6 +12,8 @@
 #include "bench/accuracy/report.hpp"
 #include "core/video_format.hpp"
 #include "render/garbage_matte.hpp"
+#include "render/occlusion.hpp"
+#include "render/quad_raster.hpp"
 #include "render/reflection.hpp"
 #include "render/shadow.hpp"
 #include "sim/look_at.hpp"
@@ -23,11 +26,13 @@ namespace {
 
 using sim::look_at;
 
-// The pass as the compositor runs it, one field: begin_field and a background row per field row;
-// median and p99 of 30 fields after one that builds the buffers.
+// The pass as the compositor runs it, one field: begin_field and a keyed row per field row (the
+// background 0.5, the foreground and alpha 0.5, the set's depth from `set_depth` when given: field
+// rows of width floats); median and p99 of 30 fields after one that builds the buffers.
 template <typename Pass, typename Begin>
-Stats time_pass(Pass& pass, const VideoFormat& format, Begin&& begin) {
+Stats time_pass(Pass& pass, const VideoFormat& format, Begin&& begin, const cv::Mat* set_depth = nullptr) {
     cv::Mat background(format.field_height(), 3 * format.width, CV_32FC1, cv::Scalar(0.5));
+    std::vector<float> keyed(static_cast<std::size_t>(4 * format.width), 0.5f);
     std::vector<double> ns;
     for (int i = 0; i < 31; ++i) {
         const auto t0 = SteadyClock::now();
@@ -37,9 +42,14 @@ Stats time_pass(Pass& pass, const VideoFormat& format, Begin&& begin) {
             render::KeyedRow row;
             row.row = r;
             row.width = format.width;
+            row.fg_r = keyed.data();
+            row.fg_g = row.fg_r + format.width;
+            row.fg_b = row.fg_g + format.width;
+            row.alpha = row.fg_b + format.width;
             row.bg_r = bg;
             row.bg_g = bg + format.width;
             row.bg_b = bg + 2 * format.width;
+            row.set_depth = set_depth != nullptr ? set_depth->ptr<float>(r) : nullptr;
             pass.run(row);
         }
         if (i > 0) {
@@ -157,6 +167,120 @@ void garbage_matte_rows(std::ostream& md, const VideoFormat& format) {
     md << "\n";
 }
 
+// The occlusion (`[occlusion] feather_m`, `feather_px`, and the set's depth against occluder
+// quads): a desk (front face and top) between the camera and the talent, a flat behind it and a
+// side flat through the talent's plane.
+void occlusion_rows(std::ostream& md, const VideoFormat& format) {
+    const tracking::CameraState camera = look_at({0.6, -2.5, 1.9}, {0.2, 3.0, 0.8}, 1.0);
+    const render::TalentSettings talent;  // at (0, 3.5)
+    const std::vector<render::ScreenQuad> quads = {
+        {{glm::dvec3(-0.8, 2.6, 0.0), glm::dvec3(0.8, 2.6, 0.0), glm::dvec3(0.8, 2.6, 0.9),
+          glm::dvec3(-0.8, 2.6, 0.9)}},
+        {{glm::dvec3(-0.8, 2.6, 0.9), glm::dvec3(0.8, 2.6, 0.9), glm::dvec3(0.8, 3.1, 0.9),
+          glm::dvec3(-0.8, 3.1, 0.9)}},
+        {{glm::dvec3(1.0, 5.0, 0.0), glm::dvec3(2.0, 5.0, 0.0), glm::dvec3(2.0, 5.0, 2.5), glm::dvec3(1.0, 5.0, 2.5)}},
+        // A side flat through the talent's plane: where it crosses, the depth feather decides.
+        {{glm::dvec3(-0.9, 2.5, 0.0), glm::dvec3(-0.9, 5.0, 0.0), glm::dvec3(-0.9, 5.0, 2.2),
+          glm::dvec3(-0.9, 2.5, 2.2)}},
+    };
+    // The set's depth as the ray-traced set gives it: the same pieces, one ray per pixel centre.
+    progress("effects: occlusion, set depth");
+    const tracking::Intrinsics k = render::intrinsics_of(camera, format);
+    const render::FieldLines lines = render::field_lines(format, 0);
+    const glm::dvec3 forward = glm::normalize(camera.pose.orientation) * glm::dvec3(0.0, 1.0, 0.0);
+    cv::Mat depth(format.field_height(), format.width, CV_32FC1);
+    for (int r = 0; r < depth.rows; ++r) {
+        for (int x = 0; x < depth.cols; ++x) {
+            const glm::dvec3 d =
+                tracking::ray_direction(k, camera.pose.orientation, x + 0.5, lines.a * (r + 0.5) + lines.b);
+            double t = std::numeric_limits<double>::infinity();
+            for (const render::ScreenQuad& q : quads) {
+                const double hit = render::ray_meets_quad(camera.pose.position, d, q);
+                t = hit > 0.0 ? std::min(t, hit) : t;
+            }
+            depth.at<float>(r, x) = static_cast<float>(t * glm::dot(d, forward));
+        }
+    }
+    md << "### The occlusion (`[occlusion] feather_m`, `feather_px`; the set's depth or occluder quads)\n\n"
+       << "One 1080i59.94 field from (0.6, -2.5, 1.9) m looking at (0.2, 3.0, 0.8), the talent's polygon at (0, "
+          "3.5); a 1.6 m desk (front face at y = 2.6, top at 0.9 m) in front of it, a flat behind (y = 5) and a side "
+          "flat "
+          "through the polygon's plane (x = -0.9, y 2.5..5), bias_m "
+       << fixed(render::OcclusionSettings{}.bias_m, 2)
+       << ". \"set depth\": the pieces as a ray-traced set's depth (one sample per pixel centre); \"quads\": the "
+          "same pieces as `[[occlusion.occluder]]`s. Error: the visibility the pass leaves on alpha 1 against "
+          "`render::reference_visibility` (4 x 4 view rays per pixel, ray-plane intersections, the same bias and "
+          "feather_m): mean absolute difference over the pixels where either hides some of the talent, and over "
+          "the edge pixels alone (the reference strictly between 0 and 1). Time: `begin_field` plus every row's "
+          "`run`, median of 30, on the field thread.\n\n"
+       << "| occluders | feather_m | feather_px | mean abs error | mean abs error at edges | edge pixels | time per "
+          "field median (ms) | p99 (ms) | notes |\n"
+       << "|---|---:|---:|---:|---:|---:|---:|---:|---|\n";
+    for (const double feather_m : {0.0, 0.05}) {
+        render::OcclusionSettings base;
+        base.feather_m = feather_m;
+        progress("effects: occlusion reference, feather_m " + fixed(feather_m, 2));
+        const cv::Mat reference = render::reference_visibility(base, quads, talent, format, camera, 0, 4);
+        struct Case {
+            const char* what;
+            bool set_depth;
+            bool quads;
+            double feather_px;
+        };
+        for (const Case c :
+             {Case{"set depth", true, false, 0.0}, Case{"quads", false, true, 0.0}, Case{"quads", false, true, 1.0},
+              Case{"quads", false, true, 2.0}, Case{"set depth + quads", true, true, 1.0}}) {
+            render::OcclusionSettings s = base;
+            s.feather_px = c.feather_px;
+            if (c.quads) {
+                s.occluders = quads;
+            }
+            progress(std::string("effects: occlusion, ") + c.what + ", feather_px " + fixed(c.feather_px, 1));
+            render::OcclusionPass pass(s, talent, format, c.set_depth);
+            const render::PreviousField none{cv::Mat(), cv::Mat(), 0};
+            // The visibility: one field on alpha 1.
+            cv::Mat visibility(depth.rows, depth.cols, CV_32FC1);
+            std::vector<float> keyed(static_cast<std::size_t>(4 * format.width));
+            pass.begin_field(camera, 0, none);
+            for (int r = 0; r < depth.rows; ++r) {
+                std::fill(keyed.begin(), keyed.end(), 1.f);
+                float* p = keyed.data();
+                const int w = format.width;
+                render::KeyedRow row{r, w, p, p + w, p + 2 * w, p + 3 * w, p, p, p};
+                row.set_depth = c.set_depth ? depth.ptr<float>(r) : nullptr;
+                pass.run(row);
+                std::copy(row.alpha, row.alpha + w, visibility.ptr<float>(r));
+            }
+            double sum = 0.0, edge_sum = 0.0;
+            long n = 0, edges = 0;
+            for (int r = 0; r < depth.rows; ++r) {
+                for (int x = 0; x < depth.cols; ++x) {
+                    const float ref = reference.at<float>(r, x);
+                    const float got = visibility.at<float>(r, x);
+                    if (ref < 1.f || got < 1.f) {
+                        sum += std::abs(ref - got);
+                        ++n;
+                    }
+                    if (ref > 0.f && ref < 1.f) {
+                        edge_sum += std::abs(ref - got);
+                        ++edges;
+                    }
+                }
+            }
+            const Stats t = time_pass(
+                pass, format, [&] { pass.begin_field(camera, 0, none); }, c.set_depth ? &depth : nullptr);
+            const render::OcclusionSettings defaults;
+            const bool is_default =
+                feather_m == defaults.feather_m && (!c.quads || c.feather_px == defaults.feather_px);
+            md << "| " << c.what << " | " << fixed(feather_m, 2) << " | " << (c.quads ? fixed(c.feather_px, 1) : "-")
+               << " | " << fixed(n > 0 ? sum / static_cast<double>(n) : 0.0, 4) << " | "
+               << fixed(edges > 0 ? edge_sum / static_cast<double>(edges) : 0.0, 4) << " | " << edges << " | "
+               << ms(t.median) << " | " << ms(t.p99) << " | " << (is_default ? "the default" : "") << " |\n";
+        }
+    }
+    md << "\n";
+}
+
 }  // namespace
 
 void effects_table(std::ostream& md, const sim::SceneSettings& scene) {
@@ -217,6 +341,11 @@ void effects_table(std::ostream& md, const sim::SceneSettings& scene) {
     md << "\n";
     reflection_rows(md, format, scene, talent);
     garbage_matte_rows(md, format);
+    occlusion_table(md);
+}
+
+void occlusion_table(std::ostream& md) {
+    occlusion_rows(md, *find_format("1080i59.94"));
 }
 
 }  // namespace vset::bench

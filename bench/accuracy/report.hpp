@@ -61,6 +61,8 @@ void fusion_table(std::ostream& md);
 void keyer_table(std::ostream& md, const sim::SceneSettings& scene, const render::KeyerSettings& configured);
 // Section 8: the scene effects' quality knobs against their cost (bench/accuracy/effects_table.cpp).
 void effects_table(std::ostream& md, const sim::SceneSettings& scene);
+// Its occlusion rows alone (`--only occlusion`).
+void occlusion_table(std::ostream& md);
 // Section 9: the light field background against a direct render (bench/accuracy/light_field_table.cpp).
 void light_field_table(std::ostream& md);
 // Section 10: the ray-traced polygonal set's light samples and mirror against their cost
