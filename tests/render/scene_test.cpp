@@ -147,6 +147,9 @@ TEST(Scene, TheExampleSceneFileReads) {
     EXPECT_DOUBLE_EQ(s.talent.position.y, 3.5);
     EXPECT_DOUBLE_EQ(s.reflection.opacity, 0.35);
     EXPECT_DOUBLE_EQ(s.reflection.fade_m, 1.5);
+    ASSERT_EQ(s.occlusion.occluders.size(), 1u);
+    EXPECT_DOUBLE_EQ(s.occlusion.occluders[0].corners[2].z, 0.9);
+    EXPECT_DOUBLE_EQ(s.occlusion.bias_m, 0.15);
     // Pipeline order, whatever the order in the file.
     ASSERT_EQ(s.effects.size(), 2u);
     EXPECT_EQ(s.effects[0], Effect::shadow);
