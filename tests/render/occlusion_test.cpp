@@ -17,10 +17,13 @@
 
 #include "config/reader.hpp"
 #include "gltf_builder.hpp"
+#include "render/compositor.hpp"
+#include "render/gltf_background.hpp"
 #include "render/gltf_set.hpp"
 #include "render/occlusion.hpp"
 #include "render/pipeline.hpp"
 #include "render/scene.hpp"
+#include "render/settings.hpp"
 #include "view_helpers.hpp"
 
 namespace vset::render {
@@ -197,6 +200,55 @@ TEST(Occlusion, TheRayTracedDeskHidesExactlyThePixelsWhereItIsNearerThanThePolyg
         EXPECT_EQ(shown_on_desk, 0);    // the desk is in front wherever it shows
         EXPECT_EQ(pass.stats().edge_on, 0u);
     }
+}
+
+TEST(Occlusion, TheCompositorGivesThePassTheTracedDepthAndTheSetShowsWhereTheTalentIsHidden) {
+    // The whole field path: a grey live field (opaque to the default keyer) over a ray-traced desk
+    // in front of the talent. Where the depth test hides the talent the composited matte is 0;
+    // elsewhere it is the matte of the same pass that hides nothing (bias 10 m).
+    GltfBuilder b;
+    const int grey = b.material({0.5, 0.5, 0.5});
+    b.mesh_node(b.box({-0.5, 2.4, 0.0}, {0.3, 2.9, 0.9}, grey));
+    const std::string path = temp_path("set.gltf");
+    b.write_gltf(path);
+    GltfRenderSettings rs;
+    rs.light_samples = 1;
+    const VideoFormat f = test_format(64, 48, true);
+    const CameraState cam = look_at({0.4, -1.0, 1.6}, {0.1, 3.5, 0.9}, 0.9);
+    TalentSettings talent;
+    VideoField live;
+    live.parity = 0;
+    live.interlaced = true;
+    live.image.create(f.width, f.field_height());
+    live.image.y.setTo(100);
+    live.image.cb.setTo(128);
+    live.image.cr.setTo(128);
+    cv::Mat mattes[2], depth;
+    for (const int i : {0, 1}) {
+        auto set = std::make_unique<GltfSet>(load_gltf(path), rs);
+        cv::Mat picture;
+        set->render_planar(cam, f, 0, picture, &depth);
+        RowPasses passes;
+        passes.push_back(std::make_unique<OcclusionPass>(hard(i == 0 ? 0.15 : 10.0), talent, f, true));
+        FieldCompositor comp(default_render_settings(), f, std::make_unique<GltfBackground>(std::move(set), 0),
+                             std::move(passes));
+        VideoField out;
+        comp.process(live, cam, out, mattes[i]);
+    }
+    int hidden = 0;
+    for (int r = 0; r < depth.rows; ++r) {
+        for (int x = 0; x < depth.cols; ++x) {
+            const double poly = talent_depth(talent, cam, pixel_ray(f, cam, 0, x, r));
+            if (depth.at<float>(r, x) < poly - 0.15) {
+                ASSERT_EQ(mattes[0].at<std::uint8_t>(r, x), 0) << x << "," << r;
+                ++hidden;
+            } else {
+                ASSERT_EQ(mattes[0].at<std::uint8_t>(r, x), mattes[1].at<std::uint8_t>(r, x)) << x << "," << r;
+            }
+        }
+    }
+    EXPECT_GT(hidden, 100);
+    EXPECT_GT(cv::countNonZero(mattes[1] == 255), depth.rows * depth.cols * 9 / 10);
 }
 
 TEST(Occlusion, TheDepthFeatherRampsLinearlyPastTheBias) {
