@@ -9,6 +9,7 @@
 
 #include <glm/geometric.hpp>
 #include <glm/gtc/quaternion.hpp>
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "render/video_polygon.hpp"
@@ -233,19 +234,36 @@ void OcclusionPass::run(const KeyedRow& row) const {
     const auto inv0 = static_cast<float>(inverse_depth(0.5, row.row + 0.5));
     const auto step = static_cast<float>(inv_x_);
     const float* depth = row.set_depth;
-    for (int x = 0; x < w; ++x) {
+    float* planes[5] = {row.fg_r, row.fg_g, row.fg_b, row.alpha, row.shadow};
+    const int count = row.shadow != nullptr ? 5 : 4;
+    int x = 0;
+    // Four pixels at a time, the same operations as occlusion_visibility (bit for bit).
+    const cv::v_float32x4 zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.f), vbias = cv::v_setall_f32(bias),
+                          vfeather = cv::v_setall_f32(feather), lanes(0.f, 1.f, 2.f, 3.f),
+                          vstep = cv::v_setall_f32(step);
+    for (; x + 4 <= w; x += 4) {
+        const cv::v_float32x4 inv = cv::v_setall_f32(inv0) + vstep * (cv::v_setall_f32(static_cast<float>(x)) + lanes);
+        const cv::v_float32x4 d = cv::v_load(depth + x);
+        // Most of a set is behind the talent: the test without the division first (NaN: false).
+        const cv::v_float32x4 hidden = (inv > zero) & (d > zero) & ((d + vbias) * inv < one);
+        if (cv::v_signmask(hidden) == 0) {
+            continue;
+        }
+        const cv::v_float32x4 gap = (one / inv - vbias) - d;
+        const cv::v_float32x4 ramp = feather > 0.f ? cv::v_max(zero, one - gap / vfeather) : zero;
+        const cv::v_float32x4 v = cv::v_select(hidden & (gap > zero), ramp, one);
+        for (int p = 0; p < count; ++p) {
+            cv::v_store(planes[p] + x, cv::v_load(planes[p] + x) * v);
+        }
+    }
+    for (; x < w; ++x) {
         const float inv = inv0 + step * static_cast<float>(x);
-        // Most of a set is behind the talent: the test without the division first.
         if (!(inv > 0.f) || !(depth[x] > 0.f) || !((depth[x] + bias) * inv < 1.f)) {
             continue;
         }
         const float v = occlusion_visibility(depth[x], 1.f / inv, bias, feather);
-        row.fg_r[x] *= v;
-        row.fg_g[x] *= v;
-        row.fg_b[x] *= v;
-        row.alpha[x] *= v;
-        if (row.shadow != nullptr) {
-            row.shadow[x] *= v;
+        for (int p = 0; p < count; ++p) {
+            planes[p][x] *= v;
         }
     }
 }
