@@ -518,6 +518,11 @@ std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(co
     reflection.scene.effects = {render::Effect::reflection};
     reflection.scene.reflection.fade_m = 1.5;  // the example scene's
     out.emplace_back("+ reflection (the example scene's)", reflection);
+    render::RenderSettings occlusion = base;
+    occlusion.scene.effects = {render::Effect::occlusion};
+    occlusion.scene.occlusion.occluders = {{{glm::dvec3(-0.8, 2.5, 0.0), glm::dvec3(0.8, 2.5, 0.0),
+                                             glm::dvec3(0.8, 2.5, 0.9), glm::dvec3(-0.8, 2.5, 0.9)}}};
+    out.emplace_back("+ occlusion (the example scene's desk occluder)", occlusion);
     render::RenderSettings binary = base;
     binary.keyer.type = render::KeyerType::binary;
     out.emplace_back("binary keyer", binary);
