@@ -173,22 +173,25 @@ void OcclusionPass::begin_field(const tracking::CameraState& camera, int parity,
         for_each_convex_span(std::span<const cv::Point2d>(pts.data(), static_cast<std::size_t>(n)), matte_.rows,
                              matte_.cols, [&](int r, int c0, int c1) {
                                  std::uint8_t* m = matte_.ptr<std::uint8_t>(r);
+                                 // Both inverse depths are affine along the row: float steps from
+                                 // the span's first pixel centre.
                                  const double y = r + 0.5;
+                                 const double t0 = talent.at(c0 + 0.5, y), q0 = quad.at(c0 + 0.5, y);
                                  int lo = c1, hi = c0;
                                  for (int c = c0; c < c1; ++c) {
-                                     const double x = c + 0.5;
-                                     const double inv_talent = talent.at(x, y);
-                                     if (!(inv_talent > 0.0)) {
+                                     const auto i = static_cast<double>(c - c0);
+                                     const auto inv_talent = static_cast<float>(t0 + talent.x * i);
+                                     if (!(inv_talent > 0.f)) {
                                          continue;  // the talent's plane is not in front along this ray
                                      }
+                                     const auto inv_quad = static_cast<float>(q0 + quad.x * i);
                                      const float v =
-                                         occlusion_visibility(static_cast<float>(1.0 / quad.at(x, y)),
-                                                              static_cast<float>(1.0 / inv_talent), bias, feather);
-                                     const auto level = static_cast<std::uint8_t>(std::lround(255.f * v));
+                                         occlusion_visibility(1.f / inv_quad, 1.f / inv_talent, bias, feather);
+                                     const auto level = static_cast<std::uint8_t>(255.f * v + 0.5f);
                                      if (level < m[c]) {
                                          m[c] = level;
                                          lo = std::min(lo, c);
-                                         hi = std::max(hi, c + 1);
+                                         hi = c + 1;
                                      }
                                  }
                                  if (lo < hi) {
