@@ -23,10 +23,11 @@
 // occluder is nearer than the polygon by more than bias_m (the talent's front is in front of the
 // polygon), fully where it is nearer by more than bias_m + feather_m, linearly between; the
 // foreground, alpha and the screen shadow (KeyedRow::shadow) are scaled by the visibility, so the
-// set shows there. Several occluders: the visibilities multiply, which for hard edges is "the
-// nearest wins". The quads' visibility is a matte at the field raster (filled by pixel centres,
-// Gaussian feather_px, as the garbage matte: render/quad_raster.hpp); the set's depth is one sample
-// per pixel, as the set's colour is, so its occlusion edges lie on the set's own edges.
+// set shows there. Several occluders: the least of the quads' visibilities, times the set's,
+// which for hard edges is "the nearest wins". The quads' visibility is a matte at the field
+// raster (filled by pixel centres, Gaussian feather_px, as the garbage matte:
+// render/quad_raster.hpp); the set's depth is one sample per pixel, as the set's colour is, so
+// its occlusion edges lie on the set's own edges.
 //
 // Pipeline order: after the garbage matte (what is not on the screen is not the talent), before
 // the shadow and the reflection. Those cast the matte and foreground of the field before as the
