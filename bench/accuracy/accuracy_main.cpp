@@ -2,7 +2,8 @@
 // measured here in one run on one machine, against the simulator's ground truth, and printed as
 // Markdown (stdout, and --output FILE). Nothing in the tables is hard-coded: rerun to refresh.
 //
-//   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion|keyers|effects|raytrace]
+//   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only
+//   fusion|keyers|effects|lightfield|raytrace|occlusion]
 //
 // --config: the studio config whose [render] section is measured (default: the built-in
 // simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000);
@@ -517,6 +518,11 @@ std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(co
     reflection.scene.effects = {render::Effect::reflection};
     reflection.scene.reflection.fade_m = 1.5;  // the example scene's
     out.emplace_back("+ reflection (the example scene's)", reflection);
+    render::RenderSettings occlusion = base;
+    occlusion.scene.effects = {render::Effect::occlusion};
+    occlusion.scene.occlusion.occluders = {{{glm::dvec3(-0.8, 2.5, 0.0), glm::dvec3(0.8, 2.5, 0.0),
+                                             glm::dvec3(0.8, 2.5, 0.9), glm::dvec3(-0.8, 2.5, 0.9)}}};
+    out.emplace_back("+ occlusion (the example scene's desk occluder)", occlusion);
     render::RenderSettings binary = base;
     binary.keyer.type = render::KeyerType::binary;
     out.emplace_back("binary keyer", binary);
@@ -727,12 +733,12 @@ Options parse_options(int argc, char** argv) {
         } else if (a == "--only") {
             o.only = value();
             if (o.only != "fusion" && o.only != "keyers" && o.only != "effects" && o.only != "lightfield" &&
-                o.only != "raytrace") {
-                throw std::invalid_argument("--only takes: fusion, keyers, effects, lightfield, raytrace");
+                o.only != "raytrace" && o.only != "occlusion") {
+                throw std::invalid_argument("--only takes: fusion, keyers, effects, lightfield, raytrace, occlusion");
             }
         } else if (a == "--help" || a == "-h") {
             std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] "
-                         "[--only fusion|keyers|effects|lightfield|raytrace]\n";
+                         "[--only fusion|keyers|effects|lightfield|raytrace|occlusion]\n";
             std::exit(0);
         } else {
             throw std::invalid_argument("unknown argument '" + a + "' (try --help)");
@@ -787,6 +793,9 @@ int run(int argc, char** argv) {
     }
     if (opt.only.empty() || opt.only == "raytrace") {
         ray_trace_table(body);
+    }
+    if (opt.only == "occlusion") {
+        occlusion_table(body);  // a part of the effects section, alone
     }
 
     const double seconds = elapsed_ns(start, SteadyClock::now()) * 1e-9;

@@ -79,9 +79,10 @@ TEST(Scene, RejectsUnknownRepeatedEffectsAndUnknownKeys) {
         parse("[scene]\neffects = [\"lens_flare\"]\n");
         FAIL() << "accepted an unknown effect";
     } catch (const config::ConfigError& e) {
-        EXPECT_NE(std::string(e.what()).find(
-                      "unknown effect \"lens_flare\" (known: garbage_matte, shadow, reflection, colour_match)"),
-                  std::string::npos)
+        EXPECT_NE(
+            std::string(e.what()).find(
+                "unknown effect \"lens_flare\" (known: garbage_matte, occlusion, shadow, reflection, colour_match)"),
+            std::string::npos)
             << e.what();
     }
     EXPECT_THROW(parse("[scene]\neffects = [\"colour_match\", \"colour_match\"]\n"), config::ConfigError);
@@ -146,6 +147,9 @@ TEST(Scene, TheExampleSceneFileReads) {
     EXPECT_DOUBLE_EQ(s.talent.position.y, 3.5);
     EXPECT_DOUBLE_EQ(s.reflection.opacity, 0.35);
     EXPECT_DOUBLE_EQ(s.reflection.fade_m, 1.5);
+    ASSERT_EQ(s.occlusion.occluders.size(), 1u);
+    EXPECT_DOUBLE_EQ(s.occlusion.occluders[0].corners[2].z, 0.9);
+    EXPECT_DOUBLE_EQ(s.occlusion.bias_m, 0.15);
     // Pipeline order, whatever the order in the file.
     ASSERT_EQ(s.effects.size(), 2u);
     EXPECT_EQ(s.effects[0], Effect::shadow);
