@@ -448,6 +448,7 @@ struct GltfSet::Embree {
 GltfSet::GltfSet(SetGeometry geometry, const GltfRenderSettings& settings)
     : geometry_(std::move(geometry)), settings_(settings), embree_(std::make_unique<Embree>()) {
     set_light_samples(settings.light_samples);
+    set_indirect_samples(settings.indirect_samples);
     if (!(settings.exposure > 0.0) || !std::isfinite(settings.exposure)) {
         throw std::invalid_argument("gltf set: exposure must be positive");
     }
@@ -494,6 +495,15 @@ void GltfSet::set_light_samples(int n) {
     settings_.light_samples = n;
     strata_u_ = strata_of(n);
     strata_v_ = n / strata_u_;
+}
+
+void GltfSet::set_indirect_samples(int n) {
+    if (n < 0 || n > 256) {
+        throw std::invalid_argument("gltf set: indirect_samples must be in 0..256");
+    }
+    settings_.indirect_samples = n;
+    indirect_u_ = n > 0 ? strata_of(n) : 0;
+    indirect_v_ = n > 0 ? n / indirect_u_ : 0;
 }
 
 namespace {
@@ -567,6 +577,144 @@ double GltfSet::hit_distance(const glm::dvec3& origin, const glm::dvec3& directi
     return intersect(embree_->scene, glm::vec3(origin), glm::vec3(glm::normalize(direction)), 0.f).t;
 }
 
+namespace {
+
+// Where a ray met the set: the point, its normals on the side the ray sees, and its material.
+struct Surface {
+    glm::vec3 p{0.f};
+    glm::vec3 ng{0.f};     // geometric normal, unit
+    glm::vec3 n{0.f};      // shading normal (interpolated vertex normals where the file has them), unit
+    glm::vec3 start{0.f};  // where secondary rays leave from: just off the seen side
+    const SetMaterial* material = nullptr;
+};
+
+Surface surface_at(const SetGeometry& g, const Hit& h, const glm::vec3& o, const glm::vec3& d, float epsilon) {
+    Surface s;
+    s.p = o + h.t * d;
+    glm::vec3 ng = glm::normalize(h.ng);
+    if (glm::dot(ng, d) > 0.f) {
+        ng = -ng;  // the side the ray sees
+    }
+    const std::uint32_t* tri = g.indices.data() + 3 * static_cast<std::size_t>(h.prim);
+    glm::vec3 n = (1.f - h.u - h.v) * g.normals[tri[0]] + h.u * g.normals[tri[1]] + h.v * g.normals[tri[2]];
+    const float nl = glm::length(n);
+    n = nl > 0.5f ? n / nl : ng;
+    if (glm::dot(n, ng) < 0.f) {
+        n = -n;
+    }
+    s.ng = ng;
+    s.n = n;
+    s.start = s.p + epsilon * ng;
+    s.material = &g.materials[g.triangle_material[h.prim]];
+    return s;
+}
+
+// `irradiance` plus what the lights give a surface point (shadow rays included); an area light by
+// nu x nv stratified samples jittered from `seed`.
+glm::vec3 direct_irradiance(RTCScene scene, const SetGeometry& g, const Surface& s, glm::vec3 irradiance,
+                            std::uint32_t seed, int nu_area, int nv_area, float epsilon) {
+    const glm::vec3& p = s.p;
+    const glm::vec3& n = s.n;
+    const glm::vec3& ng = s.ng;
+    for (std::size_t li = 0; li < g.lights.size(); ++li) {
+        const SetLight& l = g.lights[li];
+        if (l.kind == LightKind::directional) {
+            const glm::vec3 to_light = -glm::vec3(l.direction);
+            const float c = glm::dot(n, to_light);
+            if (c > 0.f && !occluded(scene, s.start, to_light, std::numeric_limits<float>::infinity())) {
+                irradiance += l.intensity * c;
+            }
+            continue;
+        }
+        const bool area = l.is_area();
+        const int nu = area ? nu_area : 1;
+        const int nv = area ? nv_area : 1;
+        const glm::vec3 share = l.intensity / static_cast<float>(nu * nv);
+        const glm::vec3 centre(l.position);
+        const glm::vec3 eu(l.edge_u);
+        const glm::vec3 ev(l.edge_v);
+        for (int a = 0; a < nu; ++a) {
+            for (int b = 0; b < nv; ++b) {
+                glm::vec3 lp = centre;
+                if (area) {
+                    const std::uint32_t js =
+                        seed * 2654435761u + static_cast<std::uint32_t>(li * 8192 + a * nv + b) * 2u;
+                    const float su = (static_cast<float>(a) + jitter(js)) / static_cast<float>(nu) - 0.5f;
+                    const float sv = (static_cast<float>(b) + jitter(js + 1u)) / static_cast<float>(nv) - 0.5f;
+                    lp += su * eu + sv * ev;
+                }
+                // The light as the surface point sees it; the shadow ray leaves from just off it.
+                const glm::vec3 to_light = lp - p;
+                const float d2 = glm::dot(to_light, to_light);
+                const float dist = std::sqrt(d2);
+                const glm::vec3 w = to_light / dist;
+                const float c = glm::dot(n, w);
+                if (!(c > 0.f) || glm::dot(ng, w) <= 0.f) {
+                    continue;
+                }
+                const float spot = spot_factor(l, -w);
+                if (spot <= 0.f || occluded(scene, s.start, w, dist * (1.f - 1e-4f) - epsilon)) {
+                    continue;
+                }
+                irradiance += share * (c * spot / d2);
+            }
+        }
+    }
+    return irradiance;
+}
+
+// A unit vector of the hemisphere around unit `n`, cosine-weighted, from two numbers in [0, 1)
+// (Malley: the unit disc lifted onto the hemisphere); the basis is Duff et al.'s.
+glm::vec3 cosine_direction(const glm::vec3& n, float u1, float u2) {
+    const float sign = std::copysign(1.f, n.z);
+    const float a = -1.f / (sign + n.z);
+    const float b = n.x * n.y * a;
+    const glm::vec3 t(1.f + sign * n.x * n.x * a, sign * b, -sign * n.x);
+    const glm::vec3 bt(b, sign + n.y * n.y * a, -n.y);
+    const float r = std::sqrt(u1);
+    const float phi = static_cast<float>(2.0 * kPi) * u2;
+    return r * std::cos(phi) * t + r * std::sin(phi) * bt + std::sqrt(std::max(0.f, 1.f - u1)) * n;
+}
+
+// One bounce of diffuse interreflection: the irradiance / pi that a surface point gets from the
+// direct light of the surfaces around it, by nu x nv stratified cosine-weighted rays (plain Monte
+// Carlo; the thesis's irradiance cache is not done). Each surface met is shaded with one sample
+// per area light and no mirror.
+glm::vec3 indirect_radiance(RTCScene scene, const SetGeometry& g, const GltfRenderSettings& settings, int nu, int nv,
+                            float epsilon, const Surface& s, std::uint32_t seed) {
+    // The mean of the radiance seen along cosine-weighted rays is the hemisphere's irradiance / pi.
+    glm::vec3 sum(0.f);
+    for (int a = 0; a < nu; ++a) {
+        for (int b = 0; b < nv; ++b) {
+            const auto k = static_cast<std::uint32_t>(a * nv + b);
+            // Its own streams: neither the direction's jitter nor the secondary's light sample
+            // repeats the primary's area-light jitter.
+            const std::uint32_t js = (seed * 2246822519u + k * 2u) ^ 0x27d4eb2fu;
+            const float u1 = (static_cast<float>(a) + jitter(js)) / static_cast<float>(nu);
+            const float u2 = (static_cast<float>(b) + jitter(js + 1u)) / static_cast<float>(nv);
+            const glm::vec3 w = cosine_direction(s.n, u1, u2);
+            if (glm::dot(w, s.ng) <= 0.f) {
+                continue;  // below the surface (a shading normal off the geometric one)
+            }
+            const Hit h = intersect(scene, s.start, w, 0.f);
+            if (h.prim == RTC_INVALID_GEOMETRY_ID) {
+                continue;  // the sky is a backdrop, not a light (ambient stands for the light from outside)
+            }
+            const Surface q = surface_at(g, h, s.start, w, epsilon);
+            const float mirror = settings.mirror ? q.material->reflectivity : 0.f;
+            if (mirror >= 1.f) {
+                continue;
+            }
+            const glm::vec3 e =
+                direct_irradiance(scene, g, q, glm::vec3(0.f), seed * 3266489917u + k + 0x165667b1u, 1, 1, epsilon);
+            sum += (1.f - mirror) * q.material->albedo * e;
+        }
+    }
+    return sum * static_cast<float>(1.0 / (kPi * nu * nv));
+}
+
+}  // namespace
+
 glm::vec3 GltfSet::radiance(const glm::dvec3& origin, const glm::dvec3& direction, std::uint32_t seed,
                             float* distance) const {
     glm::vec3 o(origin);
@@ -582,77 +730,25 @@ glm::vec3 GltfSet::radiance(const glm::dvec3& origin, const glm::dvec3& directio
         if (h.prim == RTC_INVALID_GEOMETRY_ID) {
             return out + weight * settings_.sky;
         }
-        const glm::vec3 p = o + h.t * d;
-        glm::vec3 ng = glm::normalize(h.ng);
-        if (glm::dot(ng, d) > 0.f) {
-            ng = -ng;  // the side the ray sees
-        }
-        // Interpolated vertex normal where the file has them, on the seen side.
-        const std::uint32_t* tri = geometry_.indices.data() + 3 * static_cast<std::size_t>(h.prim);
-        glm::vec3 n = (1.f - h.u - h.v) * geometry_.normals[tri[0]] + h.u * geometry_.normals[tri[1]] +
-                      h.v * geometry_.normals[tri[2]];
-        const float nl = glm::length(n);
-        n = nl > 0.5f ? n / nl : ng;
-        if (glm::dot(n, ng) < 0.f) {
-            n = -n;
-        }
-        const SetMaterial& mat = geometry_.materials[geometry_.triangle_material[h.prim]];
-        const glm::vec3 start = p + epsilon_ * ng;
-
-        glm::vec3 irradiance = settings_.ambient * static_cast<float>(kPi);  // ambient radiance * albedo after / pi
-        for (std::size_t li = 0; li < geometry_.lights.size(); ++li) {
-            const SetLight& l = geometry_.lights[li];
-            if (l.kind == LightKind::directional) {
-                const glm::vec3 to_light = -glm::vec3(l.direction);
-                const float c = glm::dot(n, to_light);
-                if (c > 0.f && !occluded(embree_->scene, start, to_light, std::numeric_limits<float>::infinity())) {
-                    irradiance += l.intensity * c;
-                }
-                continue;
-            }
-            const bool area = l.is_area();
-            const int nu = area ? strata_u_ : 1;
-            const int nv = area ? strata_v_ : 1;
-            const glm::vec3 share = l.intensity / static_cast<float>(nu * nv);
-            const glm::vec3 centre(l.position);
-            const glm::vec3 eu(l.edge_u);
-            const glm::vec3 ev(l.edge_v);
-            for (int a = 0; a < nu; ++a) {
-                for (int b = 0; b < nv; ++b) {
-                    glm::vec3 lp = centre;
-                    if (area) {
-                        const std::uint32_t s =
-                            seed * 2654435761u + static_cast<std::uint32_t>(li * 8192 + a * nv + b) * 2u;
-                        const float su = (static_cast<float>(a) + jitter(s)) / static_cast<float>(nu) - 0.5f;
-                        const float sv = (static_cast<float>(b) + jitter(s + 1u)) / static_cast<float>(nv) - 0.5f;
-                        lp += su * eu + sv * ev;
-                    }
-                    // The light as the surface point sees it; the shadow ray leaves from just off it.
-                    const glm::vec3 to_light = lp - p;
-                    const float d2 = glm::dot(to_light, to_light);
-                    const float dist = std::sqrt(d2);
-                    const glm::vec3 w = to_light / dist;
-                    const float c = glm::dot(n, w);
-                    if (!(c > 0.f) || glm::dot(ng, w) <= 0.f) {
-                        continue;
-                    }
-                    const float spot = spot_factor(l, -w);
-                    if (spot <= 0.f || occluded(embree_->scene, start, w, dist * (1.f - 1e-4f) - epsilon_)) {
-                        continue;
-                    }
-                    irradiance += share * (c * spot / d2);
-                }
-            }
-        }
-        const glm::vec3 diffuse = mat.albedo * irradiance * static_cast<float>(1.0 / kPi);
+        const Surface s = surface_at(geometry_, h, o, d, epsilon_);
+        const SetMaterial& mat = *s.material;
+        // Ambient radiance * albedo after / pi, then the lights.
+        const glm::vec3 irradiance =
+            direct_irradiance(embree_->scene, geometry_, s, settings_.ambient * static_cast<float>(kPi), seed,
+                              strata_u_, strata_v_, epsilon_);
+        glm::vec3 diffuse = mat.albedo * irradiance * static_cast<float>(1.0 / kPi);
         const float mirror = settings_.mirror && bounce == 0 ? mat.reflectivity : 0.f;
+        if (bounce == 0 && indirect_u_ > 0 && mirror < 1.f && mat.albedo != glm::vec3(0.f)) {
+            diffuse += mat.albedo * indirect_radiance(embree_->scene, geometry_, settings_, indirect_u_, indirect_v_,
+                                                      epsilon_, s, seed);
+        }
         out += weight * (1.f - mirror) * diffuse;
         if (mirror <= 0.f) {
             return out;
         }
         weight *= mirror;
-        d = d - 2.f * glm::dot(d, n) * n;
-        o = start;
+        d = d - 2.f * glm::dot(d, s.n) * s.n;
+        o = s.start;
     }
     return out;
 }

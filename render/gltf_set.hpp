@@ -31,7 +31,13 @@
 // I cos(theta) / d^2 * visible (occlusion rays; an area light by N stratified, jittered samples
 // on its rectangle: soft shadows, N is the quality knob) plus ambient * albedo; a surface with a
 // mirror share m shows (1 - m) * its own shading + m * the mirror ray's (one bounce, the mirrored
-// surface without a further mirror); a ray that meets nothing sees `sky`. The picture is then
+// surface without a further mirror); a ray that meets nothing sees `sky`. Optional one-bounce
+// diffuse interreflection (indirect_samples > 0): from the surface a view ray meets first,
+// N stratified cosine-weighted rays (jittered from the pixel's seed); each surface they meet is
+// shaded with its direct light (one sample per area light, its own shadow rays, no mirror, no
+// ambient) and the mean times the albedo is added to the diffuse shading; rays that meet nothing
+// add nothing (the sky is a backdrop; `ambient` stands for light from outside the set). Plain
+// Monte Carlo, noisy at few samples: the thesis's irradiance cache is not done. The picture is then
 // exposed and tone mapped (tone_map) into the linear RGB rows the compositor composites over
 // (the transfer encode happens at the end of the pipeline, as for the panorama).
 #pragma once
@@ -100,9 +106,10 @@ std::string_view tone_map_name(ToneMap t);
 float tone_map(ToneMap t, float exposed);
 
 struct GltfRenderSettings {
-    int light_samples = 16;  // per area light and pixel, 1..1024 (stratified on a grid)
-    bool mirror = true;      // the mirror bounce of reflective surfaces
-    double exposure = 1.0;   // scale of the radiance before tone mapping
+    int light_samples = 16;    // per area light and pixel, 1..1024 (stratified on a grid)
+    int indirect_samples = 0;  // diffuse interreflection rays per pixel, 0 (off)..256 (stratified)
+    bool mirror = true;        // the mirror bounce of reflective surfaces
+    double exposure = 1.0;     // scale of the radiance before tone mapping
     ToneMap tone = ToneMap::aces;
     glm::vec3 ambient{0.f};  // constant light every surface gets (times its albedo)
     glm::vec3 sky{0.f};      // what a ray that meets nothing sees (radiance)
@@ -155,7 +162,8 @@ public:
 
     const SetGeometry& geometry() const { return geometry_; }
     const GltfRenderSettings& settings() const { return settings_; }
-    void set_light_samples(int n);  // 1..1024
+    void set_light_samples(int n);     // 1..1024
+    void set_indirect_samples(int n);  // 0..256
     void set_mirror(bool on) { settings_.mirror = on; }
 
 private:
@@ -164,6 +172,8 @@ private:
     GltfRenderSettings settings_;
     int strata_u_ = 4;  // light_samples = strata_u_ * strata_v_
     int strata_v_ = 4;
+    int indirect_u_ = 0;  // indirect_samples = indirect_u_ * indirect_v_ (0: off)
+    int indirect_v_ = 0;
     float epsilon_ = 1e-4f;  // ray offset off surfaces, from the set's size
     std::unique_ptr<Embree> embree_;
 };

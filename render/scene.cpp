@@ -16,6 +16,7 @@ BackgroundSettings background_settings_from(config::Table& bg) {
         }
         b.file = bg.require_string("file");
         b.gltf.light_samples = static_cast<int>(bg.integer("light_samples", b.gltf.light_samples, 1, 1024));
+        b.gltf.indirect_samples = static_cast<int>(bg.integer("indirect_samples", b.gltf.indirect_samples, 0, 256));
         b.gltf.mirror = bg.boolean("mirror", b.gltf.mirror);
         b.gltf.exposure = bg.number("exposure", b.gltf.exposure, 0.001, 1000.0);
         const std::string tone =
@@ -45,8 +46,8 @@ BackgroundSettings background_settings_from(config::Table& bg) {
         bg.finish();  // the panorama's keys are unknown here
         return b;
     }
-    for (const char* key :
-         {"file", "light_samples", "mirror", "exposure", "tone_map", "ambient", "sky", "cache_budget"}) {
+    for (const char* key : {"file", "light_samples", "indirect_samples", "mirror", "exposure", "tone_map", "ambient",
+                            "sky", "cache_budget"}) {
         if (bg.has(key)) {
             bg.fail(key, "is a key of type = \"gltf\"; set the type or remove it");
         }

@@ -61,7 +61,8 @@ struct BackgroundSettings {
 // gltf); for a panorama image = "", transfer = "srgb" | "bt709", width 1024..16384 (even); for a
 // light field light_field = "index.toml" (required), interpolation = "linear" | "nearest" and
 // focal_depth_m (0 or 0.1..1000); for gltf (render/gltf_set.hpp) file (required), light_samples
-// 1..1024 (default 16, per area light and pixel), mirror (default true), exposure (0.001..1000,
+// 1..1024 (default 16, per area light and pixel), indirect_samples 0..256 (default 0: no
+// one-bounce diffuse interreflection), mirror (default true), exposure (0.001..1000,
 // default 1), tone_map = "aces" | "reinhard" | "clamp", ambient and sky (linear RGB, default
 // black), cache_budget (0..16777216 pixels per field, default 0: every pixel traced every field).
 // The keys of another type are refused. Calls finish().

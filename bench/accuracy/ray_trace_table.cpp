@@ -60,6 +60,53 @@ Error grid_error(const cv::Mat& planar, const VideoFormat& f, const std::vector<
     return e;
 }
 
+// Time of one render_planar of field 0, median of 3 (1 above 2 s).
+double field_ms_median(const render::GltfSet& set, const tracking::CameraState& camera, const VideoFormat& f,
+                       cv::Mat& out) {
+    std::vector<double> ns;
+    for (int i = 0; i < 3; ++i) {
+        const auto t0 = SteadyClock::now();
+        set.render_planar(camera, f, 0, out);
+        ns.push_back(elapsed_ns(t0, SteadyClock::now()));
+        if (ns.back() > 2e9) {
+            break;
+        }
+    }
+    return summarize(ns).median;
+}
+
+// One-bounce diffuse interreflection (`indirect_samples`) at the default 16 light samples against
+// a reference of 256 light samples and 256 indirect rays.
+void indirect_rows(std::ostream& md, render::GltfSet& set, const tracking::CameraState& camera) {
+    constexpr int kReferenceIndirect = 256;
+    const VideoFormat f = *find_format("1080i59.94");
+    set.set_mirror(true);
+    set.set_light_samples(256);
+    set.set_indirect_samples(kReferenceIndirect);
+    progress("raytrace: indirect reference");
+    const std::vector<float> reference = converged_grid(set, camera, f);
+    md << "One-bounce indirect light (`indirect_samples`: cosine-weighted rays from the surface a view ray meets, "
+          "each surface they meet shaded by its direct light with one sample per area light; plain Monte Carlo), "
+          "16 light samples, mirror on, 1080i59.94; error against "
+       << kReferenceIndirect << " light samples and " << kReferenceIndirect
+       << " indirect rays (other jitter) on the same grid; 0 is the picture without indirect light, so its error is "
+          "the light it leaves out.\n\n"
+       << "| indirect_samples | RMS error (x 1e-3) | PSNR (dB) | ms per field |\n"
+       << "|---:|---:|---:|---:|\n";
+    set.set_light_samples(16);
+    for (const int n : {0, 1, 4, 16}) {
+        set.set_indirect_samples(n);
+        progress("raytrace: indirect " + std::to_string(n));
+        cv::Mat out;
+        const double median = field_ms_median(set, camera, f, out);
+        const Error e = grid_error(out, f, reference);
+        md << "| " << n << " | " << fixed(e.rms * 1e3, 2) << " | " << fixed(e.psnr_db, 1) << " | " << ms(median)
+           << " |\n";
+    }
+    set.set_indirect_samples(0);
+    md << "\n";
+}
+
 // The render cache (render/render_cache.hpp) on a pan: error of its last field against the full
 // render of that field, and its time per field once warm.
 void render_cache_rows(std::ostream& md, render::GltfSet& set, const tracking::CameraState& start) {
@@ -132,7 +179,8 @@ void ray_trace_table(std::ostream& md) {
     base.sky = {0.05f, 0.06f, 0.09f};
     render::GltfSet set(render::load_gltf(file), base);
 
-    md << "## 10. Ray-traced polygonal set (`[background] type = \"gltf\"`: `light_samples`, `mirror`)\n\n"
+    md << "## 10. Ray-traced polygonal set (`[background] type = \"gltf\"`: `light_samples`, `mirror`, "
+          "`indirect_samples`, `cache_budget`)\n\n"
        << "The example set config/scenes/studio_set.gltf (" << set.geometry().triangle_count()
        << " triangles: a reflective floor, mirror share 0.3, a desk, two pillars; a point light and a 2 x 1 m "
           "area light), Embree 3 with one view ray per pixel, one shadow ray per point light and `light_samples` "
@@ -159,16 +207,7 @@ void ray_trace_table(std::ostream& md) {
                 set.set_light_samples(samples);
                 progress(std::string("raytrace: ") + name + ", " + std::to_string(samples) + " samples");
                 cv::Mat out;
-                std::vector<double> ns;
-                for (int i = 0; i < 3; ++i) {
-                    const auto t0 = SteadyClock::now();
-                    set.render_planar(camera, f, 0, out);
-                    ns.push_back(elapsed_ns(t0, SteadyClock::now()));
-                    if (ns.back() > 2e9) {
-                        break;
-                    }
-                }
-                const double median = summarize(ns).median;
+                const double median = field_ms_median(set, camera, f, out);
                 const Error e = grid_error(out, f, reference);
                 md << "| " << name << " | " << samples << " | " << (mirror ? "on" : "off") << " | "
                    << fixed(e.rms * 1e3, 2) << " | " << fixed(e.psnr_db, 1) << " | " << ms(median) << " |\n";
@@ -176,6 +215,7 @@ void ray_trace_table(std::ostream& md) {
         }
     }
     md << "\n";
+    indirect_rows(md, set, camera);
     render_cache_rows(md, set, camera);
 }
 
