@@ -384,6 +384,7 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
         // Between fields: the next one renders at the new level.
         const render::QualityLevel& q = ladder_[static_cast<std::size_t>(d.level)];
         compositor_.set_quality(q);
+        compositor_.background_source().set_quality(q);  // the ray-traced set's samples
         const std::string why = "p99 " + ms(d.p99) + " ms against the budget of " + ms(governor_.budget()) + " ms";
         log::notice("field budget: " + why + ": quality level " + std::to_string(d.level) + " (" + q.name + ")");
     }

@@ -15,6 +15,8 @@
 
 namespace vset::render {
 
+struct QualityLevel;  // render/governor.hpp
+
 class Background {
 public:
     virtual ~Background() = default;
@@ -30,6 +32,9 @@ public:
     virtual void set_map_step(int step) = 0;
     // What the status line should say about the fields rendered so far; empty: nothing.
     virtual std::string status() const { return {}; }
+    // The field budget's level for knobs of its own beyond map_step (the ray-traced set's
+    // samples); between fields. Default: none.
+    virtual void set_quality(const QualityLevel&) {}
 };
 
 // prepare() then every row in parallel bands into `out` (CV_32FC1, field_height rows of

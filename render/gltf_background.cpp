@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <stdexcept>
 
+#include "render/governor.hpp"
+
 namespace vset::render {
 
 GltfBackground::GltfBackground(std::unique_ptr<GltfSet> set, int cache_budget) : set_(std::move(set)) {
@@ -28,6 +30,17 @@ void GltfBackground::render_row(int row, float* r, float* g, float* b, float*) c
     std::copy(src, src + width_, r);
     std::copy(src + width_, src + 2 * width_, g);
     std::copy(src + 2 * width_, src + 3 * width_, b);
+}
+
+void GltfBackground::set_quality(const QualityLevel& level) {
+    if (level.light_samples <= 0) {
+        return;  // a level of another background's ladder
+    }
+    set_->set_light_samples(level.light_samples);
+    set_->set_indirect_samples(level.indirect_samples);
+    if (cache_ && level.cache_budget > 0) {
+        cache_->set_budget(level.cache_budget);
+    }
 }
 
 std::string GltfBackground::status() const {

@@ -28,6 +28,9 @@ public:
     int map_step() const override { return 1; }
     void set_map_step(int) override {}
     std::string status() const override;
+    // The level's light_samples, indirect_samples and cache_budget (a level whose light_samples is
+    // 0 is of another background's ladder and changes nothing); a budget is ignored without the cache.
+    void set_quality(const QualityLevel& level) override;
 
     const GltfSet& set() const { return *set_; }
     const RenderCache* cache() const { return cache_.get(); }

@@ -23,18 +23,50 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
     const bool reflection = settings.scene.wants(Effect::reflection);
     QualityLevel q{"as configured", settings.scene.background.map_step, shadow ? settings.scene.shadow->resolution : 0,
                    shadow ? settings.scene.shadow->levels : 0, reflection ? settings.scene.reflection.resolution : 0};
+    const bool traced = settings.scene.background.ray_traced();
+    if (traced) {
+        q.light_samples = settings.scene.background.gltf.light_samples;
+        q.indirect_samples = settings.scene.background.gltf.indirect_samples;
+        q.cache_budget = settings.scene.background.cache_budget;
+    }
     std::vector<QualityLevel> ladder{q};
     const auto push = [&](const std::string& name) {
         q.name = name;
         ladder.push_back(q);
     };
+    if (traced) {
+        // Section 10: indirect rays cost most per pixel and a quarter of them loses least; then
+        // the area light's samples (16 -> 4 roughly halves a field, at 3.6x the noise); the
+        // indirect light itself; one sample; and with the cache its budget last (the cached
+        // picture's error grows as fewer pixels are refreshed).
+        if (q.indirect_samples > 4) {
+            q.indirect_samples = std::max(1, q.indirect_samples / 4);
+            push("indirect samples " + std::to_string(q.indirect_samples));
+        }
+        if (q.light_samples > 4) {
+            q.light_samples = 4;
+            push("light samples 4");
+        }
+        if (q.indirect_samples > 0) {
+            q.indirect_samples = 0;
+            push("indirect light off");
+        }
+        if (q.light_samples > 1) {
+            q.light_samples = 1;
+            push("light samples 1");
+        }
+        for (int k = 0; k < 2 && q.cache_budget >= 2; ++k) {
+            q.cache_budget /= 2;
+            push("cache budget " + std::to_string(q.cache_budget));
+        }
+    }
     // Cheapest loss first (accuracy table, sections 2 and 8): the shadow's levels cost most and
     // lose least beyond 2; the panorama grid loses little up to 32; the shadow's resolution last.
     if (shadow && q.shadow_levels > 2) {
         q.shadow_levels = 2;
         push("shadow levels 2");
     }
-    if (q.map_step < 16) {
+    if (!traced && q.map_step < 16) {
         q.map_step = 16;
         push("map_step 16");
     }
@@ -48,7 +80,7 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
         q.reflection_resolution = 4;
         push("reflection resolution 1/4");
     }
-    if (q.map_step < 32) {
+    if (!traced && q.map_step < 32) {
         q.map_step = 32;
         push("map_step 32");
     }

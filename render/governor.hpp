@@ -40,11 +40,18 @@ struct QualityLevel {
     int shadow_resolution;      // [shadow] resolution (1, 2, 4, 8)
     int shadow_levels;          // [shadow] levels (1..8)
     int reflection_resolution;  // [reflection] resolution (1, 2, 4, 8); 0 without the reflection
+    // The ray-traced set ([background] type = "gltf"); 0 for the other backgrounds.
+    int light_samples = 0;     // per area light and pixel
+    int indirect_samples = 0;  // diffuse interreflection rays per pixel (0: off)
+    int cache_budget = 0;      // pixels traced per field by the render cache (0: no cache)
 };
 
 // The ladder for `settings`: level 0 as configured, then, as far as each knob can go, fewer
 // shadow levels, a coarser panorama lookup grid, a coarser shadow and reflection, a still coarser
-// grid, one shadow level, the coarsest reflection. Knobs
+// grid, one shadow level, the coarsest reflection. For a ray-traced set (which has no lookup
+// grid) the grid's rungs are replaced by the set's own, cheapest loss first (accuracy table,
+// section 10): a quarter of the indirect rays (at least 1), 4 light samples, no indirect light,
+// 1 light sample, then, with the render cache, half and a quarter of its budget. Knobs
 // of effects the scene does not use are not on it.
 std::vector<QualityLevel> quality_ladder(const RenderSettings& settings);
 

@@ -2,9 +2,16 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+#include <memory>
+#include <string>
+
+#include "gltf_builder.hpp"
 #include "render/compositor.hpp"
+#include "render/gltf_background.hpp"
 #include "render/settings.hpp"
 #include "render/shadow.hpp"
+#include "view_helpers.hpp"
 
 namespace vset::render {
 namespace {
@@ -125,6 +132,95 @@ TEST(QualityLadder, TheCompositorAppliesALevelToTheGridAndRebuildsTheShadow) {
     shadow = dynamic_cast<const ShadowPass*>(comp.passes().at(0).get());
     EXPECT_EQ(shadow->settings().resolution, 4);
     EXPECT_EQ(comp.background_source().map_step(), 8);
+}
+
+RenderSettings ray_traced(int light_samples, int indirect_samples, int cache_budget) {
+    RenderSettings s = default_render_settings();
+    s.scene.background.type = "gltf";
+    s.scene.background.gltf.light_samples = light_samples;
+    s.scene.background.gltf.indirect_samples = indirect_samples;
+    s.scene.background.cache_budget = cache_budget;
+    return s;
+}
+
+TEST(QualityLadder, ARayTracedSetGivesUpItsOwnSamplesInOrderAndNotTheGridItHasNot) {
+    const auto ladder = quality_ladder(ray_traced(16, 16, 51840));
+    ASSERT_EQ(ladder.size(), 7u);
+    struct Rung {
+        int light;
+        int indirect;
+        int budget;
+    };
+    const Rung expected[] = {{16, 16, 51840}, {16, 4, 51840}, {4, 4, 51840}, {4, 0, 51840},
+                             {1, 0, 51840},   {1, 0, 25920},  {1, 0, 12960}};
+    for (std::size_t i = 0; i < ladder.size(); ++i) {
+        EXPECT_EQ(ladder[i].light_samples, expected[i].light) << i << " " << ladder[i].name;
+        EXPECT_EQ(ladder[i].indirect_samples, expected[i].indirect) << i << " " << ladder[i].name;
+        EXPECT_EQ(ladder[i].cache_budget, expected[i].budget) << i << " " << ladder[i].name;
+        EXPECT_EQ(ladder[i].map_step, ladder[0].map_step) << i;  // no grid to coarsen
+    }
+    EXPECT_EQ(ladder[1].name, "indirect samples 4");
+    EXPECT_EQ(ladder[6].name, "cache budget 12960");
+
+    // Without indirect light or cache: only the light samples; already at 1: nothing to give up.
+    const auto plain = quality_ladder(ray_traced(16, 0, 0));
+    ASSERT_EQ(plain.size(), 3u);
+    EXPECT_EQ(plain[1].light_samples, 4);
+    EXPECT_EQ(plain[2].light_samples, 1);
+    EXPECT_EQ(quality_ladder(ray_traced(1, 0, 0)).size(), 1u);
+    // Few indirect rays are not divided further, only switched off.
+    const auto few = quality_ladder(ray_traced(2, 3, 0));
+    ASSERT_EQ(few.size(), 3u);
+    EXPECT_EQ(few[1].indirect_samples, 0);
+    EXPECT_EQ(few[1].light_samples, 2);
+    EXPECT_EQ(few[2].light_samples, 1);
+    // A panorama's levels carry no ray-tracing knobs.
+    EXPECT_EQ(quality_ladder(default_render_settings()).back().light_samples, 0);
+}
+
+TEST(QualityLadder, ALevelAppliedToTheRayTracedSetRendersAsThatManySamples) {
+    testing::GltfBuilder b = testing::studio_set();
+    const auto dir = std::filesystem::temp_directory_path() / "vset_governor_gltf";
+    std::filesystem::create_directories(dir);
+    const std::string path = (dir / "studio.gltf").string();
+    b.write_gltf(path);
+    const SetGeometry g = load_gltf(path);
+    GltfRenderSettings configured;
+    configured.light_samples = 16;
+    configured.indirect_samples = 8;
+    const auto ladder = quality_ladder(ray_traced(16, 8, 0));
+    ASSERT_EQ(ladder.size(), 5u);
+
+    GltfBackground traced(std::make_unique<GltfSet>(g, configured), 0);
+    Background& background = traced;    // as the field loop holds it
+    background.set_quality(ladder[2]);  // light samples 4, indirect 2
+    EXPECT_EQ(traced.set().settings().light_samples, 4);
+    EXPECT_EQ(traced.set().settings().indirect_samples, 2);
+    // What it renders is what a set configured so renders.
+    GltfRenderSettings four = configured;
+    four.light_samples = 4;
+    four.indirect_samples = 2;
+    const VideoFormat f = testing::test_format(32, 20, false);
+    const tracking::CameraState cam = testing::look_at({0.3, -1.0, 1.7}, {0.0, 5.0, 0.6}, 1.0);
+    cv::Mat expected;
+    GltfSet(g, four).render_planar(cam, f, 0, expected);
+    cv::Mat out;
+    std::vector<float> scratch;
+    render_background_planar(background, cam, f, 0, out, scratch);
+    EXPECT_EQ(cv::norm(out, expected, cv::NORM_INF), 0.0);
+    // Back to the top of the ladder; a panorama's level changes nothing.
+    background.set_quality(ladder[0]);
+    EXPECT_EQ(traced.set().settings().light_samples, 16);
+    EXPECT_EQ(traced.set().settings().indirect_samples, 8);
+    background.set_quality(quality_ladder(default_render_settings()).back());
+    EXPECT_EQ(traced.set().settings().light_samples, 16);
+
+    // With the cache its budget follows the level.
+    GltfBackground cached(std::make_unique<GltfSet>(g, configured), 400);
+    cached.set_quality(quality_ladder(ray_traced(16, 0, 400)).back());
+    ASSERT_NE(cached.cache(), nullptr);
+    EXPECT_EQ(cached.cache()->budget(), 100);
+    EXPECT_EQ(cached.set().settings().light_samples, 1);
 }
 
 TEST(BudgetSettings, ReadsAndRejects) {
