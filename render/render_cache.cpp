@@ -3,30 +3,53 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <optional>
 #include <stdexcept>
 
+#include <glm/common.hpp>
 #include <glm/geometric.hpp>
+#include <glm/matrix.hpp>
 
 namespace vset::render {
 
 namespace {
 
-// The index of the field pixel a world point (or, at infinity, a direction) falls in for `rays`'
-// camera; -1 outside the field or behind the camera.
-int pixel_of(const FieldRays& rays, const glm::dvec3& p, bool at_infinity) {
-    const std::optional<glm::dvec2> uv =
-        at_infinity ? tracking::project_direction(rays.k, rays.orientation, p)
-                    : tracking::project_point(rays.k, tracking::Pose{rays.eye, rays.orientation}, p);
-    if (!uv) {
-        return -1;
+// The inverse of FieldRays::direction, with its rotation matrix (not a quaternion per sample):
+// the index of the field pixel a world point (or, at infinity, a direction) falls in; -1 outside
+// the field or behind the camera.
+struct Projector {
+    explicit Projector(const FieldRays& r) : rays(r), to_camera(glm::transpose(r.rot)) {}
+    // `off`, when given, receives how far (in pixels, field rows counted as frame rows) the point
+    // falls from the pixel's own ray.
+    int pixel_of(const glm::dvec3& p, bool at_infinity, float* off = nullptr) const {
+        const glm::dvec3 c = to_camera * (at_infinity ? p : p - rays.eye);
+        if (c.y <= 1e-12) {
+            return -1;
+        }
+        const double u = rays.k.cx + rays.k.fx * c.x / c.y;
+        const double v = rays.k.cy - rays.k.fy * c.z / c.y;
+        const double field_v = rays.interlaced ? (v - rays.parity) / 2.0 : v;
+        if (!(u >= 0.0 && u < rays.width && field_v >= 0.0 && field_v < rays.rows)) {
+            return -1;
+        }
+        const int col = static_cast<int>(u);
+        const int row = static_cast<int>(field_v);
+        if (off != nullptr) {
+            // The pixel's ray: frame row 2 row + parity + 0.5 (interlaced), row + 0.5.
+            const double du = u - (col + 0.5);
+            const double dv = v - (rays.interlaced ? 2.0 * row + rays.parity + 0.5 : row + 0.5);
+            *off = static_cast<float>(std::sqrt(du * du + dv * dv));
+        }
+        return row * rays.width + col;
     }
-    const double field_v = rays.interlaced ? (uv->y - rays.parity) / 2.0 : uv->y;
-    if (!(uv->x >= 0.0 && uv->x < rays.width && field_v >= 0.0 && field_v < rays.rows)) {
-        return -1;
-    }
-    return static_cast<int>(field_v) * rays.width + static_cast<int>(uv->x);
-}
+    const FieldRays& rays;
+    glm::dmat3 to_camera;
+};
+
+// Contrast above which a pixel is at an edge: the largest channel difference to a 4-neighbour, in
+// displayed (tone-mapped) units.
+constexpr float kEdgeContrast = 0.05f;
+// A sample closer than this (pixels) to its pixel's ray shows what the pixel's own ray would.
+constexpr float kOnRay = 0.01f;
 
 }  // namespace
 
@@ -55,6 +78,7 @@ void RenderCache::trace(const GltfSet& set, const FieldRays& rays, int pixel, Sa
 
 template <typename Wanted>
 void RenderCache::pick_evenly(int count, Wanted wanted) {
+    // wanted(i): pixel i is of the kind being picked.
     const int take = std::min(count, budget_ - static_cast<int>(trace_list_.size()));
     if (take <= 0) {
         return;
@@ -62,7 +86,7 @@ void RenderCache::pick_evenly(int count, Wanted wanted) {
     const int end = static_cast<int>(trace_list_.size()) + take;
     int seen = 0;
     for (std::size_t i = 0; i < next_.size() && static_cast<int>(trace_list_.size()) < end; ++i) {
-        if (traced_[i] == 0 && wanted(next_[i])) {
+        if (traced_[i] == 0 && wanted(i)) {
             // The k-th of `count` is taken when k * take / count steps to the next integer.
             if (static_cast<long long>(seen) * take / count != static_cast<long long>(seen + 1) * take / count) {
                 trace_list_.push_back(static_cast<int>(i));
@@ -89,6 +113,11 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
         traced_.assign(static_cast<std::size_t>(n), 0);
         next_filled_.assign(static_cast<std::size_t>(n), 0);
         recovered_rows_.assign(static_cast<std::size_t>(rows), 0);
+        target_.assign(static_cast<std::size_t>(n), -1);
+        target_depth_.assign(static_cast<std::size_t>(n), 0.f);
+        target_off_.assign(static_cast<std::size_t>(n), 0.f);
+        off_ray_.assign(static_cast<std::size_t>(n), 0.f);
+        edge_.assign(static_cast<std::size_t>(n), 0);
         trace_list_.reserve(static_cast<std::size_t>(n));
     }
 
@@ -99,30 +128,37 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
             trace_list_.push_back(i);
         }
     } else {
-        // Reproject: every sample of the last field into the pixel it falls in, nearest first.
+        // Reproject: where every sample of the last field falls (in parallel), then into that
+        // pixel, the nearest first.
         std::fill(depth_.begin(), depth_.end(), std::numeric_limits<float>::infinity());
         std::fill(traced_.begin(), traced_.end(), 0);
-        for (Sample& s : next_) {
-            s.valid = 0;
-        }
-        for (const Sample& s : samples_) {
-            const int j = s.valid != 0 ? pixel_of(rays, s.point, s.at_infinity != 0) : -1;
-            if (j < 0) {
-                continue;
+        const Projector into(rays);
+        cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+            const auto end = static_cast<std::size_t>(range.end) * static_cast<std::size_t>(width);
+            for (auto i = static_cast<std::size_t>(range.start) * static_cast<std::size_t>(width); i < end; ++i) {
+                const Sample& s = samples_[i];
+                next_[i].valid = 0;
+                target_[i] =
+                    s.valid != 0 ? into.pixel_of(glm::dvec3(s.point), s.at_infinity != 0, &target_off_[i]) : -1;
+                // Points at infinity lose to every surface.
+                target_depth_[i] = s.at_infinity != 0
+                                       ? std::numeric_limits<float>::max()
+                                       : static_cast<float>(glm::distance(glm::dvec3(s.point), rays.eye));
             }
-            // Points at infinity lose to every surface.
-            const float depth = s.at_infinity != 0 ? std::numeric_limits<float>::max()
-                                                   : static_cast<float>(glm::distance(glm::dvec3(s.point), rays.eye));
-            const auto pj = static_cast<std::size_t>(j);
-            if (depth < depth_[pj]) {
-                depth_[pj] = depth;
-                next_[pj] = s;
+        });
+        for (std::size_t i = 0; i < samples_.size(); ++i) {
+            const int j = target_[i];
+            if (j >= 0 && target_depth_[i] < depth_[static_cast<std::size_t>(j)]) {
+                depth_[static_cast<std::size_t>(j)] = target_depth_[i];
+                off_ray_[static_cast<std::size_t>(j)] = target_off_[i];
+                next_[static_cast<std::size_t>(j)] = samples_[i];
             }
         }
         // A hole whose view ray meets a surface the last field had a sample of (a crack between
         // reprojected samples, not a surface coming into view) takes that sample: one view ray,
         // no shading.
         const GltfSet& traced_set = *set_;
+        const Projector from(last_rays_);
         cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
             for (int r = range.start; r < range.end; ++r) {
                 for (int c = 0; c < width; ++c) {
@@ -134,7 +170,7 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
                     const double t = traced_set.hit_distance(rays.eye, d);
                     const bool sky = !std::isfinite(t);
                     const glm::dvec3 p = sky ? d : rays.eye + t * d;
-                    const int last = pixel_of(last_rays_, p, sky);
+                    const int last = from.pixel_of(p, sky);
                     if (last < 0) {
                         continue;
                     }
@@ -148,6 +184,7 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
                     if (same) {
                         hole = old;
                         hole.point = glm::vec3(p);
+                        off_ray_[static_cast<std::size_t>(r * width + c)] = 1.f;  // the colour is a neighbour's
                         ++recovered_rows_[static_cast<std::size_t>(r)];
                     }
                 }
@@ -164,24 +201,59 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
         }
         stats_.holes = holes;
         stats_.reprojected = n - holes - stats_.recovered;
-        pick_evenly(holes, [](const Sample& s) { return s.valid == 0; });
-        std::vector<int>& list = trace_list_;
-        // Then the refresh: every stride-th pixel from a phase that moves on each field (the
-        // following phases too when traced holes leave the budget unspent).
-        const int left = budget_ - static_cast<int>(list.size());
-        if (left > 0) {
-            const int stride = std::max(1, n / left);
-            int phase = static_cast<int>(refresh_phase_ % static_cast<std::uint32_t>(stride));
-            for (int k = 0; k < stride && static_cast<int>(list.size()) < budget_; ++k) {
-                for (int i = phase; i < n && static_cast<int>(list.size()) < budget_; i += stride) {
-                    if (traced_[static_cast<std::size_t>(i)] == 0) {
-                        list.push_back(i);
-                        traced_[static_cast<std::size_t>(i)] = 1;
+        pick_evenly(holes, [&](std::size_t i) { return next_[i].valid == 0; });
+        // Then the edges: where the picture changes sharply a sample off its pixel's ray shows
+        // the wrong side (most of a reprojected field's error), evenly spread.
+        cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+            for (int r = range.start; r < range.end; ++r) {
+                int count = 0;
+                for (int c = 0; c < width; ++c) {
+                    const auto i = static_cast<std::size_t>(r * width + c);
+                    const Sample& s = next_[i];
+                    bool edge = false;
+                    if (s.valid != 0 && off_ray_[i] > kOnRay) {
+                        const auto differs = [&](int cc, int rr) {
+                            if (cc < 0 || cc >= width || rr < 0 || rr >= rows) {
+                                return false;
+                            }
+                            const Sample& o = next_[static_cast<std::size_t>(rr * width + cc)];
+                            const glm::vec3 d = glm::abs(o.colour - s.colour);
+                            return o.valid != 0 && std::max({d.r, d.g, d.b}) > kEdgeContrast;
+                        };
+                        edge = differs(c - 1, r) || differs(c + 1, r) || differs(c, r - 1) || differs(c, r + 1);
                     }
+                    edge_[i] = edge ? 1 : 0;
+                    count += edge ? 1 : 0;
                 }
-                phase = (phase + 1) % stride;
+                recovered_rows_[static_cast<std::size_t>(r)] = count;
             }
-            refresh_phase_ = static_cast<std::uint32_t>(phase);
+        });
+        for (int& k : recovered_rows_) {
+            stats_.edges += k;
+            k = 0;
+        }
+        pick_evenly(stats_.edges, [&](std::size_t i) { return edge_[i] != 0; });
+        std::vector<int>& list = trace_list_;
+        // Then the refresh, with what is left: a cursor that goes on from field to field through
+        // every pixel in an interleaved order (every stride-th from phase 0, then from phase 1,
+        // ...), so each pixel is traced again once per cycle; pixels traced already are passed.
+        const int stride = std::max(1, (n + budget_ - 1) / budget_);
+        if (stride != refresh_stride_ || refresh_next_ >= n) {
+            refresh_stride_ = stride;
+            refresh_phase_ = 0;
+            refresh_next_ = 0;
+        }
+        for (int step = 0; step < n && static_cast<int>(list.size()) < budget_; ++step) {
+            const auto i = static_cast<std::size_t>(refresh_next_);
+            if (traced_[i] == 0) {
+                list.push_back(refresh_next_);
+                traced_[i] = 1;
+            }
+            refresh_next_ += stride;
+            if (refresh_next_ >= n) {
+                refresh_phase_ = (refresh_phase_ + 1) % stride;
+                refresh_next_ = refresh_phase_;
+            }
         }
     }
     stats_.traced = static_cast<int>(trace_list_.size());

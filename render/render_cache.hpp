@@ -7,15 +7,22 @@
 // nearest sample wins a pixel: a depth test). A pixel that got none casts its view ray (one ray,
 // no shading) and takes the last field's sample of the point it meets, if that sample is of the
 // same surface (a crack between reprojected samples, not a surface coming into view). Then at
-// most `budget` pixels are traced: first the
-// holes no sample landed in (evenly spread when there are more holes than budget), then, with
-// what is left, a rotating interleaved subset of all pixels, so every sample is refreshed in
-// turn. A hole left untraced shows the colour of its nearest sampled neighbour in the row and
-// stays a hole (traced with priority) in the next field. The first field, and a field after reset() or a
-// format change, traces every pixel.
+// most `budget` pixels are traced: first the holes no sample landed in, then the edges (a pixel
+// whose sample lies off its own view ray and whose colour differs from a 4-neighbour's by more
+// than 0.05 in some channel: there a sample up to a pixel off shows the wrong side, most of a
+// reprojected field's error), each evenly spread when there are more than the budget; then,
+// with what is left, a refresh cursor that goes on through every pixel in an interleaved order
+// from field to field, so every sample is traced again once per n / budget fields. A hole left
+// untraced shows the colour of its nearest sampled neighbour in the row and stays a hole (traced
+// with priority) in the next field. The first field, and a field after reset() or a format
+// change, traces every pixel.
 //
 // What reprojection cannot know is repaired only by the refresh: light that depends on the view
-// (the mirror bounce), moving lights, and surfaces uncovered where the holes were filled.
+// (the mirror bounce), moving lights, a change of the set's samples (the field budget's rungs),
+// and surfaces uncovered where the holes were filled. A reprojected sample keeps its jitter (the
+// area-light samples of the pixel it was traced for), so against a full render of the same
+// field it differs by two independent noises even where it is right; the accuracy table
+// measures both against a converged render.
 #pragma once
 
 #include <cstdint>
@@ -35,6 +42,7 @@ struct CacheFieldStats {
     int reprojected = 0;  // pixels that received a sample of the last field
     int recovered = 0;    // holes whose view ray met a sample of the last field (a crack filled)
     int holes = 0;        // pixels that received none, even through their view ray
+    int edges = 0;        // pixels at an edge of the picture whose sample is off their ray (traced next)
     int traced = 0;       // pixels traced this field (holes first, then the refresh)
     int filled = 0;       // holes left untraced, filled from a neighbour
 };
@@ -75,10 +83,17 @@ private:
     std::vector<float> depth_;     // the new field's depth test, distance from the eye
     std::vector<std::uint8_t> traced_;
     std::vector<int> next_filled_;     // per pixel: the next reprojected or traced pixel of its row
-    std::vector<int> recovered_rows_;  // per row: holes recovered from the last field's samples
+    std::vector<int> recovered_rows_;  // per row: a count (holes recovered, edges)
+    std::vector<int> target_;          // per last-field sample: the pixel it falls in, -1: none
+    std::vector<float> target_depth_;  // and its distance from the new eye
+    std::vector<float> target_off_;    // and how far from that pixel's ray, pixels
+    std::vector<float> off_ray_;       // per pixel: how far its sample is from its ray, pixels
+    std::vector<std::uint8_t> edge_;   // per pixel: at an edge
     FieldRays last_rays_;              // the cached field's camera
     std::vector<int> trace_list_;
-    std::uint32_t refresh_phase_ = 0;
+    int refresh_stride_ = 0;  // the refresh cursor: pixel refresh_next_ of phase refresh_phase_
+    int refresh_phase_ = 0;
+    int refresh_next_ = 0;
     CacheFieldStats stats_;
 };
 

@@ -22,10 +22,10 @@ constexpr int kConvergedSamples = 1024;
 constexpr int kGridStep = 8;  // the error is measured on every 8th pixel of every 8th row
 
 // The displayed (exposed, tone-mapped) values of the pixels on the grid, traced one by one with
-// the set's current samples and another jitter than render_planar's; field parity 0.
-std::vector<float> converged_grid(const render::GltfSet& set, const tracking::CameraState& camera,
-                                  const VideoFormat& f) {
-    const render::FieldRays rays(camera, f, 0);
+// the set's current samples and another jitter than render_planar's.
+std::vector<float> converged_grid(const render::GltfSet& set, const tracking::CameraState& camera, const VideoFormat& f,
+                                  int parity = 0) {
+    const render::FieldRays rays(camera, f, parity);
     std::vector<float> out;
     for (int r = 0; r < f.field_height(); r += kGridStep) {
         for (int c = 0; c < f.width; c += kGridStep) {
@@ -122,28 +122,40 @@ void render_cache_rows(std::ostream& md, render::GltfSet& set, const tracking::C
         return c;
     };
     md << "Render cache (`render::RenderCache`, `[background] cache_budget`): the same set (16 samples, mirror on) on "
-          "a "
-          "20 deg/s pan, "
+          "a 20 deg/s pan, "
        << kFields
        << " fields, field parity alternating on 1080i. Each field reprojects the last field's samples, gives each "
-          "pixel "
-          "left without one the last field's sample its view ray meets (one ray, no shading), and traces a budget of "
-          "pixels (the remaining holes first, then a rotating refresh). Error: the last field against the full "
-          "render of that field, RMS over R, G, B of every pixel, PSNR of it; in that field the share of pixels that "
-          "were holes left to neighbour filling. "
-          "Time: median and max of fields 2 to "
-       << kFields << " (the first traces everything).\n\n"
-       << "| format | budget (pixels per field) | RMS error (x 1e-3) | PSNR (dB) | holes filled | ms per field median "
-          "| "
-          "max |\n"
-       << "|---|---:|---:|---:|---:|---:|---:|\n";
+          "pixel left without one the last field's sample its view ray meets (one ray, no shading), and traces a "
+          "budget of pixels: the remaining holes, then the edges (a sample off its pixel's ray where the colour "
+          "changes by more than 0.05 to a neighbour), then a refresh cursor through every pixel. Error of the last "
+          "field, RMS over R, G, B: against the full 16-sample render of that field (every pixel; a reprojected "
+          "sample keeps the jitter of the pixel it was traced for, so even a right one differs by two independent "
+          "16-sample noises), and against "
+       << kConvergedSamples
+       << " samples on the grid of the table above (the full render's own error is the first "
+          "row of each format); PSNR of the latter; in that field the share of pixels that were "
+          "holes left to neighbour filling. Time: median and max of fields 2 to "
+       << kFields << " (the first traces everything); the full render's is its one field.\n\n"
+       << "| format | budget (pixels per field) | RMS against the full render (x 1e-3) | RMS against converged (x "
+          "1e-3) "
+          "| PSNR (dB) | holes filled | ms per field median | max |\n"
+       << "|---|---:|---:|---:|---:|---:|---:|---:|\n";
     for (const char* name : {"1080i59.94", "720p59.94"}) {
         const VideoFormat f = *find_format(name);
         const int pixels = f.width * f.field_height();
-        cv::Mat full;
         const int last = kFields - 1;
+        progress(std::string("raytrace: cache converged reference, ") + name);
+        set.set_light_samples(kConvergedSamples);
+        const std::vector<float> converged = converged_grid(set, at(last), f, last % 2);
+        set.set_light_samples(16);
         progress(std::string("raytrace: cache reference, ") + name);
+        cv::Mat full;
+        const auto t_full = SteadyClock::now();
         set.render_planar(at(last), f, last % 2, full);
+        const double full_ns = elapsed_ns(t_full, SteadyClock::now());
+        const Error full_error = grid_error(full, f, converged);
+        md << "| " << name << " | full render (every pixel) | 0 | " << fixed(full_error.rms * 1e3, 2) << " | "
+           << fixed(full_error.psnr_db, 1) << " | 0 % | " << ms(full_ns) << " | |\n";
         for (const double share : {0.02, 0.05, 0.1, 0.25}) {
             const int budget = static_cast<int>(share * pixels);
             progress(std::string("raytrace: cache ") + name + ", budget " + std::to_string(budget));
@@ -158,9 +170,10 @@ void render_cache_rows(std::ostream& md, render::GltfSet& set, const tracking::C
                 }
             }
             const double rms = cv::norm(out, full, cv::NORM_L2) / std::sqrt(static_cast<double>(out.total()));
+            const Error e = grid_error(out, f, converged);
             const Stats t = summarize(ns);
             md << "| " << name << " | " << budget << " (" << fixed(share * 100.0, 0) << " %) | " << fixed(rms * 1e3, 2)
-               << " | " << fixed(rms > 0.0 ? 20.0 * std::log10(1.0 / rms) : 99.0, 1) << " | "
+               << " | " << fixed(e.rms * 1e3, 2) << " | " << fixed(e.psnr_db, 1) << " | "
                << fixed(100.0 * cache.last().filled / pixels, 2) << " % | " << ms(t.median) << " | " << ms(t.max)
                << " |\n";
         }

@@ -115,6 +115,66 @@ TEST(RenderCache, APanReprojectsTheSeenAndTracesTheRevealedStrip) {
     EXPECT_LT(cached, 0.5 * stale) << cached << " vs " << stale;
 }
 
+// Pixels off the full render by more than `tolerance` in some channel.
+int pixels_off(const cv::Mat& a, const cv::Mat& b, int width, double tolerance) {
+    int off = 0;
+    for (int r = 0; r < a.rows; ++r) {
+        for (int c = 0; c < width; ++c) {
+            bool any = false;
+            for (int ch = 0; ch < 3; ++ch) {
+                any = any || std::abs(a.at<float>(r, ch * width + c) - b.at<float>(r, ch * width + c)) > tolerance;
+            }
+            off += any ? 1 : 0;
+        }
+    }
+    return off;
+}
+
+TEST(RenderCache, EdgesAreTracedRightAfterTheHolesSoNoReprojectedPixelShowsTheWrongSide) {
+    // Mirror on, interlaced with the parity alternating: the hard case for reprojection.
+    const GltfSet set = studio(true);
+    const VideoFormat f = test_format(96, 54, true);
+    const int n = 96 * 27;
+    RenderCache cache(set, n / 2);
+    cv::Mat out;
+    cv::Mat full;
+    cache.render_planar(camera(0.0), f, 0, out);
+    for (int field = 1; field <= 8; ++field) {
+        const CameraState c = camera(0.9 * field);  // about 1.5 pixels per field
+        cache.render_planar(c, f, field % 2, out);
+        const CacheFieldStats& st = cache.last();
+        ASSERT_LE(st.holes + st.edges, n / 2) << "field " << field;  // the budget covers them
+        EXPECT_GT(st.edges, 2 * 27) << "field " << field;            // the set's edges are found
+        set.render_planar(c, f, field % 2, full);
+        // A sample reprojected off its pixel's ray is wrong mainly where the picture changes
+        // sharply, and there it was traced again (before edges were traced: 70-150 pixels here,
+        // RMS 0.02-0.04); what is left is the shading's slow change over a pixel and a few
+        // pixels beside an edge the last field did not show.
+        EXPECT_LE(pixels_off(out, full, 96, 0.05), 10) << "field " << field;
+        EXPECT_LT(rms(out, full), 0.012) << "field " << field;
+    }
+}
+
+TEST(RenderCache, TheRefreshReachesEveryPixelWhenTheBudgetDoesNotDivideTheField) {
+    GltfSet set = studio(false);
+    const VideoFormat f = test_format(40, 24, false);
+    const int n = 40 * 24;  // 960 = 137 * 7 + 1
+    RenderCache cache(set, 7);
+    cv::Mat out;
+    cache.render_planar(camera(3.0), f, 0, out);
+    // The set changes (the governor's light samples): a still picture refreshed pixel by pixel.
+    set.set_light_samples(1);
+    cv::Mat full;
+    set.render_planar(camera(3.0), f, 0, full);
+    ASSERT_GT(cv::norm(out, full, cv::NORM_INF), 0.0);
+    for (int field = 0; field < (n + 6) / 7; ++field) {
+        cache.render_planar(camera(3.0), f, 0, out);
+        EXPECT_EQ(cache.last().traced, 7);
+        EXPECT_EQ(cache.last().edges, 0);  // held still, every sample is on its ray
+    }
+    EXPECT_EQ(cv::norm(out, full, cv::NORM_INF), 0.0);
+}
+
 TEST(RenderCache, CracksBetweenDriftedSamplesAreRecoveredThroughTheirViewRaysSoHolesDoNotGrow) {
     const GltfSet set = studio(false);
     const VideoFormat f = test_format(96, 54, false);
@@ -164,6 +224,12 @@ TEST(RenderCache, HolesBeyondTheBudgetShowTheirNeighboursAndAreTracedFirstAfter)
         cache.render_planar(camera(12.0), f, 0, out);
     }
     EXPECT_EQ(cache.last().holes, 0);
+    // The edges the pan left off their rays are traced next, once each: held still, a traced
+    // sample is on its ray and no longer an edge to trace.
+    for (int field = 0; field < 64 * 36 / 20 && cache.last().edges > 0; ++field) {
+        cache.render_planar(camera(12.0), f, 0, out);
+    }
+    EXPECT_EQ(cache.last().edges, 0);
     for (int field = 0; field < 64 * 36 / 20 + 2; ++field) {
         cache.render_planar(camera(12.0), f, 0, out);
     }
