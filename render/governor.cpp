@@ -35,12 +35,13 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
         ladder.push_back(q);
     };
     if (traced) {
-        // Section 10: indirect rays cost most per pixel and a quarter of them loses least; then
-        // the area light's samples (16 -> 4 roughly halves a field, at 3.6x the noise); the
-        // indirect light itself; one sample; and with the cache its budget last (the cached
-        // picture's error grows as fewer pixels are refreshed).
+        // Section 10: indirect rays cost most per pixel, and 16 -> 4 of them loses least (RMS
+        // 5.5e-3 -> 10.8e-3; fewer than 4 are noisier than none: 1 ray 29.6e-3, off 25.9e-3);
+        // then the area light's samples (16 -> 4 roughly halves a field, 2.8e-3 -> 10.2e-3); the
+        // indirect light itself; one sample; and with the cache its budget last (its error
+        // against a converged picture grows as fewer pixels are traced again).
         if (q.indirect_samples > 4) {
-            q.indirect_samples = std::max(1, q.indirect_samples / 4);
+            q.indirect_samples = std::max(4, q.indirect_samples / 4);
             push("indirect samples " + std::to_string(q.indirect_samples));
         }
         if (q.light_samples > 4) {

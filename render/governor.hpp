@@ -50,7 +50,7 @@ struct QualityLevel {
 // shadow levels, a coarser panorama lookup grid, a coarser shadow and reflection, a still coarser
 // grid, one shadow level, the coarsest reflection. For a ray-traced set (which has no lookup
 // grid) the grid's rungs are replaced by the set's own, cheapest loss first (accuracy table,
-// section 10): a quarter of the indirect rays (at least 1), 4 light samples, no indirect light,
+// section 10): a quarter of the indirect rays (at least 4), 4 light samples, no indirect light,
 // 1 light sample, then, with the render cache, half and a quarter of its budget. Knobs
 // of effects the scene does not use are not on it.
 std::vector<QualityLevel> quality_ladder(const RenderSettings& settings);

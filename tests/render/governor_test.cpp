@@ -168,7 +168,8 @@ TEST(QualityLadder, ARayTracedSetGivesUpItsOwnSamplesInOrderAndNotTheGridItHasNo
     EXPECT_EQ(plain[1].light_samples, 4);
     EXPECT_EQ(plain[2].light_samples, 1);
     EXPECT_EQ(quality_ladder(ray_traced(1, 0, 0)).size(), 1u);
-    // Few indirect rays are not divided further, only switched off.
+    // Fewer than 4 indirect rays are noisier than none (section 10): 8 go to 4, 3 only off.
+    EXPECT_EQ(quality_ladder(ray_traced(16, 8, 0))[1].indirect_samples, 4);
     const auto few = quality_ladder(ray_traced(2, 3, 0));
     ASSERT_EQ(few.size(), 3u);
     EXPECT_EQ(few[1].indirect_samples, 0);
@@ -193,13 +194,13 @@ TEST(QualityLadder, ALevelAppliedToTheRayTracedSetRendersAsThatManySamples) {
 
     GltfBackground traced(std::make_unique<GltfSet>(g, configured), 0);
     Background& background = traced;    // as the field loop holds it
-    background.set_quality(ladder[2]);  // light samples 4, indirect 2
+    background.set_quality(ladder[2]);  // light samples 4, indirect 4
     EXPECT_EQ(traced.set().settings().light_samples, 4);
-    EXPECT_EQ(traced.set().settings().indirect_samples, 2);
+    EXPECT_EQ(traced.set().settings().indirect_samples, 4);
     // What it renders is what a set configured so renders.
     GltfRenderSettings four = configured;
     four.light_samples = 4;
-    four.indirect_samples = 2;
+    four.indirect_samples = 4;
     const VideoFormat f = testing::test_format(32, 20, false);
     const tracking::CameraState cam = testing::look_at({0.3, -1.0, 1.7}, {0.0, 5.0, 0.6}, 1.0);
     cv::Mat expected;
