@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <numeric>
 #include <stdexcept>
 
 #include <glm/common.hpp>
@@ -74,6 +75,12 @@ void RenderCache::trace(const GltfSet& set, const FieldRays& rays, int pixel, Sa
     s.at_infinity = std::isfinite(t) ? 0 : 1;
     s.point = s.at_infinity != 0 ? glm::vec3(unit) : glm::vec3(rays.eye + static_cast<double>(t) * unit);
     s.valid = 1;
+}
+
+bool RenderCache::contrasts(const Sample& a, const Sample& b) {
+    return b.valid != 0 &&
+           (std::abs(a.colour.r - b.colour.r) > kEdgeContrast || std::abs(a.colour.g - b.colour.g) > kEdgeContrast ||
+            std::abs(a.colour.b - b.colour.b) > kEdgeContrast);
 }
 
 template <typename Wanted>
@@ -212,15 +219,9 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
                     const Sample& s = next_[i];
                     bool edge = false;
                     if (s.valid != 0 && off_ray_[i] > kOnRay) {
-                        const auto differs = [&](int cc, int rr) {
-                            if (cc < 0 || cc >= width || rr < 0 || rr >= rows) {
-                                return false;
-                            }
-                            const Sample& o = next_[static_cast<std::size_t>(rr * width + cc)];
-                            const glm::vec3 d = glm::abs(o.colour - s.colour);
-                            return o.valid != 0 && std::max({d.r, d.g, d.b}) > kEdgeContrast;
-                        };
-                        edge = differs(c - 1, r) || differs(c + 1, r) || differs(c, r - 1) || differs(c, r + 1);
+                        const Sample* here = next_.data() + i;
+                        edge = (c > 0 && contrasts(s, here[-1])) || (c + 1 < width && contrasts(s, here[1])) ||
+                               (r > 0 && contrasts(s, here[-width])) || (r + 1 < rows && contrasts(s, here[width]));
                     }
                     edge_[i] = edge ? 1 : 0;
                     count += edge ? 1 : 0;
@@ -237,7 +238,12 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
         // Then the refresh, with what is left: a cursor that goes on from field to field through
         // every pixel in an interleaved order (every stride-th from phase 0, then from phase 1,
         // ...), so each pixel is traced again once per cycle; pixels traced already are passed.
-        const int stride = std::max(1, (n + budget_ - 1) / budget_);
+        // A stride sharing no factor with the width, so the pixels of a phase do not line up in
+        // columns (a still stripe pattern where the width is a multiple of it).
+        int stride = std::max(1, (n + budget_ - 1) / budget_);
+        while (stride > 1 && stride < n && std::gcd(stride, width) != 1) {
+            ++stride;
+        }
         if (stride != refresh_stride_ || refresh_next_ >= n) {
             refresh_stride_ = stride;
             refresh_phase_ = 0;

@@ -68,6 +68,8 @@ private:
         std::uint8_t at_infinity = 0;
         std::uint8_t valid = 0;  // 0: no sample (a hole)
     };
+    // Both samples and their colours differ by more than the edge contrast in some channel.
+    static bool contrasts(const Sample& a, const Sample& b);
     // Appends to the trace list up to `count` pixels whose sample is `wanted`, spread evenly over
     // the field, within the budget.
     template <typename Wanted>
