@@ -1,6 +1,8 @@
-// Section 9 of the accuracy table: the ray-traced polygonal set (`[background] type = "gltf"`).
-// Its knobs, area-light samples and the mirror bounce, against their cost: the picture with N
-// samples against a converged one (1024 samples) on a grid of pixels, and the time of one field.
+// Section 10 of the accuracy table: the ray-traced polygonal set (`[background] type = "gltf"`).
+// Its knobs against their cost: area-light samples and the mirror bounce (the picture with N
+// samples against a converged one, 1024 samples, on a grid of pixels, and the time of one field),
+// one-bounce indirect light (against 256 light samples and 256 indirect rays), and the render
+// cache's budget on a pan (against the full render and the converged one).
 #include <algorithm>
 #include <cmath>
 #include <ostream>
