@@ -15,6 +15,8 @@
 
 namespace vset::render {
 
+struct QualityLevel;  // render/governor.hpp
+
 class Background {
 public:
     virtual ~Background() = default;
@@ -38,6 +40,9 @@ public:
     // z-buffer holds it); +infinity where it shows nothing (the sky, a picture at infinity).
     // `width` is the prepared field's. Thread-safe like render_row(); the default fills +infinity.
     virtual void depth_row(int row, int width, float* depth) const;
+    // The field budget's level for knobs of its own beyond map_step (the ray-traced set's
+    // samples); between fields. Default: none.
+    virtual void set_quality(const QualityLevel&) {}
 };
 
 // prepare() then every row in parallel bands into `out` (CV_32FC1, field_height rows of

@@ -243,6 +243,7 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
 
 void FieldCompositor::set_quality(const QualityLevel& level) {
     source_->set_map_step(level.map_step);
+    source_->set_quality(level);  // knobs of its own (the ray-traced set's samples)
     for (auto& pass : passes_) {
         if (auto changed = pass->at_quality(level)) {
             pass = std::move(changed);

@@ -30,6 +30,9 @@ public:
     std::string status() const override;
     bool has_depth() const override { return true; }
     void depth_row(int row, int width, float* depth) const override;
+    // The level's light_samples, indirect_samples and cache_budget (a level whose light_samples is
+    // 0 is of another background's ladder and changes nothing); a budget is ignored without the cache.
+    void set_quality(const QualityLevel& level) override;
 
     const GltfSet& set() const { return *set_; }
     const RenderCache* cache() const { return cache_.get(); }

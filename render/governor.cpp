@@ -23,18 +23,51 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
     const bool reflection = settings.scene.wants(Effect::reflection);
     QualityLevel q{"as configured", settings.scene.background.map_step, shadow ? settings.scene.shadow->resolution : 0,
                    shadow ? settings.scene.shadow->levels : 0, reflection ? settings.scene.reflection.resolution : 0};
+    const bool traced = settings.scene.background.ray_traced();
+    if (traced) {
+        q.light_samples = settings.scene.background.gltf.light_samples;
+        q.indirect_samples = settings.scene.background.gltf.indirect_samples;
+        q.cache_budget = settings.scene.background.cache_budget;
+    }
     std::vector<QualityLevel> ladder{q};
     const auto push = [&](const std::string& name) {
         q.name = name;
         ladder.push_back(q);
     };
+    if (traced) {
+        // Section 10: indirect rays cost most per pixel, and 16 -> 4 of them loses least (RMS
+        // 5.5e-3 -> 10.8e-3; fewer than 4 are noisier than none: 1 ray 29.6e-3, off 25.9e-3);
+        // then the area light's samples (16 -> 4 roughly halves a field, 2.8e-3 -> 10.2e-3); the
+        // indirect light itself; one sample; and with the cache its budget last (its error
+        // against a converged picture grows as fewer pixels are traced again).
+        if (q.indirect_samples > 4) {
+            q.indirect_samples = std::max(4, q.indirect_samples / 4);
+            push("indirect samples " + std::to_string(q.indirect_samples));
+        }
+        if (q.light_samples > 4) {
+            q.light_samples = 4;
+            push("light samples 4");
+        }
+        if (q.indirect_samples > 0) {
+            q.indirect_samples = 0;
+            push("indirect light off");
+        }
+        if (q.light_samples > 1) {
+            q.light_samples = 1;
+            push("light samples 1");
+        }
+        for (int k = 0; k < 2 && q.cache_budget >= 2; ++k) {
+            q.cache_budget /= 2;
+            push("cache budget " + std::to_string(q.cache_budget));
+        }
+    }
     // Cheapest loss first (accuracy table, sections 2 and 8): the shadow's levels cost most and
     // lose least beyond 2; the panorama grid loses little up to 32; the shadow's resolution last.
     if (shadow && q.shadow_levels > 2) {
         q.shadow_levels = 2;
         push("shadow levels 2");
     }
-    if (q.map_step < 16) {
+    if (!traced && q.map_step < 16) {
         q.map_step = 16;
         push("map_step 16");
     }
@@ -48,7 +81,7 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
         q.reflection_resolution = 4;
         push("reflection resolution 1/4");
     }
-    if (q.map_step < 32) {
+    if (!traced && q.map_step < 32) {
         q.map_step = 32;
         push("map_step 32");
     }

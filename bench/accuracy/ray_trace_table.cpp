@@ -1,6 +1,8 @@
-// Section 9 of the accuracy table: the ray-traced polygonal set (`[background] type = "gltf"`).
-// Its knobs, area-light samples and the mirror bounce, against their cost: the picture with N
-// samples against a converged one (1024 samples) on a grid of pixels, and the time of one field.
+// Section 10 of the accuracy table: the ray-traced polygonal set (`[background] type = "gltf"`).
+// Its knobs against their cost: area-light samples and the mirror bounce (the picture with N
+// samples against a converged one, 1024 samples, on a grid of pixels, and the time of one field),
+// one-bounce indirect light (against 256 light samples and 256 indirect rays), and the render
+// cache's budget on a pan (against the full render and the converged one).
 #include <algorithm>
 #include <cmath>
 #include <ostream>
@@ -22,10 +24,10 @@ constexpr int kConvergedSamples = 1024;
 constexpr int kGridStep = 8;  // the error is measured on every 8th pixel of every 8th row
 
 // The displayed (exposed, tone-mapped) values of the pixels on the grid, traced one by one with
-// the set's current samples and another jitter than render_planar's; field parity 0.
-std::vector<float> converged_grid(const render::GltfSet& set, const tracking::CameraState& camera,
-                                  const VideoFormat& f) {
-    const render::FieldRays rays(camera, f, 0);
+// the set's current samples and another jitter than render_planar's.
+std::vector<float> converged_grid(const render::GltfSet& set, const tracking::CameraState& camera, const VideoFormat& f,
+                                  int parity = 0) {
+    const render::FieldRays rays(camera, f, parity);
     std::vector<float> out;
     for (int r = 0; r < f.field_height(); r += kGridStep) {
         for (int c = 0; c < f.width; c += kGridStep) {
@@ -60,6 +62,53 @@ Error grid_error(const cv::Mat& planar, const VideoFormat& f, const std::vector<
     return e;
 }
 
+// Time of one render_planar of field 0, median of 3 (1 above 2 s).
+double field_ms_median(const render::GltfSet& set, const tracking::CameraState& camera, const VideoFormat& f,
+                       cv::Mat& out) {
+    std::vector<double> ns;
+    for (int i = 0; i < 3; ++i) {
+        const auto t0 = SteadyClock::now();
+        set.render_planar(camera, f, 0, out);
+        ns.push_back(elapsed_ns(t0, SteadyClock::now()));
+        if (ns.back() > 2e9) {
+            break;
+        }
+    }
+    return summarize(ns).median;
+}
+
+// One-bounce diffuse interreflection (`indirect_samples`) at the default 16 light samples against
+// a reference of 256 light samples and 256 indirect rays.
+void indirect_rows(std::ostream& md, render::GltfSet& set, const tracking::CameraState& camera) {
+    constexpr int kReferenceIndirect = 256;
+    const VideoFormat f = *find_format("1080i59.94");
+    set.set_mirror(true);
+    set.set_light_samples(256);
+    set.set_indirect_samples(kReferenceIndirect);
+    progress("raytrace: indirect reference");
+    const std::vector<float> reference = converged_grid(set, camera, f);
+    md << "One-bounce indirect light (`indirect_samples`: cosine-weighted rays from the surface a view ray meets, "
+          "each surface they meet shaded by its direct light with one sample per area light; plain Monte Carlo), "
+          "16 light samples, mirror on, 1080i59.94; error against "
+       << kReferenceIndirect << " light samples and " << kReferenceIndirect
+       << " indirect rays (other jitter) on the same grid; 0 is the picture without indirect light, so its error is "
+          "the light it leaves out.\n\n"
+       << "| indirect_samples | RMS error (x 1e-3) | PSNR (dB) | ms per field |\n"
+       << "|---:|---:|---:|---:|\n";
+    set.set_light_samples(16);
+    for (const int n : {0, 1, 4, 16}) {
+        set.set_indirect_samples(n);
+        progress("raytrace: indirect " + std::to_string(n));
+        cv::Mat out;
+        const double median = field_ms_median(set, camera, f, out);
+        const Error e = grid_error(out, f, reference);
+        md << "| " << n << " | " << fixed(e.rms * 1e3, 2) << " | " << fixed(e.psnr_db, 1) << " | " << ms(median)
+           << " |\n";
+    }
+    set.set_indirect_samples(0);
+    md << "\n";
+}
+
 // The render cache (render/render_cache.hpp) on a pan: error of its last field against the full
 // render of that field, and its time per field once warm.
 void render_cache_rows(std::ostream& md, render::GltfSet& set, const tracking::CameraState& start) {
@@ -75,28 +124,40 @@ void render_cache_rows(std::ostream& md, render::GltfSet& set, const tracking::C
         return c;
     };
     md << "Render cache (`render::RenderCache`, `[background] cache_budget`): the same set (16 samples, mirror on) on "
-          "a "
-          "20 deg/s pan, "
+          "a 20 deg/s pan, "
        << kFields
        << " fields, field parity alternating on 1080i. Each field reprojects the last field's samples, gives each "
-          "pixel "
-          "left without one the last field's sample its view ray meets (one ray, no shading), and traces a budget of "
-          "pixels (the remaining holes first, then a rotating refresh). Error: the last field against the full "
-          "render of that field, RMS over R, G, B of every pixel, PSNR of it; in that field the share of pixels that "
-          "were holes left to neighbour filling. "
-          "Time: median and max of fields 2 to "
-       << kFields << " (the first traces everything).\n\n"
-       << "| format | budget (pixels per field) | RMS error (x 1e-3) | PSNR (dB) | holes filled | ms per field median "
-          "| "
-          "max |\n"
-       << "|---|---:|---:|---:|---:|---:|---:|\n";
+          "pixel left without one the last field's sample its view ray meets (one ray, no shading), and traces a "
+          "budget of pixels: the remaining holes, then the edges (a sample off its pixel's ray where the colour "
+          "changes by more than 0.05 to a neighbour), then a refresh cursor through every pixel. Error of the last "
+          "field, RMS over R, G, B: against the full 16-sample render of that field (every pixel; a reprojected "
+          "sample keeps the jitter of the pixel it was traced for, so even a right one differs by two independent "
+          "16-sample noises), and against "
+       << kConvergedSamples
+       << " samples on the grid of the table above (the full render's own error is the first "
+          "row of each format); PSNR of the latter; in that field the share of pixels that were "
+          "holes left to neighbour filling. Time: median and max of fields 2 to "
+       << kFields << " (the first traces everything); the full render's is its one field.\n\n"
+       << "| format | budget (pixels per field) | RMS against the full render (x 1e-3) | RMS against converged (x "
+          "1e-3) "
+          "| PSNR (dB) | holes filled | ms per field median | max |\n"
+       << "|---|---:|---:|---:|---:|---:|---:|---:|\n";
     for (const char* name : {"1080i59.94", "720p59.94"}) {
         const VideoFormat f = *find_format(name);
         const int pixels = f.width * f.field_height();
-        cv::Mat full;
         const int last = kFields - 1;
+        progress(std::string("raytrace: cache converged reference, ") + name);
+        set.set_light_samples(kConvergedSamples);
+        const std::vector<float> converged = converged_grid(set, at(last), f, last % 2);
+        set.set_light_samples(16);
         progress(std::string("raytrace: cache reference, ") + name);
+        cv::Mat full;
+        const auto t_full = SteadyClock::now();
         set.render_planar(at(last), f, last % 2, full);
+        const double full_ns = elapsed_ns(t_full, SteadyClock::now());
+        const Error full_error = grid_error(full, f, converged);
+        md << "| " << name << " | full render (every pixel) | 0 | " << fixed(full_error.rms * 1e3, 2) << " | "
+           << fixed(full_error.psnr_db, 1) << " | 0 % | " << ms(full_ns) << " | |\n";
         for (const double share : {0.02, 0.05, 0.1, 0.25}) {
             const int budget = static_cast<int>(share * pixels);
             progress(std::string("raytrace: cache ") + name + ", budget " + std::to_string(budget));
@@ -111,9 +172,10 @@ void render_cache_rows(std::ostream& md, render::GltfSet& set, const tracking::C
                 }
             }
             const double rms = cv::norm(out, full, cv::NORM_L2) / std::sqrt(static_cast<double>(out.total()));
+            const Error e = grid_error(out, f, converged);
             const Stats t = summarize(ns);
             md << "| " << name << " | " << budget << " (" << fixed(share * 100.0, 0) << " %) | " << fixed(rms * 1e3, 2)
-               << " | " << fixed(rms > 0.0 ? 20.0 * std::log10(1.0 / rms) : 99.0, 1) << " | "
+               << " | " << fixed(e.rms * 1e3, 2) << " | " << fixed(e.psnr_db, 1) << " | "
                << fixed(100.0 * cache.last().filled / pixels, 2) << " % | " << ms(t.median) << " | " << ms(t.max)
                << " |\n";
         }
@@ -132,7 +194,8 @@ void ray_trace_table(std::ostream& md) {
     base.sky = {0.05f, 0.06f, 0.09f};
     render::GltfSet set(render::load_gltf(file), base);
 
-    md << "## 10. Ray-traced polygonal set (`[background] type = \"gltf\"`: `light_samples`, `mirror`)\n\n"
+    md << "## 10. Ray-traced polygonal set (`[background] type = \"gltf\"`: `light_samples`, `mirror`, "
+          "`indirect_samples`, `cache_budget`)\n\n"
        << "The example set config/scenes/studio_set.gltf (" << set.geometry().triangle_count()
        << " triangles: a reflective floor, mirror share 0.3, a desk, two pillars; a point light and a 2 x 1 m "
           "area light), Embree 3 with one view ray per pixel, one shadow ray per point light and `light_samples` "
@@ -159,16 +222,7 @@ void ray_trace_table(std::ostream& md) {
                 set.set_light_samples(samples);
                 progress(std::string("raytrace: ") + name + ", " + std::to_string(samples) + " samples");
                 cv::Mat out;
-                std::vector<double> ns;
-                for (int i = 0; i < 3; ++i) {
-                    const auto t0 = SteadyClock::now();
-                    set.render_planar(camera, f, 0, out);
-                    ns.push_back(elapsed_ns(t0, SteadyClock::now()));
-                    if (ns.back() > 2e9) {
-                        break;
-                    }
-                }
-                const double median = summarize(ns).median;
+                const double median = field_ms_median(set, camera, f, out);
                 const Error e = grid_error(out, f, reference);
                 md << "| " << name << " | " << samples << " | " << (mirror ? "on" : "off") << " | "
                    << fixed(e.rms * 1e3, 2) << " | " << fixed(e.psnr_db, 1) << " | " << ms(median) << " |\n";
@@ -176,6 +230,7 @@ void ray_trace_table(std::ostream& md) {
         }
     }
     md << "\n";
+    indirect_rows(md, set, camera);
     render_cache_rows(md, set, camera);
 }
 
