@@ -4,6 +4,10 @@
 #include <stdexcept>
 #include <string>
 
+#include <opencv2/imgproc.hpp>
+
+#include "render/panorama.hpp"
+
 namespace vset::render {
 
 namespace {
@@ -31,6 +35,14 @@ void render_background_planar(Background& background, const tracking::CameraStat
             }
         }
     });
+}
+
+cv::Mat padded_rgba16(const cv::Mat& linear_rgb, const char* what) {
+    cv::Mat rgba;
+    cv::cvtColor(linear_rgb16_of(linear_rgb, what), rgba, cv::COLOR_RGB2RGBA);
+    cv::Mat padded;
+    cv::copyMakeBorder(rgba, padded, 0, 1, 0, 1, cv::BORDER_REPLICATE);
+    return padded;
 }
 
 FieldLens field_lens(const tracking::CameraState& camera, const VideoFormat& format, int parity, const char* who) {

@@ -8,6 +8,7 @@
 #include <string_view>
 #include <vector>
 
+#include <glm/mat3x3.hpp>
 #include <opencv2/core.hpp>
 
 #include "core/video_format.hpp"
@@ -65,6 +66,36 @@ inline GridRows grid_rows_around(int row, int step, int rows) {
     const int top = std::min(row / step, rows - 2);
     return {top, top + 1, static_cast<float>(row - top * step) / static_cast<float>(step)};
 }
+
+// The values of one lookup grid (`cols` nodes a row, a node every `step` output pixels) at every
+// pixel of a field row: linear between the two node rows `around`, then between the nodes of the
+// row (past the last node the last cell's value is held). `out` holds `width` floats.
+inline void grid_row_values(const float* grid, int cols, const GridRows& around, int step, int width, float* out) {
+    const float* top = grid + static_cast<std::size_t>(around.top) * static_cast<std::size_t>(cols);
+    const float* bot = grid + static_cast<std::size_t>(around.bottom) * static_cast<std::size_t>(cols);
+    const float fy = around.weight;
+    const auto node = [&](int j) { return top[j] + fy * (bot[j] - top[j]); };
+    const float inv_step = 1.f / static_cast<float>(step);
+    for (int j = 0, col = 0; col < width; ++j) {
+        const float v0 = node(j);
+        const float dv = (node(std::min(j + 1, cols - 1)) - v0) * inv_step;
+        const int end = std::min(width, col + step);
+        for (int k = 0; col < end; ++col, ++k) {
+            out[col] = v0 + static_cast<float>(k) * dv;
+        }
+    }
+}
+
+// The pinhole as a matrix on camera axes (x right, y forward, z up) to homogeneous frame pixels
+// (u = cx + fx x / y, v = cy - fy z / y, pixel centres at +0.5); glm is column-major.
+inline glm::dmat3 pixel_matrix(const tracking::Intrinsics& k) {
+    return glm::dmat3(glm::dvec3(k.fx, 0.0, 0.0), glm::dvec3(k.cx, k.cy, 1.0), glm::dvec3(0.0, -k.fy, 0.0));
+}
+
+// A linear RGB image (CV_16UC3, or CV_32FC3 saturated to [0, 1]) as the backgrounds' texture
+// (render/texture16.hpp): CV_16UC4 with one replicated column and row of padding right and below,
+// for the bilinear lookup at the edges. std::invalid_argument naming `what` for another type.
+cv::Mat padded_rgba16(const cv::Mat& linear_rgb, const char* what);
 
 // Throws std::invalid_argument (naming `who`) for an empty format or an hfov outside (0, 180) deg.
 FieldLens field_lens(const tracking::CameraState& camera, const VideoFormat& format, int parity, const char* who);

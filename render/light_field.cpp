@@ -11,7 +11,6 @@
 #include <glm/geometric.hpp>
 #include <glm/gtc/quaternion.hpp>
 #include <glm/matrix.hpp>
-#include <opencv2/imgproc.hpp>
 
 #include "config/reader.hpp"
 #include "render/texture16.hpp"
@@ -25,23 +24,8 @@ constexpr double kOnTrackM = 1e-3;
 // |horizontal component across the track| / |ray| below this: the ray is parallel to the track.
 constexpr double kParallel = 1e-9;
 
-// The pinhole as a matrix on camera axes (x right, y forward, z up) to homogeneous pixels
-// (u = cx + fx x / y, v = cy - fy z / y); glm is column-major.
-glm::dmat3 pixel_matrix(const tracking::Intrinsics& k) {
-    return glm::dmat3(glm::dvec3(k.fx, 0.0, 0.0), glm::dvec3(k.cx, k.cy, 1.0), glm::dvec3(0.0, -k.fy, 0.0));
-}
-
 glm::dvec3 horizontal(const glm::dvec3& v) {
     return {v.x, v.y, 0.0};
-}
-
-cv::Mat padded_rgba16(const cv::Mat& linear_rgb) {
-    cv::Mat rgba;
-    cv::cvtColor(linear_rgb16_of(linear_rgb, "the image"), rgba, cv::COLOR_RGB2RGBA);
-    cv::Mat padded;
-    // The texel right of and below the last ones, for the bilinear lookup at the edges.
-    cv::copyMakeBorder(rgba, padded, 0, 1, 0, 1, cv::BORDER_REPLICATE);
-    return padded;
 }
 
 // What is wrong with image i's pose given image 0 and the last one (which fix the track), or "".
@@ -119,7 +103,7 @@ LightField::LightField(const std::vector<LightFieldImage>& images, LightFieldInt
         const LightFieldImage& im = images[i];
         Slot slot;
         try {
-            slot.texture = padded_rgba16(im.linear_rgb);
+            slot.texture = padded_rgba16(im.linear_rgb, "the image");
         } catch (const std::invalid_argument& e) {
             throw std::invalid_argument("light field image " + std::to_string(i) + ": " + e.what());
         }
@@ -377,34 +361,13 @@ void LightField::render_row(int row, float* __restrict r, float* __restrict g, f
     const bool raster = raster_grid();
     // The row's values between its grid nodes, linearly (as the panorama's lookup, without a seam).
     const GridRows around = grid_rows_around(row, step, grid_rows_);
-    const int i = around.top;
-    const int i1 = around.bottom;
-    const float fy = around.weight;
-    const std::size_t top = static_cast<std::size_t>(i) * static_cast<std::size_t>(grid_cols_);
-    const std::size_t bot = static_cast<std::size_t>(i1) * static_cast<std::size_t>(grid_cols_);
-    const auto node = [&](const std::vector<float>& grid, int j) {
-        const float t = grid[top + static_cast<std::size_t>(j)];
-        return t + fy * (grid[bot + static_cast<std::size_t>(j)] - t);
-    };
-    const float inv_step = 1.f / static_cast<float>(step);
-    for (int j = 0, col = 0; col < width; ++j) {
-        const int jr = std::min(j + 1, grid_cols_ - 1);
-        const float f0 = node(grid_f_, j);
-        const float x0 = node(grid_x_, j);
-        const float y0 = node(grid_y_, j);
-        const float df = (node(grid_f_, jr) - f0) * inv_step;
-        const float dx = (node(grid_x_, jr) - x0) * inv_step;
-        const float dy = (node(grid_y_, jr) - y0) * inv_step;
-        const float z0 = raster ? 0.f : node(grid_z_, j);
-        const float dz = raster ? 0.f : (node(grid_z_, jr) - z0) * inv_step;
-        const int end = std::min(width, col + step);
-        for (int k = 0; col < end; ++col, ++k) {
-            const auto kf = static_cast<float>(k);
-            fs[col] = f0 + kf * df;
-            xs[col] = x0 + kf * dx;
-            ys[col] = y0 + kf * dy;
-            zs[col] = z0 + kf * dz;
-        }
+    grid_row_values(grid_f_.data(), grid_cols_, around, step, width, fs);
+    grid_row_values(grid_x_.data(), grid_cols_, around, step, width, xs);
+    grid_row_values(grid_y_.data(), grid_cols_, around, step, width, ys);
+    if (raster) {
+        std::fill(zs, zs + width, 0.f);
+    } else {
+        grid_row_values(grid_z_.data(), grid_cols_, around, step, width, zs);
     }
     const int last = static_cast<int>(slots_.size()) - 1;
     if (raster) {

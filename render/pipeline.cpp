@@ -57,6 +57,9 @@ std::unique_ptr<RowPass> make_shadow(const Scene& scene, const VideoFormat& form
     if (!scene.shadow) {
         throw std::invalid_argument("scene " + scene.name + ": shadow needs the [shadow] light");
     }
+    if (scene.shadow_modes.size() > 1) {
+        return std::make_unique<ShadowModesPass>(scene.shadow_modes, scene.talent, format);
+    }
     return std::make_unique<ShadowPass>(*scene.shadow, scene.talent, format);
 }
 

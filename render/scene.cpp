@@ -7,7 +7,7 @@ namespace vset::render {
 
 BackgroundSettings background_settings_from(config::Table& bg) {
     BackgroundSettings b;
-    b.type = bg.choice("type", b.type, {"panorama", "light_field", "gltf"});
+    b.type = bg.choice("type", b.type, {"panorama", "light_field", "gltf", "still"});
     if (b.ray_traced()) {
         for (const char* key : {"image", "transfer", "width", "map_step"}) {
             if (bg.has(key)) {
@@ -42,6 +42,19 @@ BackgroundSettings background_settings_from(config::Table& bg) {
         if (b.focal_depth_m > 0.0 && b.focal_depth_m < 0.1) {
             bg.fail("focal_depth_m", "must be 0 (at infinity) or at least 0.1 m");
         }
+        bg.finish();  // the panorama's keys are unknown here
+        return b;
+    }
+    if (b.type == "still") {
+        b.still = bg.require_string("still");
+        if (b.still.empty()) {
+            bg.fail("still", "must name the still image's index file");
+        }
+        b.depth_m = bg.number("depth_m", b.depth_m, 0.0, 1000.0);
+        if (b.depth_m > 0.0 && b.depth_m < 0.1) {
+            bg.fail("depth_m", "must be 0 (at infinity) or at least 0.1 m");
+        }
+        b.border = bg.colour("border", b.border);
         bg.finish();  // the panorama's keys are unknown here
         return b;
     }
@@ -134,6 +147,7 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
         s.background.image = resolve_path(s.background.image, base_dir);
         s.background.light_field = resolve_path(s.background.light_field, base_dir);
         s.background.file = resolve_path(s.background.file, base_dir);
+        s.background.still = resolve_path(s.background.still, base_dir);
     }
     if (auto colour = root.table("colour")) {
         // Linear RGB; a tone-mapped set white may exceed 1.
@@ -156,6 +170,20 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
     }
     if (auto shadow = root.table("shadow")) {
         s.shadow = shadow_settings_from(*shadow);
+        if (!s.shadow->modes.empty()) {
+            s.shadow->modes = resolve_path(s.shadow->modes, base_dir);
+            if (!std::filesystem::is_regular_file(s.shadow->modes)) {
+                shadow->fail("modes", "no shadow modes file '" + s.shadow->modes + "'");
+            }
+            // Its own problems are located in it.
+            for (const ShadowModeLight& m : read_shadow_modes(s.shadow->modes)) {
+                ShadowSettings one = *s.shadow;
+                one.light_direction = m.light_direction;
+                one.strength = m.strength;
+                s.shadow_modes.push_back(one);
+            }
+            s.shadow = s.shadow_modes.front();
+        }
     }
     if (auto reflection = root.table("reflection")) {
         s.reflection = reflection_settings_from(*reflection);

@@ -13,10 +13,11 @@
 //   # or type = "light_field", light_field = "track/index.toml", interpolation = "linear",
 //   # focal_depth_m = 4.0
 //   # or type = "gltf", file = "set.gltf": a ray-traced set
+//   # or type = "still", still = "still/index.toml", depth_m = 4.0, border = [0, 0, 0]: one photo
 //   [colour]                          # colour_match: the black and white references, linear RGB
 //   live_black = [0.03, 0.025, 0.04]  # ... see config/scenes/example.toml
 //   [talent]                          # the video polygon: where the talent stands
-//   [shadow]                          # shadow: the light
+//   [shadow]                          # shadow: the light, or modes = "modes.toml" (captured)
 //   [reflection]                      # reflection: opacity, fade, floor extent, blur, resolution
 //   [garbage_matte]                   # garbage_matte: feather_px and the screen's quads
 //   [[garbage_matte.screen]]          # a = [x, y, z], b, c, d: one flat piece of the green screen
@@ -35,12 +36,13 @@
 #include "render/light_field.hpp"
 #include "render/panorama.hpp"
 #include "render/reflection_settings.hpp"
+#include "render/shadow_modes.hpp"
 #include "render/shadow_settings.hpp"
 
 namespace vset::render {
 
 struct BackgroundSettings {
-    std::string type = "panorama";       // "panorama" | "light_field" | "gltf" (the ray-traced polygonal set)
+    std::string type = "panorama";       // "panorama" | "light_field" | "gltf" (ray-traced) | "still"
     std::string image;                   // panorama: equirectangular image file; empty: the built-in studio
     Transfer transfer = Transfer::srgb;  // how `image` is encoded (8-bit sRGB or BT.709)
     int width = 4096;                    // built-in panorama width (height = width / 2)
@@ -49,6 +51,11 @@ struct BackgroundSettings {
     std::string light_field;
     LightFieldInterpolation interpolation = LightFieldInterpolation::linear;
     double focal_depth_m = 0.0;  // the focal plane's distance from the track; 0: at infinity
+    // type = "still": the index file (render/still_image.hpp), the depth plane's distance from the
+    // capture camera (0: at infinity) and the colour shown where the photo does not reach.
+    std::string still;
+    double depth_m = 0.0;
+    Rgb border{0.f, 0.f, 0.f};
     // type = "gltf": the set's file (.gltf or .glb) and how it is lit and tone mapped.
     std::string file;
     GltfRenderSettings gltf;
@@ -57,10 +64,12 @@ struct BackgroundSettings {
     bool ray_traced() const { return type == "gltf"; }
 };
 
-// Reads a background table: type = "panorama" | "light_field" | "gltf", map_step 1..64 (not for
-// gltf); for a panorama image = "", transfer = "srgb" | "bt709", width 1024..16384 (even); for a
-// light field light_field = "index.toml" (required), interpolation = "linear" | "nearest" and
-// focal_depth_m (0 or 0.1..1000); for gltf (render/gltf_set.hpp) file (required), light_samples
+// Reads a background table: type = "panorama" | "light_field" | "gltf" | "still", map_step 1..64
+// (not for gltf); for a panorama image = "", transfer = "srgb" | "bt709", width 1024..16384
+// (even); for a light field light_field = "index.toml" (required), interpolation = "linear" |
+// "nearest" and focal_depth_m (0 or 0.1..1000); for a still image still = "index.toml"
+// (required), depth_m (0 or 0.1..1000, default 0: at infinity) and border (linear RGB 0..1,
+// default black); for gltf (render/gltf_set.hpp) file (required), light_samples
 // 1..1024 (default 16, per area light and pixel), mirror (default true), exposure (0.001..1000,
 // default 1), tone_map = "aces" | "reinhard" | "clamp", ambient and sky (linear RGB, default
 // black), cache_budget (0..16777216 pixels per field, default 0: every pixel traced every field).
@@ -89,8 +98,12 @@ struct Scene {
     std::optional<ColourReferences> colour;
     // [talent]: where the talent stands, the video polygon (shadow needs it; defaults otherwise).
     TalentSettings talent;
-    // [shadow]: the light and how its shadow looks (shadow needs it).
+    // [shadow]: the light and how its shadow looks (shadow needs it). With [shadow] modes, the
+    // first captured mode's light.
     std::optional<ShadowSettings> shadow;
+    // [shadow] modes = "modes.toml": every captured mode (render/shadow_modes.hpp) as its own
+    // light with its strength, the other keys of [shadow] shared; empty without modes.
+    std::vector<ShadowSettings> shadow_modes;
     // [reflection]: how the floor mirrors the talent (reflection; every key has a default).
     ReflectionSettings reflection;
     // [garbage_matte]: where the green screen is (garbage_matte needs it).

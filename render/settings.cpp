@@ -1,6 +1,7 @@
 #include "render/settings.hpp"
 
 #include "render/gltf_background.hpp"
+#include "render/still_image.hpp"
 
 #include <stdexcept>
 
@@ -35,6 +36,11 @@ std::unique_ptr<Background> make_background(const BackgroundSettings& settings) 
     if (settings.type == "light_field") {
         return std::make_unique<LightField>(LightField::from_index(settings.light_field, settings.interpolation,
                                                                    settings.map_step, settings.focal_depth_m));
+    }
+    if (settings.type == "still") {
+        const Rgb& c = settings.border;
+        return std::make_unique<StillImage>(
+            StillImage::from_index(settings.still, settings.map_step, settings.depth_m, {c.r, c.g, c.b}));
     }
     if (settings.ray_traced()) {
         return std::make_unique<GltfBackground>(make_polygon_set(settings), settings.cache_budget);

@@ -166,6 +166,56 @@ std::unique_ptr<RowPass> ShadowPass::at_quality(const QualityLevel& level) const
     return std::make_unique<ShadowPass>(s, talent_, format_);
 }
 
+ShadowModesPass::ShadowModesPass(const std::vector<ShadowSettings>& modes, const TalentSettings& talent,
+                                 const VideoFormat& format)
+    : talent_(talent), format_(format) {
+    if (modes.size() < 2) {
+        throw std::invalid_argument("shadow modes: two or more modes (one is a plain ShadowPass)");
+    }
+    for (std::size_t i = 0; i < modes.size(); ++i) {
+        try {
+            modes_.push_back(std::make_unique<ShadowPass>(modes[i], talent, format));
+        } catch (const std::invalid_argument& e) {
+            throw std::invalid_argument("shadow mode " + std::to_string(i) + ": " + e.what());
+        }
+    }
+}
+
+std::string ShadowModesPass::describe() const {
+    std::string text = std::to_string(modes_.size()) + " captured modes";
+    for (std::size_t i = 0; i < modes_.size(); ++i) {
+        text += (i == 0 ? ": " : "; ") + modes_[i]->describe();
+    }
+    return text;
+}
+
+std::unique_ptr<RowPass> ShadowModesPass::at_quality(const QualityLevel& level) const {
+    const ShadowSettings& first = modes_.front()->settings();
+    if (level.shadow_resolution == first.resolution && level.shadow_levels == first.levels) {
+        return nullptr;
+    }
+    std::vector<ShadowSettings> modes;
+    for (const auto& m : modes_) {
+        ShadowSettings s = m->settings();
+        s.resolution = level.shadow_resolution;
+        s.levels = level.shadow_levels;
+        modes.push_back(s);
+    }
+    return std::make_unique<ShadowModesPass>(modes, talent_, format_);
+}
+
+void ShadowModesPass::begin_field(const tracking::CameraState& camera, int parity, const PreviousField& previous) {
+    for (const auto& m : modes_) {
+        m->begin_field(camera, parity, previous);
+    }
+}
+
+void ShadowModesPass::run(const KeyedRow& row) const {
+    for (const auto& m : modes_) {
+        m->run(row);
+    }
+}
+
 std::string ShadowPass::describe() const {
     const glm::dvec3 l = glm::normalize(shadow_.light_direction);
     char buf[200];

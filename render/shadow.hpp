@@ -182,6 +182,29 @@ private:
     ShadowStats stats_;
 };
 
+// Several shadow modes at once (a scene's [shadow] modes, render/shadow_modes.hpp): one ShadowPass
+// per mode, each casting the same matte with its own light and strength, applied in turn
+// (background *= (1 - strength_1 shadow_1) (1 - strength_2 shadow_2) ...). Each mode costs a
+// ShadowPass.
+class ShadowModesPass final : public RowPass {
+public:
+    // Two or more modes; throws std::invalid_argument as ShadowPass does, naming the mode.
+    ShadowModesPass(const std::vector<ShadowSettings>& modes, const TalentSettings& talent, const VideoFormat& format);
+
+    std::string_view name() const override { return "shadow"; }
+    std::string describe() const override;
+    std::unique_ptr<RowPass> at_quality(const QualityLevel& level) const override;
+    void begin_field(const tracking::CameraState& camera, int parity, const PreviousField& previous) override;
+    void run(const KeyedRow& row) const override;
+
+    const std::vector<std::unique_ptr<ShadowPass>>& modes() const { return modes_; }
+
+private:
+    std::vector<std::unique_ptr<ShadowPass>> modes_;
+    TalentSettings talent_;
+    VideoFormat format_;
+};
+
 // ---- Reference and accuracy (tests and the accuracy bench; slow) ----------------------------
 
 // The shadow (0..1, before strength) at every field pixel, computed directly: per pixel the view

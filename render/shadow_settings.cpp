@@ -29,12 +29,24 @@ const char* light_direction_problem(const glm::dvec3& d) {
 
 ShadowSettings shadow_settings_from(config::Table& t) {
     ShadowSettings s;
-    const std::vector<double> d = t.numbers("light_direction", 3, 3, -1e6, 1e6);
-    s.light_direction = {d[0], d[1], d[2]};
-    if (const char* problem = light_direction_problem(s.light_direction)) {
-        t.fail("light_direction", problem);
+    if (t.has("modes")) {
+        s.modes = t.require_string("modes");
+        if (s.modes.empty()) {
+            t.fail("modes", "must name the captured shadow modes file");
+        }
+        for (const char* key : {"light_direction", "strength"}) {
+            if (t.has(key)) {
+                t.fail(key, "comes from the modes file: give either modes or light_direction and strength");
+            }
+        }
+    } else {
+        const std::vector<double> d = t.numbers("light_direction", 3, 3, -1e6, 1e6);
+        s.light_direction = {d[0], d[1], d[2]};
+        if (const char* problem = light_direction_problem(s.light_direction)) {
+            t.fail("light_direction", problem);
+        }
+        s.strength = t.number("strength", s.strength, 0.0, 1.0);
     }
-    s.strength = t.number("strength", s.strength, 0.0, 1.0);
     s.softness = t.number("softness", s.softness, 0.0, 10.0);
     s.max_sigma_m = t.number("max_sigma_m", s.max_sigma_m, 0.0, 10.0);
     s.resolution = static_cast<int>(t.integer("resolution", s.resolution, 1, 8));

@@ -3,6 +3,8 @@
 // can hold them without the pipeline.
 #pragma once
 
+#include <string>
+
 #include <glm/vec2.hpp>
 #include <glm/vec3.hpp>
 
@@ -27,6 +29,9 @@ struct ShadowSettings {
     double max_sigma_m = 0.5;                    // the blur sigma never exceeds this, metres
     int resolution = 4;                          // the shadow is computed at 1/resolution per axis: 1, 2, 4, 8
     int levels = 4;                              // pre-blurred levels, 1..8 (1: one uniform blur)
+    // The captured shadow modes file (render/shadow_modes.hpp) light_direction and strength came
+    // from; empty: as configured.
+    std::string modes;
 };
 
 // Limits shared by the config reader and the constructor.
@@ -36,7 +41,8 @@ inline constexpr double kMaxTalentSizeM = 100.0;
 inline constexpr int kMaxShadowLevels = 8;
 
 // Reads a scene file's [shadow] table: light_direction = [x, y, z] (required; z < 0, at least
-// 1 degree below horizontal), strength 0..1 (0.5), softness 0..10 (0.05), max_sigma_m 0..10
+// 1 degree below horizontal), strength 0..1 (0.5), or instead of both modes = "modes.toml" (the
+// file's name as written, for the scene to read: render/scene.hpp), softness 0..10 (0.05), max_sigma_m 0..10
 // (0.5), resolution 1 | 2 | 4 | 8 (4), levels 1..8 (4). Calls finish().
 ShadowSettings shadow_settings_from(config::Table& shadow);
 // Reads a scene file's [talent] table: position = [x, y] ([0, 3.5]), width_m (1.0), height_m

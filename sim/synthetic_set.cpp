@@ -18,6 +18,7 @@
 #include "config/reader.hpp"
 #include "core/colour.hpp"
 #include "render/background.hpp"
+#include "render/shadow_settings.hpp"
 
 namespace vset::sim {
 
@@ -101,6 +102,10 @@ glm::vec3 box_texture(const Box& box, int axis, const glm::dvec3& p) {
 }  // namespace
 
 glm::vec3 SyntheticSet::radiance(const glm::dvec3& o, const glm::dvec3& d) const {
+    return radiance(o, d, nullptr);
+}
+
+glm::vec3 SyntheticSet::radiance(const glm::dvec3& o, const glm::dvec3& d, const TestObjectLight* object) const {
     constexpr double kInf = std::numeric_limits<double>::infinity();
     // Where the ray leaves the room.
     double t_best = kInf;
@@ -148,12 +153,26 @@ glm::vec3 SyntheticSet::radiance(const glm::dvec3& o, const glm::dvec3& d) const
             hit_axis = in_axis;
         }
     }
+    if (object != nullptr && render::cylinder_hit(object->cylinder, o, d) < t_best) {
+        return object->colour;
+    }
     const glm::dvec3 p = o + t_best * d;
-    return hit != nullptr ? box_texture(*hit, hit_axis, p) : room_texture(axis, high, p);
+    const glm::vec3 c = hit != nullptr ? box_texture(*hit, hit_axis, p) : room_texture(axis, high, p);
+    // In the object's shadow: the path back toward the light meets it (just off the surface).
+    if (object != nullptr && std::isfinite(render::cylinder_hit(object->cylinder, p - 1e-6 * object->light_direction,
+                                                                -object->light_direction))) {
+        return c * static_cast<float>(1.0 - object->strength);
+    }
+    return c;
 }
 
 void SyntheticSet::render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity,
                                  cv::Mat& out) const {
+    render_planar(camera, format, parity, out, nullptr);
+}
+
+void SyntheticSet::render_planar(const tracking::CameraState& camera, const VideoFormat& format, int parity,
+                                 cv::Mat& out, const TestObjectLight* object) const {
     const render::FieldLens l = render::field_lens(camera, format, parity, "synthetic set");
     const glm::dmat3 rot = glm::mat3_cast(glm::normalize(camera.pose.orientation));
     out.create(l.rows, 3 * l.width, CV_32FC1);
@@ -163,7 +182,7 @@ void SyntheticSet::render_planar(const tracking::CameraState& camera, const Vide
             float* o = out.ptr<float>(r);
             for (int c = 0; c < l.width; ++c) {
                 const double cx = (c + 0.5 - l.k.cx) / l.k.fx;
-                const glm::vec3 v = radiance(camera.pose.position, rot[0] * cx + rot[1] + rot[2] * cz);
+                const glm::vec3 v = radiance(camera.pose.position, rot[0] * cx + rot[1] + rot[2] * cz, object);
                 o[c] = v.r;
                 o[l.width + c] = v.g;
                 o[2 * l.width + c] = v.b;
@@ -172,7 +191,8 @@ void SyntheticSet::render_planar(const tracking::CameraState& camera, const Vide
     });
 }
 
-cv::Mat SyntheticSet::render_image(const tracking::Pose& pose, double hfov, int width, int height) const {
+cv::Mat SyntheticSet::render_image(const tracking::Pose& pose, double hfov, int width, int height,
+                                   const TestObjectLight* object) const {
     if (width < 1 || height < 1) {
         throw std::invalid_argument("synthetic set: empty image");
     }
@@ -184,7 +204,7 @@ cv::Mat SyntheticSet::render_image(const tracking::Pose& pose, double hfov, int 
     camera.pose = pose;
     camera.hfov = hfov;
     cv::Mat planar;
-    render_planar(camera, format, 0, planar);
+    render_planar(camera, format, 0, planar, object);
     // The planar rows' R, G and B thirds are three planes.
     cv::Mat image;
     cv::merge(std::vector<cv::Mat>{planar.colRange(0, width), planar.colRange(width, 2 * width),
@@ -220,6 +240,35 @@ LightFieldCapture light_field_capture_from(config::Table& t) {
 
 namespace {
 
+// A linear CV_32FC3 R, G, B image as an 8-bit sRGB file, through a table of the encoded value of
+// every 16-bit linear level.
+void write_srgb8(const std::string& path, const cv::Mat& linear, const char* who) {
+    static const cv::Mat lut = [] {
+        cv::Mat t(1, 65536, CV_8UC1);
+        for (int i = 0; i < 65536; ++i) {
+            const double lin = i / 65535.0;
+            const double s = lin <= 0.0031308 ? 12.92 * lin : 1.055 * std::pow(lin, 1.0 / 2.4) - 0.055;
+            t.at<std::uint8_t>(0, i) = static_cast<std::uint8_t>(std::lround(std::clamp(s, 0.0, 1.0) * 255.0));
+        }
+        return t;
+    }();
+    cv::Mat rgb16;
+    linear.convertTo(rgb16, CV_16UC3, 65535.0);
+    cv::Mat bgr(rgb16.size(), CV_8UC3);
+    for (int r = 0; r < rgb16.rows; ++r) {
+        const auto* src = rgb16.ptr<std::uint16_t>(r);
+        auto* dst = bgr.ptr<std::uint8_t>(r);
+        for (int c = 0; c < rgb16.cols; ++c) {
+            for (int k = 0; k < 3; ++k) {
+                dst[3 * c + 2 - k] = lut.at<std::uint8_t>(0, src[3 * c + k]);
+            }
+        }
+    }
+    if (!cv::imwrite(path, bgr)) {
+        throw std::runtime_error(std::string(who) + ": cannot write '" + path + "'");
+    }
+}
+
 tracking::Pose capture_pose(const LightFieldCapture& c, int i) {
     tracking::Pose p;
     p.position = c.start + (c.end - c.start) * (static_cast<double>(i) / static_cast<double>(c.images - 1));
@@ -249,13 +298,6 @@ std::vector<render::LightFieldImage> capture_light_field_images(const SyntheticS
 std::string capture_light_field(const SyntheticSet& set, const LightFieldCapture& capture, const std::string& dir) {
     std::filesystem::create_directories(dir);
     std::vector<render::LightFieldIndexEntry> entries;
-    // 8-bit sRGB through a table of the encoded value of every 16-bit linear level.
-    cv::Mat lut(1, 65536, CV_8UC1);
-    for (int i = 0; i < 65536; ++i) {
-        const double lin = i / 65535.0;
-        const double s = lin <= 0.0031308 ? 12.92 * lin : 1.055 * std::pow(lin, 1.0 / 2.4) - 0.055;
-        lut.at<std::uint8_t>(0, i) = static_cast<std::uint8_t>(std::lround(std::clamp(s, 0.0, 1.0) * 255.0));
-    }
     for (int i = 0; i < capture.images; ++i) {
         render::LightFieldIndexEntry e;
         e.pose = capture_pose(capture, i);
@@ -263,28 +305,109 @@ std::string capture_light_field(const SyntheticSet& set, const LightFieldCapture
         char name[32];
         std::snprintf(name, sizeof name, "lf_%03d.png", i);
         e.file = name;
-        const cv::Mat linear = set.render_image(e.pose, e.hfov, capture.width, capture.height);
-        cv::Mat rgb16;
-        linear.convertTo(rgb16, CV_16UC3, 65535.0);
-        cv::Mat bgr(rgb16.size(), CV_8UC3);
-        for (int r = 0; r < rgb16.rows; ++r) {
-            const auto* src = rgb16.ptr<std::uint16_t>(r);
-            auto* dst = bgr.ptr<std::uint8_t>(r);
-            for (int c = 0; c < rgb16.cols; ++c) {
-                for (int k = 0; k < 3; ++k) {
-                    dst[3 * c + 2 - k] = lut.at<std::uint8_t>(0, src[3 * c + k]);
-                }
-            }
-        }
-        const std::string path = (std::filesystem::path(dir) / name).string();
-        if (!cv::imwrite(path, bgr)) {
-            throw std::runtime_error("light field capture: cannot write '" + path + "'");
-        }
+        write_srgb8((std::filesystem::path(dir) / name).string(),
+                    set.render_image(e.pose, e.hfov, capture.width, capture.height), "light field capture");
         entries.push_back(e);
     }
     const std::string index = (std::filesystem::path(dir) / "index.toml").string();
     render::write_light_field_index(index, entries, render::Transfer::srgb);
     return index;
+}
+
+tracking::Pose StillCapture::pose() const {
+    tracking::Pose p;
+    p.position = position;
+    p.orientation =
+        tracking::orientation_from_ptr({tracking::deg_to_rad(pan_deg), tracking::deg_to_rad(tilt_deg), 0.0});
+    return p;
+}
+
+StillCapture still_capture_from(config::Table& t) {
+    StillCapture c;
+    const auto p = t.triple("position", {c.position.x, c.position.y, c.position.z}, -4.5, 6.5);
+    c.position = {p[0], p[1], p[2]};
+    if (c.position.z <= kRoomLo.z || c.position.z >= kRoomHi.z) {
+        t.fail("position", "must be inside the room (0 < z < 3.5)");
+    }
+    c.pan_deg = t.number("pan", c.pan_deg, -180.0, 180.0);
+    c.tilt_deg = t.number("tilt", c.tilt_deg, -80.0, 80.0);
+    c.hfov_deg = t.number("hfov", c.hfov_deg, 1.0, 170.0);
+    c.width = static_cast<int>(t.integer("width", c.width, 1, 4096));
+    c.height = static_cast<int>(t.integer("height", c.height, 1, 4096));
+    if (t.has("cylinder")) {
+        const std::vector<double> b = t.numbers("cylinder", 2, 2, -4.5, 6.5);
+        c.cylinder.base = {b[0], b[1]};
+    }
+    c.cylinder.radius_m = t.number("cylinder_radius_m", c.cylinder.radius_m, 0.01, 2.0);
+    c.cylinder.height_m = t.number("cylinder_height_m", c.cylinder.height_m, 0.05, 3.4);
+    std::vector<config::Table> lights = t.tables("light");
+    if (!lights.empty()) {
+        c.lights.clear();
+    }
+    for (config::Table& l : lights) {
+        const std::vector<double> d = l.numbers("direction", 3, 3, -1e6, 1e6);
+        StillCapture::Light light{{d[0], d[1], d[2]}, 0.0};
+        if (const char* problem = render::light_direction_problem(light.direction)) {
+            l.fail("direction", problem);
+        }
+        light.strength = l.number("strength", 0.5, 0.0, 1.0);
+        l.finish();
+        c.lights.push_back(light);
+    }
+    t.finish();
+    return c;
+}
+
+namespace {
+
+TestObjectLight object_light(const StillCapture& capture, std::size_t i) {
+    TestObjectLight o;
+    o.cylinder = capture.cylinder;
+    o.light_direction = glm::normalize(capture.lights[i].direction);
+    o.strength = capture.lights[i].strength;
+    return o;
+}
+
+}  // namespace
+
+StillCaptureImages capture_still_images(const SyntheticSet& set, const StillCapture& capture) {
+    StillCaptureImages images;
+    images.still.pose = capture.pose();
+    images.still.hfov = tracking::deg_to_rad(capture.hfov_deg);
+    images.still.linear_rgb = set.render_image(images.still.pose, images.still.hfov, capture.width, capture.height);
+    for (std::size_t i = 0; i < capture.lights.size(); ++i) {
+        const TestObjectLight o = object_light(capture, i);
+        images.with_object.push_back(
+            set.render_image(images.still.pose, images.still.hfov, capture.width, capture.height, &o));
+    }
+    return images;
+}
+
+std::vector<render::ShadowModeEstimate> capture_still(const SyntheticSet& set, const StillCapture& capture,
+                                                      const std::string& dir) {
+    std::filesystem::create_directories(dir);
+    const std::filesystem::path d(dir);
+    const StillCaptureImages images = capture_still_images(set, capture);
+    write_srgb8((d / "still.png").string(), images.still.linear_rgb, "still capture");
+    render::write_still_index((d / "index.toml").string(), "still.png", images.still.pose, images.still.hfov,
+                              render::Transfer::srgb);
+    // Estimated from the files as written, as from a real camera's.
+    const cv::Mat still = render::StillImage::read_index((d / "index.toml").string()).photo.linear_rgb;
+    std::vector<render::ShadowModeEstimate> estimates;
+    std::vector<std::string> attenuation_files;
+    for (std::size_t i = 0; i < images.with_object.size(); ++i) {
+        char name[48];
+        std::snprintf(name, sizeof name, "object_%03zu.png", i);
+        write_srgb8((d / name).string(), images.with_object[i], "still capture");
+        const cv::Mat with = render::linear_rgb16_from_bgr8(
+            render::read_image_bgr8((d / name).string(), "still capture"), render::Transfer::srgb);
+        estimates.push_back(
+            render::estimate_shadow_mode(still, with, images.still.pose, images.still.hfov, capture.cylinder));
+        std::snprintf(name, sizeof name, "attenuation_%03zu.png", i);
+        attenuation_files.emplace_back(name);
+    }
+    render::write_shadow_modes((d / "modes.toml").string(), estimates, attenuation_files);
+    return estimates;
 }
 
 double psnr_709(const cv::Mat& a, const cv::Mat& b) {

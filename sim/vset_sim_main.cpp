@@ -5,6 +5,7 @@
 //   vset-sim truth --at-ns T [--config FILE]
 //   vset-sim frame --at-ns T --png OUT.png [--config FILE]
 //   vset-sim capture-light-field --out DIR [--images N] [--config FILE]
+//   vset-sim capture-still --out DIR [--config FILE]
 #include <signal.h>
 
 #include <algorithm>
@@ -43,6 +44,7 @@ constexpr const char* kUsage =
     "       vset-sim truth --at-ns T [--config FILE]\n"
     "       vset-sim frame --at-ns T --png OUT.png [--config FILE]\n"
     "       vset-sim capture-light-field --out DIR [--images N] [--config FILE]\n"
+    "       vset-sim capture-still --out DIR [--config FILE]\n"
     "\n"
     "Sends the ground-truth camera move as FreeD D1 over UDP until SIGINT/SIGTERM or the duration,\n"
     "then prints a summary. Sample k describes the camera at k / rate seconds of CLOCK_MONOTONIC and\n"
@@ -67,7 +69,14 @@ constexpr const char* kUsage =
     "                     capture a linear-track light field of the synthetic set (sim/synthetic_set.hpp):\n"
     "                     N images (default 16, or the config's [sim.light_field] images) along the\n"
     "                     config's [sim.light_field] track, as DIR/lf_NNN.png (8-bit sRGB) and\n"
-    "                     DIR/index.toml, the index a scene's [background] type = \"light_field\" reads\n";
+    "                     DIR/index.toml, the index a scene's [background] type = \"light_field\" reads\n"
+    "  capture-still --out DIR\n"
+    "                     capture a single still image of the synthetic set and its shadow modes\n"
+    "                     (render/shadow_modes.hpp) with the config's [sim.still] camera, test cylinder\n"
+    "                     and [[sim.still.light]] lights: DIR/still.png and DIR/index.toml (what a scene's\n"
+    "                     [background] type = \"still\" reads), DIR/object_NNN.png (the test cylinder\n"
+    "                     standing in light N), and the modes estimated from them, DIR/modes.toml (what a\n"
+    "                     scene's [shadow] modes reads) with DIR/attenuation_NNN.png\n";
 
 struct Usage : std::runtime_error {
     using std::runtime_error::runtime_error;
@@ -105,6 +114,7 @@ long long parse_int(const std::string& opt, const std::string& v, long long lo, 
 
 struct Options {
     bool capture_light_field = false;
+    bool capture_still = false;
     std::optional<std::string> out;
     std::optional<int> images;
     bool truth = false;
@@ -130,6 +140,9 @@ Options parse_args(int argc, char** argv) {
     } else if (!args.empty() && args[0] == "capture-light-field") {
         o.capture_light_field = true;
         i = 1;
+    } else if (!args.empty() && args[0] == "capture-still") {
+        o.capture_still = true;
+        i = 1;
     } else if (!args.empty() && args[0] == "frame") {
         o.truth = o.frame = true;  // frame takes truth's options, and --png
         i = 1;
@@ -153,6 +166,10 @@ Options parse_args(int argc, char** argv) {
             o.images = static_cast<int>(parse_int(a, value(a), 2, 1024));
         } else if (o.capture_light_field) {
             throw Usage("unknown argument '" + a + "' for 'capture-light-field'");
+        } else if (o.capture_still && a == "--out") {
+            o.out = value(a);
+        } else if (o.capture_still) {
+            throw Usage("unknown argument '" + a + "' for 'capture-still'");
         } else if (o.frame && a == "--png") {
             o.png = value(a);
         } else if (o.truth && a == "--at-ns") {
@@ -178,6 +195,9 @@ Options parse_args(int argc, char** argv) {
     }
     if (o.capture_light_field && !o.out) {
         throw Usage("capture-light-field needs --out DIR");
+    }
+    if (o.capture_still && !o.out) {
+        throw Usage("capture-still needs --out DIR");
     }
     if (o.frame && !o.png) {
         throw Usage("frame needs --png OUT.png");
@@ -323,6 +343,34 @@ void capture_light_field(const Options& o) {
                 index.c_str());
 }
 
+// The synthetic set's still image and its shadow modes, with the config's [sim.still].
+void capture_still(const Options& o) {
+    sim::StillCapture capture;
+    if (o.config) {
+        auto doc = config::Document::parse_file(*o.config);
+        config::Table root = doc->root();
+        if (auto sim_table = root.table("sim")) {
+            if (auto still = sim_table->table("still")) {
+                capture = sim::still_capture_from(*still);
+            }
+        }
+    }
+    const std::vector<render::ShadowModeEstimate> modes = sim::capture_still(sim::SyntheticSet{}, capture, *o.out);
+    std::printf("vset-sim: wrote the still (%d x %d) and %zu images with the test object to %s\n", capture.width,
+                capture.height, modes.size(), o.out->c_str());
+    for (std::size_t i = 0; i < modes.size(); ++i) {
+        const render::ShadowModeEstimate& m = modes[i];
+        if (m.visible) {
+            std::printf("  mode %zu: strength %.3f, light %.1f deg above the floor toward azimuth %.1f deg%s\n", i,
+                        m.strength, tracking::rad_to_deg(m.elevation),
+                        tracking::rad_to_deg(std::atan2(m.direction.x, m.direction.y)),
+                        m.clipped ? " (shadow cut by the photo's edge)" : "");
+        } else {
+            std::printf("  mode %zu: %s\n", i, m.problem.c_str());
+        }
+    }
+}
+
 // Command-line settings override the config's, on every device.
 void apply_overrides(const Options& o, sim::FreedSenderSettings& fs) {
     if (o.freed) {
@@ -430,6 +478,10 @@ int main(int argc, char** argv) {
         const Options o = parse_args(argc, argv);
         if (o.capture_light_field) {
             capture_light_field(o);
+            return 0;
+        }
+        if (o.capture_still) {
+            capture_still(o);
             return 0;
         }
         sim::CameraScript script = sim::CameraScript::default_move();
