@@ -14,8 +14,10 @@
 #include <glm/gtc/quaternion.hpp>
 
 #include "polygon_test_util.hpp"
+#include "render/compositor.hpp"
 #include "render/scene.hpp"
 #include "render/settings.hpp"
+#include "render/shadow.hpp"
 #include "sim/synthetic_set.hpp"
 
 namespace vset::render {
@@ -417,6 +419,47 @@ TEST_F(StillIndexTest, TheSceneReadsAStillBackground) {
     EXPECT_EQ(key("still = \"index.toml\"\nborder = [2, 0, 0]\n"), "background.border");
     EXPECT_EQ(key("still = \"index.toml\"\nimage = \"x.png\"\n"), "background.image");
     EXPECT_EQ(key("still = \"index.toml\"\nfocal_depth_m = 3\n"), "background.focal_depth_m");
+}
+
+TEST(StillImage, TheExampleSceneComposesOverThePhotoWithBothCapturedModes) {
+    RenderSettings settings = default_render_settings();
+    settings.scene = load_scene(std::string(VSET_SOURCE_DIR) + "/config/scenes/still.toml");
+    ASSERT_EQ(settings.scene.shadow_modes.size(), 2u);
+    const VideoFormat f = test_format(64, 36, true);
+    FieldCompositor comp(settings, f);
+    const auto* still = dynamic_cast<const StillImage*>(&comp.background_source());
+    ASSERT_NE(still, nullptr);
+    ASSERT_EQ(comp.passes().size(), 1u);
+    const auto* modes = dynamic_cast<const ShadowModesPass*>(comp.passes()[0].get());
+    ASSERT_NE(modes, nullptr);
+    EXPECT_EQ(modes->modes().size(), 2u);
+    // The committed modes are the synthetic set's two lights (sim::StillCapture's defaults).
+    const sim::StillCapture capture;
+    for (std::size_t i = 0; i < 2; ++i) {
+        const glm::dvec3 truth = glm::normalize(capture.lights[i].direction);
+        const ShadowSettings& mode = modes->modes()[i]->settings();
+        EXPECT_GT(glm::dot(glm::normalize(mode.light_direction), truth), std::cos(tracking::deg_to_rad(3.0)));
+        EXPECT_NEAR(mode.strength, capture.lights[i].strength, 0.03);
+    }
+    // The first field (no matte yet, so no shadow): the background is the photo reprojected.
+    VideoField live;
+    live.parity = 0;
+    live.interlaced = true;
+    live.image.create(f.width, f.field_height());
+    live.image.y.setTo(100);
+    live.image.cb.setTo(128);
+    live.image.cr.setTo(128);
+    VideoField out;
+    cv::Mat matte;
+    const tracking::CameraState cam = camera_at(still->capture_pose(), tracking::deg_to_rad(60.0));
+    comp.process(live, cam, out, matte);
+    const StillIndex index = StillImage::read_index(std::string(VSET_SOURCE_DIR) + "/config/scenes/still/index.toml");
+    StillImage reference(index.photo, 8, 3.8);
+    cv::Mat expected;
+    reference.render_planar(cam, f, 0, expected);
+    ASSERT_EQ(comp.background().size(), expected.size());
+    EXPECT_EQ(cv::norm(comp.background(), expected, cv::NORM_INF), 0.0);
+    EXPECT_GT(cv::norm(expected, cv::NORM_INF), 0.1);
 }
 
 }  // namespace
