@@ -228,19 +228,37 @@ void StillImage::render_row(int row, float* __restrict r, float* __restrict g, f
     grid_row_values(grid_x_.data(), grid_cols_, around, grid_step_, width, xs);
     grid_row_values(grid_y_.data(), grid_cols_, around, grid_step_, width, ys);
     grid_row_values(grid_w_.data(), grid_cols_, around, grid_step_, width, ws);
-    const auto w_f = static_cast<float>(width_);
-    const auto h_f = static_cast<float>(height_);
-    const cv::v_float32x4 border(border_.r, border_.g, border_.b, 0.f);
-    const auto pixel = [&](int c) __attribute__((always_inline)) {
+    // The division and the photo test four pixels at a time; a pixel outside the photo gets x = -1
+    // (inside ones are clamped to [0, W - 1]). Written so that NaN (0 / 0: a ray parallel to the
+    // plane) fails every test and shows the border too.
+    const cv::v_float32x4 zero = cv::v_setzero_f32();
+    const cv::v_float32x4 half = cv::v_setall_f32(0.5f);
+    const cv::v_float32x4 w_f = cv::v_setall_f32(static_cast<float>(width_));
+    const cv::v_float32x4 h_f = cv::v_setall_f32(static_cast<float>(height_));
+    const cv::v_float32x4 x_max = cv::v_setall_f32(static_cast<float>(width_ - 1));
+    const cv::v_float32x4 y_max = cv::v_setall_f32(static_cast<float>(height_ - 1));
+    const cv::v_float32x4 outside = cv::v_setall_f32(-1.f);
+    int c = 0;
+    for (; c + 4 <= width; c += 4) {
+        const cv::v_float32x4 w = cv::v_load(ws + c);
+        const cv::v_float32x4 u = cv::v_load(xs + c) / w;  // pixel centres at +0.5
+        const cv::v_float32x4 v = cv::v_load(ys + c) / w;
+        const cv::v_float32x4 in = (w > zero) & (u >= zero) & (u <= w_f) & (v >= zero) & (v <= h_f);
+        cv::v_store(xs + c, cv::v_select(in, cv::v_min(x_max, cv::v_max(zero, u - half)), outside));
+        cv::v_store(ys + c, cv::v_min(y_max, cv::v_max(zero, v - half)));
+    }
+    for (; c < width; ++c) {
         const float w = ws[c];
-        const float u = xs[c] / w;  // pixel centres at +0.5
+        const float u = xs[c] / w;
         const float v = ys[c] / w;
-        // Written so that NaN (0 / 0: a ray parallel to the plane) shows the border too.
-        if (!(w > 0.f && u >= 0.f && u <= w_f && v >= 0.f && v <= h_f)) {
-            return border;
-        }
-        return bilinear_rgba16(texels_, step_, std::clamp(u - 0.5f, 0.f, w_f - 1.f),
-                               std::clamp(v - 0.5f, 0.f, h_f - 1.f));
+        const bool in =
+            w > 0.f && u >= 0.f && u <= static_cast<float>(width_) && v >= 0.f && v <= static_cast<float>(height_);
+        xs[c] = in ? std::clamp(u - 0.5f, 0.f, static_cast<float>(width_ - 1)) : -1.f;
+        ys[c] = in ? std::clamp(v - 0.5f, 0.f, static_cast<float>(height_ - 1)) : 0.f;
+    }
+    const cv::v_float32x4 border(border_.r, border_.g, border_.b, 0.f);
+    const auto pixel = [&](int i) __attribute__((always_inline)) {
+        return xs[i] < 0.f ? border : bilinear_rgba16(texels_, step_, xs[i], ys[i]);
     };
     store_planar_row(width, pixel, r, g, b);
 }

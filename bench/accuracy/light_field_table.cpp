@@ -93,13 +93,7 @@ void light_field_table(std::ostream& md) {
         lf.render_planar(views[view].camera, format, 0, out);
         const double psnr = sim::psnr_709(out, truths[view]);
         const render::LightFieldStats stats = lf.last_stats();
-        std::vector<double> ns;
-        for (int i = 0; i < kTimedFields; ++i) {
-            const auto t0 = SteadyClock::now();
-            lf.render_planar(views[view].camera, format, 0, out);
-            ns.push_back(elapsed_ns(t0, SteadyClock::now()));
-        }
-        const Stats t = summarize(ns);
+        const Stats t = time_calls(kTimedFields, [&] { lf.render_planar(views[view].camera, format, 0, out); });
         const bool is_default = linear && step == 8 && focal_depth == 0.0;
         md << "| " << views[view].name << " | " << images << " | " << (linear ? "linear" : "nearest") << " | " << step
            << " | " << fixed(focal_depth, 1) << " | " << fixed(psnr, 2) << " | "

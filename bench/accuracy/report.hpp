@@ -33,11 +33,27 @@ struct Stats {
     double max = 0.0;
 };
 
+// Runs `call` `runs` times and summarises the nanoseconds each took.
+template <class Call>
+Stats time_calls(int runs, Call&& call);
+
 // Nearest-rank percentile of sorted values: the smallest value with at least p% at or below it.
 double percentile_sorted(const std::vector<double>& sorted, double p);
 Stats summarize(std::vector<double> v);
 
 std::string fixed(double v, int decimals);
+
+template <class Call>
+Stats time_calls(int runs, Call&& call) {
+    std::vector<double> ns;
+    ns.reserve(static_cast<std::size_t>(runs));
+    for (int i = 0; i < runs; ++i) {
+        const auto t0 = SteadyClock::now();
+        call();
+        ns.push_back(elapsed_ns(t0, SteadyClock::now()));
+    }
+    return summarize(std::move(ns));
+}
 
 // The pixel scale of the pose tables: a 5 degree (long-lens) view across 1920 pixels.
 inline constexpr double kReferenceHfovDeg = 5.0;
@@ -66,5 +82,8 @@ void light_field_table(std::ostream& md);
 // Section 10: the ray-traced polygonal set's light samples and mirror against their cost
 // (bench/accuracy/ray_trace_table.cpp).
 void ray_trace_table(std::ostream& md);
+// Section 11: the single still image background against a direct render, by camera move, depth
+// plane and lookup grid (bench/accuracy/still_table.cpp).
+void still_table(std::ostream& md);
 
 }  // namespace vset::bench
