@@ -70,6 +70,59 @@ TEST(SyntheticSet, CaptureSettingsAreChecked) {
     EXPECT_THROW(parse("fov = 90\n"), config::ConfigError);
 }
 
+TEST(SyntheticSet, StillCaptureSettingsAreChecked) {
+    const auto parse = [](const std::string& text) {
+        const auto doc = config::Document::parse_string(text, "sim.toml");
+        config::Table root = doc->root();
+        return still_capture_from(root);
+    };
+    const auto key = [&](const std::string& text) {
+        try {
+            parse(text);
+        } catch (const config::ConfigError& e) {
+            return e.key;
+        }
+        return std::string("(no error)");
+    };
+    const StillCapture c = parse(
+        "width = 64\nheight = 36\ncylinder = [0.5, 3.0]\n"
+        "[[light]]\ndirection = [0, -1, -1]\nstrength = 0.4\n");
+    EXPECT_EQ(c.width, 64);
+    EXPECT_DOUBLE_EQ(c.cylinder.base.x, 0.5);
+    ASSERT_EQ(c.lights.size(), 1u);
+    EXPECT_DOUBLE_EQ(c.lights[0].strength, 0.4);
+    EXPECT_EQ(parse("").lights.size(), 2u);  // the defaults
+    EXPECT_EQ(key("position = [0, 0, 4]\n"), "position");
+    EXPECT_EQ(key("[[light]]\ndirection = [0, -1, 1]\n"), "light[0].direction");
+    EXPECT_EQ(key("[[light]]\ndirection = [0, -1, -1]\nstrength = 2\n"), "light[0].strength");
+    EXPECT_EQ(key("cylinder_radius_m = 0\n"), "cylinder_radius_m");
+    EXPECT_EQ(key("fov = 90\n"), "fov");
+}
+
+TEST(SyntheticSet, TheTestObjectHidesWhatIsBehindItAndShadowsWhereItsLightIsBlocked) {
+    const SyntheticSet set;
+    TestObjectLight object;
+    object.cylinder = {{0.0, 3.5}, 0.2, 1.8};
+    object.light_direction = glm::normalize(glm::dvec3(0.0, -1.0, -1.0));  // 45 degrees, toward -Y
+    object.strength = 0.6;
+    const glm::dvec3 eye{0.0, 0.0, 1.0};
+    // Looking at the cylinder: its colour.
+    const glm::vec3 seen = set.radiance(eye, {0.0, 1.0, 0.0}, &object);
+    EXPECT_EQ(seen, object.colour);
+    // A floor point 1 m in front of its base (1 m of shadow per metre of height, 1.8 m long) is
+    // shadowed; 2 m in front (past the tip) and 1 m to the side are not.
+    const auto floor_at = [&](double x, double y) {
+        const glm::dvec3 p{x, y, 0.0};
+        return std::pair{set.radiance(eye, p - eye, &object), set.radiance(eye, p - eye)};
+    };
+    const auto [shadowed, lit] = floor_at(0.0, 2.5);
+    for (int k = 0; k < 3; ++k) {
+        EXPECT_NEAR(shadowed[k], 0.4f * lit[k], 1e-6f);
+    }
+    EXPECT_EQ(floor_at(0.0, 1.4).first, floor_at(0.0, 1.4).second);
+    EXPECT_EQ(floor_at(1.0, 2.5).first, floor_at(1.0, 2.5).second);
+}
+
 TEST(SyntheticSet, ACaptureWritesImagesAndAnIndexThatLoadsBack) {
     const auto dir = std::filesystem::temp_directory_path() / "vset-synthetic-set-capture";
     std::filesystem::remove_all(dir);
