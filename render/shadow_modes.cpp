@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -161,12 +162,39 @@ ShadowModeEstimate estimate_shadow_mode(const cv::Mat& still, const cv::Mat& wit
     return e;
 }
 
+std::vector<ShadowModeEstimate> estimate_shadow_modes(const std::string& index_path,
+                                                      const std::vector<std::string>& images,
+                                                      const TestCylinder& cylinder, const std::string& modes_path,
+                                                      double threshold) {
+    const StillIndex index = StillImage::read_index(index_path);
+    std::vector<ShadowModeEstimate> estimates;
+    std::vector<std::string> attenuation_files;
+    for (std::size_t i = 0; i < images.size(); ++i) {
+        const cv::Mat with = linear_rgb16_from_bgr8(read_image_bgr8(images[i], "shadow modes"), index.transfer);
+        try {
+            estimates.push_back(estimate_shadow_mode(index.photo.linear_rgb, with, index.photo.pose, index.photo.hfov,
+                                                     cylinder, threshold));
+        } catch (const std::invalid_argument& e) {
+            throw std::runtime_error("shadow modes: image '" + images[i] + "' against the still '" + index.file +
+                                     "': " + e.what());
+        }
+        char name[48];
+        std::snprintf(name, sizeof name, "attenuation_%03zu.png", i);
+        attenuation_files.emplace_back(name);
+    }
+    write_shadow_modes(modes_path, estimates, attenuation_files);
+    return estimates;
+}
+
 void write_shadow_modes(const std::string& path, const std::vector<ShadowModeEstimate>& estimates,
                         const std::vector<std::string>& attenuation_files) {
     if (!attenuation_files.empty() && attenuation_files.size() != estimates.size()) {
         throw std::invalid_argument("shadow modes: one attenuation file per estimate, or none");
     }
     const std::filesystem::path dir = std::filesystem::path(path).parent_path();
+    if (!dir.empty()) {
+        std::filesystem::create_directories(dir);
+    }
     std::ofstream f(path);
     f << std::setprecision(8);
     f << "# Shadow modes (render/shadow_modes.hpp): each an equivalent directional light and the share of\n"

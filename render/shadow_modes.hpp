@@ -69,6 +69,16 @@ ShadowModeEstimate estimate_shadow_mode(const cv::Mat& still, const cv::Mat& wit
                                         double hfov, const TestCylinder& cylinder, double threshold = 0.08,
                                         int min_pixels = 20);
 
+// The whole estimate from files: the still's index (render/still_image.hpp: the photo and its
+// capture camera) and one image per mode taken with the same camera with the test object standing
+// in that mode's light (8-bit, in the index's transfer). Writes `modes_path` and beside it
+// attenuation_NNN.png; returns the estimates in image order. A missing or unreadable image, or
+// one of another size, is a std::runtime_error naming it; a bad index a config::ConfigError.
+std::vector<ShadowModeEstimate> estimate_shadow_modes(const std::string& index_path,
+                                                      const std::vector<std::string>& images,
+                                                      const TestCylinder& cylinder, const std::string& modes_path,
+                                                      double threshold = 0.08);
+
 // One mode as the shadow effect uses it.
 struct ShadowModeLight {
     glm::dvec3 light_direction{0.0, 0.0, -1.0};

@@ -391,23 +391,16 @@ std::vector<render::ShadowModeEstimate> capture_still(const SyntheticSet& set, c
     write_srgb8((d / "still.png").string(), images.still.linear_rgb, "still capture");
     render::write_still_index((d / "index.toml").string(), "still.png", images.still.pose, images.still.hfov,
                               render::Transfer::srgb);
-    // Estimated from the files as written, as from a real camera's.
-    const cv::Mat still = render::StillImage::read_index((d / "index.toml").string()).photo.linear_rgb;
-    std::vector<render::ShadowModeEstimate> estimates;
-    std::vector<std::string> attenuation_files;
+    std::vector<std::string> files;
     for (std::size_t i = 0; i < images.with_object.size(); ++i) {
         char name[48];
         std::snprintf(name, sizeof name, "object_%03zu.png", i);
-        write_srgb8((d / name).string(), images.with_object[i], "still capture");
-        const cv::Mat with = render::linear_rgb16_from_bgr8(
-            render::read_image_bgr8((d / name).string(), "still capture"), render::Transfer::srgb);
-        estimates.push_back(
-            render::estimate_shadow_mode(still, with, images.still.pose, images.still.hfov, capture.cylinder));
-        std::snprintf(name, sizeof name, "attenuation_%03zu.png", i);
-        attenuation_files.emplace_back(name);
+        files.push_back((d / name).string());
+        write_srgb8(files.back(), images.with_object[i], "still capture");
     }
-    render::write_shadow_modes((d / "modes.toml").string(), estimates, attenuation_files);
-    return estimates;
+    // Estimated from the files as written, as from a real camera's.
+    return render::estimate_shadow_modes((d / "index.toml").string(), files, capture.cylinder,
+                                         (d / "modes.toml").string());
 }
 
 double psnr_709(const cv::Mat& a, const cv::Mat& b) {

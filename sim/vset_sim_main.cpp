@@ -6,6 +6,8 @@
 //   vset-sim frame --at-ns T --png OUT.png [--config FILE]
 //   vset-sim capture-light-field --out DIR [--images N] [--config FILE]
 //   vset-sim capture-still --out DIR [--config FILE]
+//   vset-sim estimate-modes --still INDEX --out MODES [--cylinder X,Y] [--radius R] [--height H]
+//            [--threshold T] IMAGE...
 #include <signal.h>
 
 #include <algorithm>
@@ -45,6 +47,8 @@ constexpr const char* kUsage =
     "       vset-sim frame --at-ns T --png OUT.png [--config FILE]\n"
     "       vset-sim capture-light-field --out DIR [--images N] [--config FILE]\n"
     "       vset-sim capture-still --out DIR [--config FILE]\n"
+    "       vset-sim estimate-modes --still INDEX --out MODES [--cylinder X,Y] [--radius R] [--height H]\n"
+    "                [--threshold T] IMAGE...\n"
     "\n"
     "Sends the ground-truth camera move as FreeD D1 over UDP until SIGINT/SIGTERM or the duration,\n"
     "then prints a summary. Sample k describes the camera at k / rate seconds of CLOCK_MONOTONIC and\n"
@@ -76,7 +80,14 @@ constexpr const char* kUsage =
     "                     and [[sim.still.light]] lights: DIR/still.png and DIR/index.toml (what a scene's\n"
     "                     [background] type = \"still\" reads), DIR/object_NNN.png (the test cylinder\n"
     "                     standing in light N), and the modes estimated from them, DIR/modes.toml (what a\n"
-    "                     scene's [shadow] modes reads) with DIR/attenuation_NNN.png\n";
+    "                     scene's [shadow] modes reads) with DIR/attenuation_NNN.png\n"
+    "  estimate-modes --still INDEX --out MODES IMAGE...\n"
+    "                     estimate shadow modes from photographs (render/shadow_modes.hpp): INDEX is the\n"
+    "                     still's index (the photo without the test object and its capture camera), each\n"
+    "                     IMAGE the same view with the test cylinder standing in one light; writes MODES\n"
+    "                     and attenuation_NNN.png beside it. The cylinder: --cylinder X,Y (its base,\n"
+    "                     metres, default 0,3.5), --radius R (0.15 m), --height H (1.8 m); --threshold T\n"
+    "                     (0.08): the least darkening counted as shadow\n";
 
 struct Usage : std::runtime_error {
     using std::runtime_error::runtime_error;
@@ -115,6 +126,11 @@ long long parse_int(const std::string& opt, const std::string& v, long long lo, 
 struct Options {
     bool capture_light_field = false;
     bool capture_still = false;
+    bool estimate_modes = false;
+    std::optional<std::string> still_index;
+    render::TestCylinder cylinder;
+    double threshold = 0.08;
+    std::vector<std::string> images_in;
     std::optional<std::string> out;
     std::optional<int> images;
     bool truth = false;
@@ -143,6 +159,9 @@ Options parse_args(int argc, char** argv) {
     } else if (!args.empty() && args[0] == "capture-still") {
         o.capture_still = true;
         i = 1;
+    } else if (!args.empty() && args[0] == "estimate-modes") {
+        o.estimate_modes = true;
+        i = 1;
     } else if (!args.empty() && args[0] == "frame") {
         o.truth = o.frame = true;  // frame takes truth's options, and --png
         i = 1;
@@ -170,6 +189,28 @@ Options parse_args(int argc, char** argv) {
             o.out = value(a);
         } else if (o.capture_still) {
             throw Usage("unknown argument '" + a + "' for 'capture-still'");
+        } else if (o.estimate_modes && a == "--still") {
+            o.still_index = value(a);
+        } else if (o.estimate_modes && a == "--out") {
+            o.out = value(a);
+        } else if (o.estimate_modes && a == "--cylinder") {
+            const std::string v = value(a);
+            const std::size_t comma = v.find(',');
+            if (comma == std::string::npos) {
+                throw Usage("--cylinder: expected X,Y in metres, got '" + v + "'");
+            }
+            o.cylinder.base = {parse_double(a, v.substr(0, comma), -1e4, 1e4),
+                               parse_double(a, v.substr(comma + 1), -1e4, 1e4)};
+        } else if (o.estimate_modes && a == "--radius") {
+            o.cylinder.radius_m = parse_double(a, value(a), 0.001, 100.0);
+        } else if (o.estimate_modes && a == "--height") {
+            o.cylinder.height_m = parse_double(a, value(a), 0.001, 100.0);
+        } else if (o.estimate_modes && a == "--threshold") {
+            o.threshold = parse_double(a, value(a), 0.001, 0.999);
+        } else if (o.estimate_modes && !a.empty() && a[0] != '-') {
+            o.images_in.push_back(a);
+        } else if (o.estimate_modes) {
+            throw Usage("unknown argument '" + a + "' for 'estimate-modes'");
         } else if (o.frame && a == "--png") {
             o.png = value(a);
         } else if (o.truth && a == "--at-ns") {
@@ -195,6 +236,9 @@ Options parse_args(int argc, char** argv) {
     }
     if (o.capture_light_field && !o.out) {
         throw Usage("capture-light-field needs --out DIR");
+    }
+    if (o.estimate_modes && (!o.still_index || !o.out || o.images_in.empty())) {
+        throw Usage("estimate-modes needs --still INDEX, --out MODES and one or more images");
     }
     if (o.capture_still && !o.out) {
         throw Usage("capture-still needs --out DIR");
@@ -343,6 +387,21 @@ void capture_light_field(const Options& o) {
                 index.c_str());
 }
 
+// One line per estimated mode.
+void print_modes(const std::vector<render::ShadowModeEstimate>& modes) {
+    for (std::size_t i = 0; i < modes.size(); ++i) {
+        const render::ShadowModeEstimate& m = modes[i];
+        if (m.visible) {
+            std::printf("  mode %zu: strength %.3f, light %.1f deg above the floor toward azimuth %.1f deg%s\n", i,
+                        m.strength, tracking::rad_to_deg(m.elevation),
+                        tracking::rad_to_deg(std::atan2(m.direction.x, m.direction.y)),
+                        m.clipped ? " (shadow cut by the photo's edge)" : "");
+        } else {
+            std::printf("  mode %zu: %s\n", i, m.problem.c_str());
+        }
+    }
+}
+
 // The synthetic set's still image and its shadow modes, with the config's [sim.still].
 void capture_still(const Options& o) {
     sim::StillCapture capture;
@@ -358,17 +417,15 @@ void capture_still(const Options& o) {
     const std::vector<render::ShadowModeEstimate> modes = sim::capture_still(sim::SyntheticSet{}, capture, *o.out);
     std::printf("vset-sim: wrote the still (%d x %d) and %zu images with the test object to %s\n", capture.width,
                 capture.height, modes.size(), o.out->c_str());
-    for (std::size_t i = 0; i < modes.size(); ++i) {
-        const render::ShadowModeEstimate& m = modes[i];
-        if (m.visible) {
-            std::printf("  mode %zu: strength %.3f, light %.1f deg above the floor toward azimuth %.1f deg%s\n", i,
-                        m.strength, tracking::rad_to_deg(m.elevation),
-                        tracking::rad_to_deg(std::atan2(m.direction.x, m.direction.y)),
-                        m.clipped ? " (shadow cut by the photo's edge)" : "");
-        } else {
-            std::printf("  mode %zu: %s\n", i, m.problem.c_str());
-        }
-    }
+    print_modes(modes);
+}
+
+// Shadow modes from photographs: the still's index and one image per light.
+void estimate_modes(const Options& o) {
+    const std::vector<render::ShadowModeEstimate> modes =
+        render::estimate_shadow_modes(*o.still_index, o.images_in, o.cylinder, *o.out, o.threshold);
+    std::printf("vset-sim: wrote %s\n", o.out->c_str());
+    print_modes(modes);
 }
 
 // Command-line settings override the config's, on every device.
@@ -482,6 +539,10 @@ int main(int argc, char** argv) {
         }
         if (o.capture_still) {
             capture_still(o);
+            return 0;
+        }
+        if (o.estimate_modes) {
+            estimate_modes(o);
             return 0;
         }
         sim::CameraScript script = sim::CameraScript::default_move();

@@ -1,6 +1,7 @@
 #include "render/shadow_modes.hpp"
 
 #include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
@@ -179,6 +180,30 @@ TEST(ShadowModes, BadInputIsAClearError) {
     EXPECT_THROW(estimate_shadow_mode(a, cv::Mat(36, 64, CV_8UC3), pose, 1.0, TestCylinder{}), std::invalid_argument);
     EXPECT_THROW(estimate_shadow_mode(a, a, pose, 1.0, TestCylinder{{0.0, 3.0}, 0.0, 1.0}), std::invalid_argument);
     EXPECT_THROW(estimate_shadow_mode(a, a, pose, 1.0, TestCylinder{}, 0.0), std::invalid_argument);
+}
+
+TEST(ShadowModes, EstimatingFromFilesNamesTheImageThatDoesNotFit) {
+    sim::StillCapture capture;
+    capture.width = 64;
+    capture.height = 36;
+    const std::filesystem::path dir = std::filesystem::temp_directory_path() / "vset_modes_files_test";
+    std::filesystem::remove_all(dir);
+    sim::capture_still(sim::SyntheticSet{}, capture, dir.string());
+    cv::imwrite((dir / "small.png").string(), cv::Mat(10, 10, CV_8UC3, cv::Scalar(0, 0, 0)));
+    const std::string index = (dir / "index.toml").string();
+    const std::string out = (dir / "new" / "modes.toml").string();  // the folder is created
+    EXPECT_EQ(estimate_shadow_modes(index, {(dir / "object_000.png").string()}, capture.cylinder, out).size(), 1u);
+    EXPECT_TRUE(std::filesystem::is_regular_file(dir / "new" / "attenuation_000.png"));
+    try {
+        estimate_shadow_modes(index, {(dir / "small.png").string()}, capture.cylinder, out);
+        ADD_FAILURE() << "a 10 x 10 image against a 64 x 36 still was accepted";
+    } catch (const std::runtime_error& e) {
+        EXPECT_NE(std::string(e.what()).find("small.png"), std::string::npos) << e.what();
+        EXPECT_NE(std::string(e.what()).find("10 x 10"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(estimate_shadow_modes(index, {(dir / "gone.png").string()}, capture.cylinder, out),
+                 std::runtime_error);
+    std::filesystem::remove_all(dir);
 }
 
 TEST(ShadowModes, ABrokenModesFileNamesFileAndKey) {
