@@ -136,6 +136,10 @@ Studio load_studio(const config::Document& doc) {
         if (auto light_field = sim_table->table("light_field")) {
             static_cast<void>(sim::light_field_capture_from(*light_field));
         }
+        // vset-sim capture-still's camera, test cylinder and lights: the same.
+        if (auto still = sim_table->table("still")) {
+            static_cast<void>(sim::still_capture_from(*still));
+        }
         for (const sim::SimDeviceInfo& kind : sim::sim_devices()) {
             for (auto& dev : sim_table->tables(kind.kind)) {
                 s.simulated_devices.push_back(kind.make(script, dev));
