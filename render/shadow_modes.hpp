@@ -1,6 +1,7 @@
-// Shadow modes captured from a live environment (thesis 5.x): a test object (a vertical cylinder)
-// stands where the talent will; the scene is photographed with and without it, once per light,
-// and each shadow mode is quantified by comparing the two.
+// Shadow modes captured from a live environment (thesis chapter 5, "Shadows are captured from live
+// environments by placing a test object"): a vertical cylinder stands where the talent will; the
+// scene is photographed with and without it, once per light, and each shadow mode is quantified
+// by comparing the two.
 //
 // Per mode, in the still's image: the attenuation map, with / without (luminance ratio, clamped to
 // [0, 1]; 1 where the test object itself is seen or the still is black); the shadow: the pixels
@@ -21,6 +22,11 @@
 //   light_direction = [x, y, z]   # the equivalent light, from the light, z < 0
 //   strength = 0.6                # 0..1
 //   attenuation = "mode_000.png"  # optional: the attenuation map (16-bit grey PNG), for reference
+//
+// The composite (render/shadow.hpp, ShadowModesPass) casts the talent's matte with each mode's
+// light and strength; the attenuation maps are not used to shape it (they are the test object's
+// shadow, not the talent's): a shadow that reaches raised scenery in the photo darkens those
+// pixels where the floor-cast shadow lands, in image space.
 #pragma once
 
 #include <limits>

@@ -1,6 +1,6 @@
-// Single still image background (thesis 5.x, "a virtual environment from a single still image"):
-// one photograph and the camera it was taken with; the tracked camera's view is the photograph
-// reprojected.
+// Single still image background (thesis chapter 5, Figure 5.22: "a virtual environment can be
+// constructed from a single still image"): one photograph and the camera it was taken with; the
+// tracked camera's view is the photograph reprojected.
 //
 // A view ray of the tracked camera meets a plane facing the capture camera at `depth_m` along
 // its optical axis (capture camera axes y' = depth_m) and that point is looked up in the photo
