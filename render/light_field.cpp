@@ -364,9 +364,7 @@ void LightField::render_row(int row, float* __restrict r, float* __restrict g, f
     grid_row_values(grid_f_.data(), grid_cols_, around, step, width, fs);
     grid_row_values(grid_x_.data(), grid_cols_, around, step, width, xs);
     grid_row_values(grid_y_.data(), grid_cols_, around, step, width, ys);
-    if (raster) {
-        std::fill(zs, zs + width, 0.f);
-    } else {
+    if (!raster) {  // the raster grid's lookups read x and y only
         grid_row_values(grid_z_.data(), grid_cols_, around, step, width, zs);
     }
     const int last = static_cast<int>(slots_.size()) - 1;
