@@ -3,7 +3,7 @@
 // Markdown (stdout, and --output FILE). Nothing in the tables is hard-coded: rerun to refresh.
 //
 //   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only
-//   fusion|keyers|effects|lightfield|raytrace|occlusion]
+//   fusion|keyers|effects|lightfield|raytrace|still|occlusion]
 //
 // --config: the studio config whose [render] section is measured (default: the built-in
 // simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000);
@@ -733,12 +733,13 @@ Options parse_options(int argc, char** argv) {
         } else if (a == "--only") {
             o.only = value();
             if (o.only != "fusion" && o.only != "keyers" && o.only != "effects" && o.only != "lightfield" &&
-                o.only != "raytrace" && o.only != "occlusion") {
-                throw std::invalid_argument("--only takes: fusion, keyers, effects, lightfield, raytrace, occlusion");
+                o.only != "raytrace" && o.only != "still" && o.only != "occlusion") {
+                throw std::invalid_argument(
+                    "--only takes: fusion, keyers, effects, lightfield, raytrace, still, occlusion");
             }
         } else if (a == "--help" || a == "-h") {
             std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] "
-                         "[--only fusion|keyers|effects|lightfield|raytrace|occlusion]\n";
+                         "[--only fusion|keyers|effects|lightfield|raytrace|still|occlusion]\n";
             std::exit(0);
         } else {
             throw std::invalid_argument("unknown argument '" + a + "' (try --help)");
@@ -793,6 +794,9 @@ int run(int argc, char** argv) {
     }
     if (opt.only.empty() || opt.only == "raytrace") {
         ray_trace_table(body);
+    }
+    if (opt.only.empty() || opt.only == "still") {
+        still_table(body);
     }
     if (opt.only == "occlusion") {
         occlusion_table(body);  // a part of the effects section, alone
