@@ -421,7 +421,12 @@ void FieldLoop::write_field_log(const VideoField& field, const TrackingVerdict& 
 std::string FieldLoop::status_line() const {
     // The light field says how often the camera left its track.
     const std::string background = compositor_.background_source().status();
-    const std::string background_status = background.empty() ? "" : "; " + background;
+    std::string background_status = background.empty() ? "" : "; " + background;
+    for (const auto& pass : compositor_.passes()) {  // the realism report, ...
+        if (const std::string p = pass->status(); !p.empty()) {
+            background_status += "; " + p;
+        }
+    }
     return "fields " + std::to_string(stats_.delivered) + ", late " + std::to_string(stats_.late) + ", skipped " +
            std::to_string(stats_.skipped) + ", per-field median " + ms(stats_.cost.percentile(50)) + " ms, p99 " +
            ms(stats_.cost.percentile(99)) + " ms, tracking held " + std::to_string(stats_.tracking_held) +

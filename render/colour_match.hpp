@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include <glm/vec3.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/core/hal/intrin.hpp>
 
@@ -34,6 +35,14 @@ struct ColourReferences {
     Rgb live_white;
     Rgb set_black;
     Rgb set_white;
+};
+
+// [colour] white_point: where the white reference is, to measure it every field
+// (render/colour_match_pass.hpp).
+struct ColourProbe {
+    glm::dvec3 point{0.0};  // world, metres: the white card in the studio, the set's white there
+    double radius_m = 0.1;  // the square measured: the sphere of this radius around it, as seen
+    bool adapt = false;     // the measured whites also set the map's white references
 };
 
 // The smallest white - black difference a channel may have (linear; about one 8-bit code near

@@ -6,7 +6,7 @@
 
 #include <opencv2/core/hal/intrin.hpp>
 
-#include "render/colour_match.hpp"
+#include "render/colour_match_pass.hpp"
 #include "render/garbage_matte.hpp"
 #include "render/occlusion.hpp"
 #include "render/reflection.hpp"
@@ -16,35 +16,11 @@ namespace vset::render {
 
 namespace {
 
-// colour_match: the live element's black and white points onto the set's (render/colour_match.hpp).
-class ColourMatchPass : public RowPass {
-public:
-    explicit ColourMatchPass(const ColourReferences& refs) : match_(refs) {}
-    std::string_view name() const override { return effect_name(Effect::colour_match); }
-    std::string describe() const override {
-        const ColourReferences& r = match_.references();
-        const RealismReport before = realism(r.live_white, r.set_white);
-        const RealismReport after = realism(match_.map(r.live_white), r.set_white);
-        const auto text = [](const RealismReport& rr) {
-            char buf[160];
-            std::snprintf(buf, sizeof buf, "%+.1f %% luminance, %+.1f mired (%s)", rr.intensity_error_percent,
-                          rr.mired_shift,
-                          rr.intensity_detectable || rr.chromaticity_detectable ? "detectable" : "not detectable");
-            return std::string(buf);
-        };
-        return "live white against the set's: " + text(before) + " before matching, " + text(after) + " after";
-    }
-    void run(const KeyedRow& row) const override { match_.apply(row.fg_r, row.fg_g, row.fg_b, row.alpha, row.width); }
-
-private:
-    ColourMatch match_;
-};
-
-std::unique_ptr<RowPass> make_colour_match(const Scene& scene, const VideoFormat&) {
+std::unique_ptr<RowPass> make_colour_match(const Scene& scene, const VideoFormat& format) {
     if (!scene.colour) {
         throw std::invalid_argument("scene " + scene.name + ": colour_match needs the [colour] references");
     }
-    return std::make_unique<ColourMatchPass>(*scene.colour);
+    return std::make_unique<ColourMatchPass>(*scene.colour, scene.colour_probe, format);
 }
 
 std::unique_ptr<RowPass> make_garbage_matte(const Scene& scene, const VideoFormat& format) {

@@ -60,6 +60,8 @@ public:
     virtual std::string_view name() const = 0;
     // What the pass found in its settings worth a line in the journal at start; may be empty.
     virtual std::string describe() const { return {}; }
+    // What the status line should say about the fields so far; empty: nothing. Between fields.
+    virtual std::string status() const { return {}; }
     // Once per field, before any row and never concurrently with run(): the field's camera, its
     // parity (0 for progressive formats) and what the compositor kept of the field before (see
     // PreviousField), for passes that need the whole live element before any row is composited

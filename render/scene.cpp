@@ -166,6 +166,20 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
         if (const ReferenceCheck check = check_references(refs); !check.ok()) {
             colour->fail(check.reference, check.message(refs));
         }
+        if (colour->has("white_point")) {
+            ColourProbe probe;
+            const auto p = colour->triple("white_point", {0.0, 0.0, 0.0}, -1000.0, 1000.0);
+            probe.point = {p[0], p[1], p[2]};
+            probe.radius_m = colour->number("probe_radius_m", probe.radius_m, 0.005, 10.0);
+            probe.adapt = colour->boolean("adapt", probe.adapt);
+            s.colour_probe = probe;
+        } else {
+            for (const char* key : {"probe_radius_m", "adapt"}) {
+                if (colour->has(key)) {
+                    colour->fail(key, "is a key of the white probe: add white_point = [x, y, z] or remove it");
+                }
+            }
+        }
         colour->finish();
         s.colour = refs;
     }

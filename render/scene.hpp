@@ -16,6 +16,8 @@
 //   # or type = "still", still = "still/index.toml", depth_m = 4.0, border = [0, 0, 0]: one photo
 //   [colour]                          # colour_match: the black and white references, linear RGB
 //   live_black = [0.03, 0.025, 0.04]  # ... see config/scenes/example.toml
+//   white_point = [0, 3.4, 1.2]       # optional: the white reference measured every field
+//                                     # (render/colour_match_pass.hpp), probe_radius_m, adapt
 //   [talent]                          # the video polygon: where the talent stands
 //   [shadow]                          # shadow: the light, or modes = "modes.toml" (captured)
 //   [reflection]                      # reflection: opacity, fade, floor extent, blur, resolution
@@ -101,6 +103,8 @@ struct Scene {
     // [colour]: what the camera sees of the black and white references and what the set gives
     // there (colour_match needs it).
     std::optional<ColourReferences> colour;
+    // [colour] white_point: the white reference measured every field (the realism report).
+    std::optional<ColourProbe> colour_probe;
     // [talent]: where the talent stands, the video polygon (shadow needs it; defaults otherwise).
     TalentSettings talent;
     // [shadow]: the light and how its shadow looks (shadow needs it). With [shadow] modes, the

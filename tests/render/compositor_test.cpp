@@ -12,6 +12,7 @@
 
 #include "core/colour.hpp"
 #include "render/colour_match.hpp"
+#include "render/colour_match_pass.hpp"
 
 namespace vset::render {
 namespace {
@@ -414,6 +415,83 @@ TEST(CompositorPipeline, AColourMatchSceneMapsTheOpaqueTalentOntoTheSetsReferenc
     for (int k = 0; k < 3; ++k) {
         EXPECT_NEAR(got[static_cast<std::size_t>(30 + k)], kBg[k], 0.01f);
     }
+}
+
+// The white probe's fixture: a neutral grey set, a live field that is one opaque white card, and
+// the probe three metres in front of the camera.
+struct ProbeRun {
+    RealismStats stats;
+    Rgb map_of_card;  // where the map took the card's white after the run
+};
+ProbeRun run_probe(float set_white_scale, bool adapt, bool behind = false, int fields = 5) {
+    const VideoFormat f = fmt("720p59.94");
+    RenderSettings s = default_render_settings();
+    const Rgb card{0.8f, 0.8f, 0.8f};
+    const Rgb set{0.5f, 0.5f, 0.5f};
+    // The references say the camera sees the set's white as the card: a correct map takes the card
+    // onto the set's grey; `set_white_scale` makes the configured set white wrong by that much.
+    s.scene.effects = {Effect::colour_match};
+    s.scene.colour = ColourReferences{{0.f, 0.f, 0.f},
+                                      card,
+                                      {0.f, 0.f, 0.f},
+                                      {set.r * set_white_scale, set.g * set_white_scale, set.b * set_white_scale}};
+    const tracking::CameraState cam = any_camera();
+    const glm::dvec3 forward = cam.pose.orientation * glm::dvec3(0.0, 1.0, 0.0);
+    s.scene.colour_probe = ColourProbe{cam.pose.position + (behind ? -3.0 : 3.0) * forward, 0.1, adapt};
+    cv::Mat tex(64, 128, CV_32FC3, cv::Scalar(set.r, set.g, set.b));
+    FieldCompositor comp(s, f, Panorama(tex));
+    const VideoField live = live_field(f, 0, [&](int, int, float* p) {
+        p[0] = card.r;
+        p[1] = card.g;
+        p[2] = card.b;
+    });
+    VideoField out;
+    cv::Mat matte;
+    for (int i = 0; i < fields; ++i) {
+        comp.process(live, cam, out, matte);
+    }
+    const auto* pass = dynamic_cast<const ColourMatchPass*>(comp.passes().at(0).get());
+    EXPECT_NE(pass, nullptr);
+    return {pass->realism_stats(), pass->match().map(card)};
+}
+
+TEST(CompositorPipeline, TheWhiteProbeJudgesEveryFieldsMatchedWhiteAgainstTheSetsThere) {
+    // Correct references: the matched card is the set's grey within 8-bit coding; not detectable.
+    const ProbeRun right = run_probe(1.0f, false);
+    EXPECT_EQ(right.stats.judged, 4u);  // every field but the last, judged at the next one's start
+    EXPECT_EQ(right.stats.unmeasured, 0u);
+    EXPECT_EQ(right.stats.intensity_detectable, 0u);
+    EXPECT_EQ(right.stats.chromaticity_detectable, 0u);
+    EXPECT_NEAR(right.stats.last.intensity_error_percent, 0.0, 1.0);
+    EXPECT_NEAR(right.stats.last.mired_shift, 0.0, 3.0);
+    // A set white configured 10 % too bright maps the card 10 % brighter than the set shows:
+    // past the thesis's +3.9 %, in every judged field.
+    const ProbeRun bright = run_probe(1.1f, false);
+    EXPECT_EQ(bright.stats.judged, 4u);
+    EXPECT_EQ(bright.stats.intensity_detectable, 4u);
+    EXPECT_NEAR(bright.stats.last.intensity_error_percent, 10.0, 1.0);
+    EXPECT_TRUE(bright.stats.last.intensity_detectable);
+    // 5 % too dark is inside the -11.7 % the thesis's observers needed.
+    const ProbeRun dark = run_probe(0.95f, false);
+    EXPECT_EQ(dark.stats.intensity_detectable, 0u);
+    EXPECT_NEAR(dark.stats.last.intensity_error_percent, -5.0, 1.0);
+}
+
+TEST(CompositorPipeline, WithAdaptTheMeasuredWhitesBecomeTheMapAndTheErrorGoes) {
+    const ProbeRun run = run_probe(1.1f, true);
+    EXPECT_EQ(run.stats.judged, 4u);
+    EXPECT_EQ(run.stats.adopted, 4u);
+    EXPECT_EQ(run.stats.intensity_detectable, 0u);  // judged with the map it adopted
+    EXPECT_NEAR(run.stats.last.intensity_error_percent, 0.0, 1.0);
+    EXPECT_NEAR(run.map_of_card.g, 0.5f, 0.01f);  // the card now maps onto the set's grey
+}
+
+TEST(CompositorPipeline, AProbeBehindTheCameraJudgesNothingAndCountsEveryField) {
+    const ProbeRun run = run_probe(1.1f, true, true);
+    EXPECT_EQ(run.stats.judged, 0u);
+    EXPECT_EQ(run.stats.unmeasured, 4u);
+    EXPECT_EQ(run.stats.adopted, 0u);
+    EXPECT_NEAR(run.map_of_card.g, 0.55f, 1e-4f);  // the configured map, untouched
 }
 
 TEST(CompositorPipeline, TheBinaryKeyerCutsTheMatteToZeroOrOne) {

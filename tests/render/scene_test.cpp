@@ -111,6 +111,26 @@ TEST(Scene, ColourMatchReadsItsReferences) {
     EXPECT_FALSE(off.wants(Effect::colour_match));
 }
 
+TEST(Scene, TheWhiteProbeIsReadWithItsDefaultsAndItsKeysNeedIt) {
+    const Scene s = parse(std::string(kColour) + "white_point = [0.5, 3.0, 1.2]\nadapt = true\n");
+    ASSERT_TRUE(s.colour_probe.has_value());
+    EXPECT_DOUBLE_EQ(s.colour_probe->point.y, 3.0);
+    EXPECT_DOUBLE_EQ(s.colour_probe->radius_m, 0.1);
+    EXPECT_TRUE(s.colour_probe->adapt);
+    EXPECT_FALSE(parse(kColour).colour_probe.has_value());
+    const auto key_of = [](const std::string& text) {
+        try {
+            parse(text);
+        } catch (const config::ConfigError& e) {
+            return e.key;
+        }
+        return std::string("accepted");
+    };
+    EXPECT_EQ(key_of(std::string(kColour) + "probe_radius_m = 0.2\n"), "colour.probe_radius_m");
+    EXPECT_EQ(key_of(std::string(kColour) + "white_point = [0, 3, 1]\nprobe_radius_m = 0\n"), "colour.probe_radius_m");
+    EXPECT_EQ(key_of(std::string(kColour) + "white_point = [0, 3]\n"), "colour.white_point");
+}
+
 TEST(Scene, ColourMatchWithoutOrWithBrokenReferencesIsAConfigErrorOnTheKey) {
     const auto error = [](const std::string& text) {
         try {
