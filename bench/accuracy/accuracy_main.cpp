@@ -326,15 +326,6 @@ void pose_table(std::ostream& md) {
 // ---------------------------------------------------------------------------------------------
 // 2. Panorama lookup grid.
 
-tracking::CameraState camera_at(double pan_deg, double tilt_deg, double hfov_deg) {
-    tracking::CameraState c;
-    c.pose.position = glm::dvec3(0.0, 0.0, 1.5);
-    c.pose.orientation =
-        tracking::orientation_from_ptr({tracking::deg_to_rad(pan_deg), tracking::deg_to_rad(tilt_deg), 0.0});
-    c.hfov = tracking::deg_to_rad(hfov_deg);
-    return c;
-}
-
 void panorama_table(std::ostream& md, const render::RenderSettings& settings, render::Panorama pano) {
     progress("panorama lookup grid");
     const VideoFormat format = *find_format("1080i59.94");
@@ -343,9 +334,9 @@ void panorama_table(std::ostream& md, const render::RenderSettings& settings, re
         tracking::CameraState state;
     };
     const std::vector<Cam> cams = {
-        {"level, 40 deg hfov", camera_at(10.0, 0.0, 40.0)},
-        {"tilt 60 deg, 40 deg hfov", camera_at(10.0, 60.0, 40.0)},
-        {"level, 5 deg hfov", camera_at(10.0, 0.0, 5.0)},
+        {"level, 40 deg hfov", camera_at({0.0, 0.0, 1.5}, 10.0, 0.0, 40.0)},
+        {"tilt 60 deg, 40 deg hfov", camera_at({0.0, 0.0, 1.5}, 10.0, 60.0, 40.0)},
+        {"level, 5 deg hfov", camera_at({0.0, 0.0, 1.5}, 10.0, 0.0, 5.0)},
     };
     constexpr int kRenders = 200;
     md << "## 2. Panorama lookup grid (`render.background.map_step`)\n\n"

@@ -10,6 +10,8 @@
 
 #include <glm/gtc/quaternion.hpp>
 
+#include "tracking/camera.hpp"
+
 namespace vset::sim {
 struct SceneSettings;
 }
@@ -18,6 +20,17 @@ struct KeyerSettings;
 }
 
 namespace vset::bench {
+
+// A camera at `position` (metres) turned by pan and tilt with a horizontal field of view, in
+// degrees (the tables' views).
+inline tracking::CameraState camera_at(const glm::dvec3& position, double pan_deg, double tilt_deg, double hfov_deg) {
+    tracking::CameraState c;
+    c.pose.position = position;
+    c.pose.orientation =
+        tracking::orientation_from_ptr({tracking::deg_to_rad(pan_deg), tracking::deg_to_rad(tilt_deg), 0.0});
+    c.hfov = tracking::deg_to_rad(hfov_deg);
+    return c;
+}
 
 using SteadyClock = std::chrono::steady_clock;
 

@@ -25,15 +25,6 @@ struct View {
     tracking::CameraState camera;
 };
 
-tracking::CameraState camera_at(const glm::dvec3& p, double pan_deg, double tilt_deg, double hfov_deg) {
-    tracking::CameraState c;
-    c.pose.position = p;
-    c.pose.orientation =
-        tracking::orientation_from_ptr({tracking::deg_to_rad(pan_deg), tracking::deg_to_rad(tilt_deg), 0.0});
-    c.hfov = tracking::deg_to_rad(hfov_deg);
-    return c;
-}
-
 }  // namespace
 
 void still_table(std::ostream& md) {
