@@ -113,6 +113,13 @@ std::string resolve_path(const std::string& path, const std::string& base_dir) {
     return (std::filesystem::path(base_dir) / path).lexically_normal().string();
 }
 
+void resolve_background_paths(BackgroundSettings& b, const std::string& base_dir) {
+    b.image = resolve_path(b.image, base_dir);
+    b.light_field = resolve_path(b.light_field, base_dir);
+    b.file = resolve_path(b.file, base_dir);
+    b.still = resolve_path(b.still, base_dir);
+}
+
 Scene scene_from(config::Table& root, const std::string& base_dir, const std::string& default_name) {
     Scene s;
     s.name = default_name;
@@ -148,10 +155,7 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
     }
     if (auto bg = root.table("background")) {
         s.background = background_settings_from(*bg);
-        s.background.image = resolve_path(s.background.image, base_dir);
-        s.background.light_field = resolve_path(s.background.light_field, base_dir);
-        s.background.file = resolve_path(s.background.file, base_dir);
-        s.background.still = resolve_path(s.background.still, base_dir);
+        resolve_background_paths(s.background, base_dir);
     }
     if (auto colour = root.table("colour")) {
         // Linear RGB; a tone-mapped set white may exceed 1.

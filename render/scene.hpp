@@ -132,5 +132,7 @@ Scene load_scene(const std::string& path);
 
 // `path` against `base_dir` unless it is absolute or base_dir is empty.
 std::string resolve_path(const std::string& path, const std::string& base_dir);
+// Every file a background names (image, light_field, file, still) against `base_dir`.
+void resolve_background_paths(BackgroundSettings& background, const std::string& base_dir);
 
 }  // namespace vset::render

@@ -20,7 +20,9 @@ RenderSettings render_settings_from(config::Table& render, const std::string& co
         }
         s.scene = load_scene(resolve_path(scene_file, config_dir));
     } else if (auto bg = render.table("background")) {
+        // Files named here are relative to the config, as those of a scene file are to it.
         s.scene.background = background_settings_from(*bg);
+        resolve_background_paths(s.scene.background, config_dir);
     }
     if (auto keyer = render.table("keyer")) {
         s.keyer = keyer_settings_from(*keyer);

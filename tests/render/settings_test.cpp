@@ -27,6 +27,18 @@ TEST(RenderSettings, DefaultsWhenTablesAreAbsent) {
     EXPECT_FLOAT_EQ(s.keyer.gain, 1.f);
 }
 
+TEST(RenderSettings, FilesOfAnInlineBackgroundAreRelativeToTheConfig) {
+    const auto doc = config::Document::parse_string(
+        "[render.background]\ntype = \"light_field\"\nlight_field = \"track/index.toml\"\n", "test.toml");
+    auto root = doc->root();
+    auto render = root.table("render");
+    EXPECT_EQ(render_settings_from(*render, "/etc/vset").scene.background.light_field, "/etc/vset/track/index.toml");
+    const auto abs = config::Document::parse_string("[render.background]\nimage = \"/srv/p.png\"\n", "test.toml");
+    auto root2 = abs->root();
+    auto render2 = root2.table("render");
+    EXPECT_EQ(render_settings_from(*render2, "/etc/vset").scene.background.image, "/srv/p.png");
+}
+
 TEST(RenderSettings, ReadsEveryKey) {
     const RenderSettings s = parse(R"(
 [render.background]
