@@ -163,7 +163,14 @@ std::unique_ptr<RowPass> ShadowPass::at_quality(const QualityLevel& level) const
     ShadowSettings s = shadow_;
     s.resolution = level.shadow_resolution;
     s.levels = level.shadow_levels;
-    return std::make_unique<ShadowPass>(s, talent_, format_);
+    auto next = std::make_unique<ShadowPass>(s, talent_, format_);
+    // The next matte was keyed with this pass's last camera: the rebuilt pass must know it, or
+    // its first field would unproject that matte with the new field's camera.
+    next->last_known_ = last_known_;
+    next->last_camera_ = last_camera_;
+    next->last_parity_ = last_parity_;
+    next->next_parity_ = next_parity_;
+    return next;
 }
 
 ShadowModesPass::ShadowModesPass(const std::vector<ShadowSettings>& modes, const TalentSettings& talent,

@@ -388,6 +388,35 @@ TEST(ShadowPass, PreviousMatteIsUnprojectedWithItsOwnCamera) {
     EXPECT_GT(expect_footprint(pass, quad, 1.0), 50);
 }
 
+TEST(ShadowPass, APassRebuiltForAQualityStepUnprojectsTheNextMatteWithTheCameraItWasKeyedWith) {
+    const VideoFormat f = test_format(480, 270, true);
+    const TalentSettings t;
+    ShadowSettings s = light(1.0, -0.5, 40.0);
+    s.resolution = 2;
+    const CameraState before = look_at({-0.5, -1.5, 2.5}, {0.0, 3.0, 0.0}, 1.1);
+    const CameraState after = look_at({0.3, -1.2, 2.6}, {0.3, 3.2, 0.0}, 1.0);
+    const cv::Mat matte = rectangle_matte(f, before, 0, t, -0.4, 0.4, 0.0, 1.7);
+    ShadowPass coarse(s, t, f);
+    coarse.begin_field(before, 0);
+    // A quality step between the fields: the rebuilt pass against one that ran at that quality all along.
+    QualityLevel level;
+    level.shadow_resolution = 4;
+    level.shadow_levels = s.levels;
+    level.reflection_resolution = 0;
+    std::unique_ptr<RowPass> rebuilt = coarse.at_quality(level);
+    ASSERT_NE(rebuilt, nullptr);
+    auto* stepped = dynamic_cast<ShadowPass*>(rebuilt.get());
+    ASSERT_NE(stepped, nullptr);
+    ShadowSettings s4 = s;
+    s4.resolution = 4;
+    ShadowPass steady(s4, t, f);
+    steady.begin_field(before, 0);
+    stepped->begin_field(after, -1, matte);
+    steady.begin_field(after, -1, matte);
+    ASSERT_TRUE(steady.active());
+    EXPECT_EQ(cv::norm(darkening(*stepped, f), darkening(steady, f), cv::NORM_INF), 0.0);
+}
+
 // ---- What is darkened ----------------------------------------------------------------------------
 
 std::vector<float> random_rows(int width, unsigned seed) {
