@@ -6,7 +6,7 @@ find_program(VSET_FUZZ_CLANGXX NAMES clang++ clang++-19 clang++-18 clang++-17 cl
              DOC "clang++ for the libFuzzer targets (tests/fuzz)")
 set(VSET_FUZZ_SECONDS 10 CACHE STRING "How long each fuzz test runs, in seconds")
 
-foreach(target freed config hid opentrackio modbus slcan flock)
+foreach(target freed config hid opentrackio modbus slcan flock gltf)
   add_test(NAME fuzz_${target}
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run_fuzz.sh ${target} ${VSET_FUZZ_SECONDS} ${CMAKE_BINARY_DIR}
                    ${CMAKE_SOURCE_DIR})

@@ -85,6 +85,14 @@ case $target in
         libs=()
         run_flags=(-max_len=256)
         ;;
+    gltf)
+        # tinygltf and Embree are Debian's shared libraries (uninstrumented): the fuzzer sees
+        # coverage in vset's reading of what tinygltf parsed.
+        sources=(tests/fuzz/gltf_fuzz.cpp render/gltf_set.cpp tracking/camera.cpp)
+        defines=(-isystem /usr/include/opencv4)
+        libs=(-ltinygltf -lembree3 -lopencv_core)
+        run_flags=(-max_len=4096)
+        ;;
     flock)
         sources=(tests/fuzz/flock_fuzz.cpp drivers/flock_of_birds.cpp)
         defines=()
