@@ -126,4 +126,9 @@ void GarbageMattePass::run(const KeyedRow& row) const {
     scale_by_matte(row, matte_.ptr<std::uint8_t>(row.row), std::min(row.width, matte_.cols));
 }
 
+std::string GarbageMattePass::status() const {
+    return pass_status(name(), stats_.fields, stats_.fields - stats_.unusable_camera - stats_.all_screen, "cut",
+                       {{"all on the screen", stats_.all_screen}, {"unusable camera", stats_.unusable_camera}});
+}
+
 }  // namespace vset::render

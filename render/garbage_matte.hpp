@@ -47,6 +47,7 @@ public:
 
     // The field's matte: CV_8UC1 at the field raster, 255 where the camera sees the screen.
     const cv::Mat& matte() const { return matte_; }
+    std::string status() const override;
     const GarbageMatteStats& stats() const { return stats_; }
 
 private:

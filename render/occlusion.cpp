@@ -271,4 +271,9 @@ void OcclusionPass::run(const KeyedRow& row) const {
     }
 }
 
+std::string OcclusionPass::status() const {
+    return pass_status(name(), stats_.fields, stats_.fields - stats_.unusable_camera - stats_.edge_on, "depth-tested",
+                       {{"edge-on", stats_.edge_on}, {"unusable camera", stats_.unusable_camera}});
+}
+
 }  // namespace vset::render

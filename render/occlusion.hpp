@@ -102,6 +102,7 @@ public:
     // The field's occluder matte: CV_8UC1 at the field raster, 255 where the quads leave the talent
     // visible (all 255 without quads).
     const cv::Mat& occluder_matte() const { return matte_; }
+    std::string status() const override;
     const OcclusionStats& stats() const { return stats_; }
 
 private:

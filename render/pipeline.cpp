@@ -118,6 +118,23 @@ void store_foreground_row(const KeyedRow& row, int step, float* out) {
     }
 }
 
+std::string pass_status(std::string_view name, std::uint64_t fields, std::uint64_t done, std::string_view verb,
+                        std::initializer_list<StatusCount> skipped) {
+    if (fields == 0) {
+        return {};
+    }
+    std::string s = std::string(name) + ": " + std::to_string(done) + " of " + std::to_string(fields) + " fields " +
+                    std::string(verb);
+    const char* sep = "; skipped: ";
+    for (const StatusCount& c : skipped) {
+        if (c.count > 0) {
+            s += sep + std::string(c.reason) + " " + std::to_string(c.count);
+            sep = ", ";
+        }
+    }
+    return s;
+}
+
 RowPasses build_row_passes(const Scene& scene, const VideoFormat& format) {
     RowPasses passes;
     for (const Registered& r : kRowPasses) {

@@ -7,6 +7,8 @@
 // key-and-over loop: an effect that is not asked for is never constructed and costs nothing.
 #pragma once
 
+#include <cstdint>
+#include <initializer_list>
 #include <memory>
 #include <string>
 #include <string_view>
@@ -87,6 +89,15 @@ public:
 };
 
 using RowPasses = std::vector<std::unique_ptr<RowPass>>;
+
+// A pass's status line part: "<name>: <done> of <fields> fields <verb>", then the reasons that
+// counted anything ("; skipped: edge-on 2, degenerate 1"); empty before the first field.
+struct StatusCount {
+    const char* reason;
+    std::uint64_t count;
+};
+std::string pass_status(std::string_view name, std::uint64_t fields, std::uint64_t done, std::string_view verb,
+                        std::initializer_list<StatusCount> skipped);
 
 // The row's foreground and alpha (clamped to 0..1) as PreviousField::foreground keeps them: each
 // output pixel the mean of `step` columns, interleaved r, g, b, a (ceil(width / step) pixels).

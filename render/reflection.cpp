@@ -135,6 +135,15 @@ ReflectionPass::ReflectionPass(const ReflectionSettings& reflection, const Talen
     }
 }
 
+std::string ReflectionPass::status() const {
+    return pass_status(name(), stats_.fields, stats_.reflected, "reflected",
+                       {{"no foreground", stats_.no_foreground},
+                        {"below the floor", stats_.skipped_below_floor},
+                        {"edge-on", stats_.skipped_edge_on},
+                        {"degenerate", stats_.skipped_degenerate},
+                        {"out of view", stats_.out_of_view}});
+}
+
 std::unique_ptr<RowPass> ReflectionPass::at_quality(const QualityLevel& level) const {
     if (level.reflection_resolution <= 0 || level.reflection_resolution == settings_.resolution) {
         return nullptr;

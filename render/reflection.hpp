@@ -92,6 +92,7 @@ public:
     // bg = bg (1 - k a) + k fg on the row; a row without reflection returns at once. Thread-safe.
     void run(const KeyedRow& row) const override;
 
+    std::string status() const override;
     const ReflectionStats& stats() const { return stats_; }
     const ReflectionSettings& settings() const { return settings_; }
     bool active() const { return active_; }

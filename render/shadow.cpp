@@ -156,6 +156,14 @@ ShadowPass::ShadowPass(const ShadowSettings& shadow, const TalentSettings& talen
     }
 }
 
+std::string ShadowPass::status() const {
+    return pass_status(name(), stats_.fields, stats_.shadowed, "shadowed",
+                       {{"no matte", stats_.no_matte},
+                        {"edge-on", stats_.skipped_edge_on},
+                        {"degenerate", stats_.skipped_degenerate},
+                        {"out of view", stats_.out_of_view}});
+}
+
 std::unique_ptr<RowPass> ShadowPass::at_quality(const QualityLevel& level) const {
     if (level.shadow_resolution == shadow_.resolution && level.shadow_levels == shadow_.levels) {
         return nullptr;
@@ -194,6 +202,10 @@ std::string ShadowModesPass::describe() const {
         text += (i == 0 ? ": " : "; ") + modes_[i]->describe();
     }
     return text;
+}
+
+std::string ShadowModesPass::status() const {
+    return modes_.front()->status();
 }
 
 std::unique_ptr<RowPass> ShadowModesPass::at_quality(const QualityLevel& level) const {

@@ -107,6 +107,7 @@ public:
     // (reads only what begin_field prepared).
     void run(const KeyedRow& row) const override;
 
+    std::string status() const override;
     const ShadowStats& stats() const { return stats_; }
     const ShadowSettings& settings() const { return shadow_; }
     const TalentSettings& talent() const { return talent_; }
@@ -192,6 +193,8 @@ public:
     ShadowModesPass(const std::vector<ShadowSettings>& modes, const TalentSettings& talent, const VideoFormat& format);
 
     std::string_view name() const override { return "shadow"; }
+    // The first mode's (every mode sees the same fields and geometry).
+    std::string status() const override;
     std::string describe() const override;
     std::unique_ptr<RowPass> at_quality(const QualityLevel& level) const override;
     void begin_field(const tracking::CameraState& camera, int parity, const PreviousField& previous) override;
