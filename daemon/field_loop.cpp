@@ -57,12 +57,20 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
     genlock_events_ = reference_->status().events;
     {
         std::string passes;
+        for (const std::string& n : compositor_.set_pass_names()) {
+            passes += (passes.empty() ? "" : ", ") + n;
+        }
         for (const std::string& n : compositor_.pass_names()) {
             passes += (passes.empty() ? "" : ", ") + n;
         }
         const render::Scene& scene = studio_.render.scene;
         log::info("scene " + scene.name + (scene.file.empty() ? " (built in)" : " from " + scene.file) +
                   ": background " + scene.background.type + ", effects: " + (passes.empty() ? "none" : passes));
+        for (const auto& pass : compositor_.set_passes()) {
+            if (const std::string d = pass->describe(); !d.empty()) {
+                log::info(std::string(pass->name()) + ": " + d);
+            }
+        }
         for (const auto& pass : compositor_.passes()) {
             if (const std::string d = pass->describe(); !d.empty()) {
                 log::info(std::string(pass->name()) + ": " + d);

@@ -87,7 +87,8 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
       source_(std::move(background)),
       keyer_(settings.keyer, format.matrix),
       codec_(format.matrix),
-      passes_(std::move(passes)) {
+      passes_(std::move(passes)),
+      set_passes_(build_set_passes(settings.scene, format)) {
     if (settings.keyer.type != KeyerType::linear) {
         row_keyer_ = make_keyer(settings.keyer, format.matrix, clean_plate);
     }
@@ -108,7 +109,8 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
 
 void FieldCompositor::update_foreground_step() {
     int step = 0;
-    want_depth_ = false;
+    want_depth_ = std::any_of(set_passes_.begin(), set_passes_.end(),
+                              [](const std::unique_ptr<SetPass>& p) { return p->wants_set_depth(); });
     for (const auto& pass : passes_) {
         want_depth_ = want_depth_ || pass->wants_set_depth();
         const int wanted = pass->previous_foreground_step();
@@ -142,6 +144,9 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     const MonoInstant t0 = now_monotonic();
     render_background_planar(*source_, camera, format_, parity, background_, background_scratch_,
                              want_depth_ ? &set_depth_ : nullptr);
+    for (const auto& pass : set_passes_) {
+        pass->run(background_, set_depth_, camera, parity);
+    }
     for (const auto& pass : passes_) {
         pass->begin_field(
             camera, parity,
@@ -248,6 +253,14 @@ void FieldCompositor::set_quality(const QualityLevel& level) {
         }
     }
     update_foreground_step();
+}
+
+std::vector<std::string> FieldCompositor::set_pass_names() const {
+    std::vector<std::string> names;
+    for (const auto& pass : set_passes_) {
+        names.emplace_back(pass->name());
+    }
+    return names;
 }
 
 std::vector<std::string> FieldCompositor::pass_names() const {

@@ -1,4 +1,5 @@
-// Per-field compositor: the background (panorama or light field) for the field's camera and parity, linear key of
+// Per-field compositor: the background (panorama or light field) for the field's camera and parity, the
+// scene's set passes on it (the lens's depth of field and distortion), linear key of
 // the live field, the scene's row passes (render/pipeline.hpp), premultiplied "over" in linear
 // light, encode back to 4:2:2.
 #pragma once
@@ -58,6 +59,10 @@ public:
     // The names of the row passes built, in the order they run; empty: the fused key-and-over.
     std::vector<std::string> pass_names() const;
     const RowPasses& passes() const { return passes_; }
+    // The set passes built from the scene (every constructor builds them from settings.scene), in
+    // the order they run on the rendered set; empty: the set as rendered.
+    std::vector<std::string> set_pass_names() const;
+    const SetPasses& set_passes() const { return set_passes_; }
     // Renders from the next field on at `level` of the field budget's ladder (between fields:
     // a pass that changes is rebuilt here, so this may allocate).
     void set_quality(const QualityLevel& level);
@@ -72,9 +77,10 @@ private:
     RowCodec codec_;
     std::unique_ptr<Keyer> row_keyer_;  // binary or clean plate; null: the linear keyer_ (fused)
     RowPasses passes_;
+    SetPasses set_passes_;
     cv::Mat background_;
     cv::Mat set_depth_;                      // the background's depth, kept only when a pass reads it
-    bool want_depth_ = false;                // some pass wants_set_depth()
+    bool want_depth_ = false;                // some row or set pass wants_set_depth()
     std::vector<float> background_scratch_;  // the background's per-band rows
     cv::Mat previous_matte_;                 // the last field's matte, for passes that cast it (the shadow)
     // The last field's foreground and alpha at foreground_step_ (PreviousField), kept only when a

@@ -7,7 +7,9 @@
 #include <opencv2/core/hal/intrin.hpp>
 
 #include "render/colour_match.hpp"
+#include "render/depth_of_field.hpp"
 #include "render/garbage_matte.hpp"
+#include "render/lens_distortion.hpp"
 #include "render/reflection.hpp"
 #include "render/shadow.hpp"
 
@@ -79,6 +81,28 @@ const Registered kRowPasses[] = {
     {Effect::colour_match, make_colour_match},
 };
 
+std::unique_ptr<SetPass> make_depth_of_field(const Scene& scene, const VideoFormat& format) {
+    return std::make_unique<DepthOfFieldPass>(scene.depth_of_field, format);
+}
+
+std::unique_ptr<SetPass> make_lens_distortion(const Scene& scene, const VideoFormat& format) {
+    if (!scene.lens_distortion) {
+        throw std::invalid_argument("scene " + scene.name + ": lens_distortion needs the [lens_distortion] lens");
+    }
+    return std::make_unique<LensDistortionPass>(*scene.lens_distortion, format);
+}
+
+struct RegisteredSet {
+    Effect effect;
+    std::unique_ptr<SetPass> (*make)(const Scene& scene, const VideoFormat& format);
+};
+
+// One entry per effect that works on the whole rendered set, in pipeline order.
+const RegisteredSet kSetPasses[] = {
+    {Effect::depth_of_field, make_depth_of_field},
+    {Effect::lens_distortion, make_lens_distortion},
+};
+
 }  // namespace
 
 void store_foreground_row(const KeyedRow& row, int step, float* out) {
@@ -139,6 +163,16 @@ RowPasses build_row_passes(const Scene& scene, const VideoFormat& format) {
             continue;
         }
         passes.push_back(r.make(scene, format));
+    }
+    return passes;
+}
+
+SetPasses build_set_passes(const Scene& scene, const VideoFormat& format) {
+    SetPasses passes;
+    for (const RegisteredSet& r : kSetPasses) {
+        if (scene.wants(r.effect)) {
+            passes.push_back(r.make(scene, format));
+        }
     }
     return passes;
 }

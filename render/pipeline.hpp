@@ -1,6 +1,8 @@
 // The per-field pipeline's optional stages, built from the scene.
 //
-// FieldCompositor runs: background -> key -> [row passes] -> over -> encode. The row passes
+// FieldCompositor runs: background -> [set passes] -> key -> [row passes] -> over -> encode. The
+// set passes work on the whole rendered set of the field (the lens's depth of field and
+// distortion: they need neighbouring rows) before any row is keyed. The row passes
 // are what the scene's effects need; each works on one field row of the keyed live element
 // (premultiplied foreground and alpha) and the set behind it, in linear light, before they
 // are composited. A scene without effects builds none, and the compositor then runs its fused
@@ -86,6 +88,27 @@ public:
 
 using RowPasses = std::vector<std::unique_ptr<RowPass>>;
 
+// A pass over the whole rendered set of one field, before the key: what the live lens does to the
+// picture (depth of field, distortion), which needs more than one row. Run on the field thread,
+// once per field; it may use OpenCV's pool inside.
+class SetPass {
+public:
+    virtual ~SetPass() = default;
+    virtual std::string_view name() const = 0;
+    virtual std::string describe() const { return {}; }
+    // Whether run() reads the set's depth; the compositor renders it only when some pass does.
+    virtual bool wants_set_depth() const { return false; }
+    // `planar_set`: the field's set as render_background_planar leaves it (CV_32FC1, field rows of
+    // 3 * width floats: R, then G, then B; linear light), changed in place (a pass may swap the
+    // Mat with a buffer of its own of the same size). `depth`: the set's depth (CV_32FC1, field
+    // rows x width, Background::depth_row) when any pass asks for it, else empty; a pass that
+    // moves pixels moves their depth with them, so the row passes see the depth of what they get.
+    // Never throws; allocates only on the first field.
+    virtual void run(cv::Mat& planar_set, cv::Mat& depth, const tracking::CameraState& camera, int parity) = 0;
+};
+
+using SetPasses = std::vector<std::unique_ptr<SetPass>>;
+
 // The row's foreground and alpha (clamped to 0..1) as PreviousField::foreground keeps them: each
 // output pixel the mean of `step` columns, interleaved r, g, b, a (ceil(width / step) pixels).
 void store_foreground_row(const KeyedRow& row, int step, float* out);
@@ -93,5 +116,7 @@ void store_foreground_row(const KeyedRow& row, int step, float* out);
 // The passes `scene` asks for, in pipeline order; none for a scene without effects. Throws
 // std::invalid_argument when an effect cannot be built from what the scene gives it.
 RowPasses build_row_passes(const Scene& scene, const VideoFormat& format);
+// Likewise the set passes (render/depth_of_field.hpp, render/lens_distortion.hpp).
+SetPasses build_set_passes(const Scene& scene, const VideoFormat& format);
 
 }  // namespace vset::render

@@ -71,17 +71,23 @@ std::string_view effect_name(Effect e) {
             return "reflection";
         case Effect::colour_match:
             return "colour_match";
+        case Effect::depth_of_field:
+            return "depth_of_field";
+        case Effect::lens_distortion:
+            return "lens_distortion";
     }
     return "unknown";
 }
 
 const std::vector<Effect>& all_effects() {
+    // Before them all the lens's own effects, on the rendered set before anything is keyed over it:
+    // the blur in the pinhole raster whose depth it reads, then the distortion.
     // The garbage matte first: it decides what of the live element is the talent, which the
     // others cast, mirror and match. Then the thesis's order: shadows on the set, then the live
     // element. The reflection after the shadow: the shadow takes the scene's light off the floor,
     // the mirrored talent is its own light (render/reflection.hpp).
-    static const std::vector<Effect> effects = {Effect::garbage_matte, Effect::shadow, Effect::reflection,
-                                                Effect::colour_match};
+    static const std::vector<Effect> effects = {Effect::depth_of_field, Effect::lens_distortion, Effect::garbage_matte,
+                                                Effect::shadow,         Effect::reflection,      Effect::colour_match};
     return effects;
 }
 
@@ -162,6 +168,16 @@ Scene scene_from(config::Table& root, const std::string& base_dir, const std::st
     }
     if (auto garbage = root.table("garbage_matte")) {
         s.garbage_matte = garbage_matte_settings_from(*garbage);
+    }
+    if (auto dof = root.table("depth_of_field")) {
+        s.depth_of_field = depth_of_field_settings_from(*dof);
+    }
+    if (auto lens = root.table("lens_distortion")) {
+        s.lens_distortion = lens_distortion_settings_from(*lens);
+    }
+    if (s.wants(Effect::lens_distortion) && !s.lens_distortion) {
+        root.fail("lens_distortion",
+                  "the scene asks for lens_distortion: it needs a [lens_distortion] table with k1, k2 or points");
     }
     if (s.wants(Effect::garbage_matte) && !s.garbage_matte) {
         root.fail("garbage_matte",

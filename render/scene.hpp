@@ -20,6 +20,10 @@
 //   [reflection]                      # reflection: opacity, fade, floor extent, blur, resolution
 //   [garbage_matte]                   # garbage_matte: feather_px and the screen's quads
 //   [[garbage_matte.screen]]          # a = [x, y, z], b, c, d: one flat piece of the green screen
+//   [depth_of_field]                  # depth_of_field: f_number (the iris), sensor_width_mm, focus_m
+//                                     # (when the lens reports none), max_blur_px, levels, resolution
+//   [lens_distortion]                 # lens_distortion: k1, k2 (OpenCV's radial model), or a table
+//   [[lens_distortion.point]]         # hfov_deg, k1, k2: the coefficients at one zoom
 #pragma once
 
 #include <cstdint>
@@ -32,6 +36,7 @@
 #include "render/colour_match.hpp"
 #include "render/garbage_matte_settings.hpp"
 #include "render/gltf_set.hpp"
+#include "render/lens_settings.hpp"
 #include "render/light_field.hpp"
 #include "render/panorama.hpp"
 #include "render/reflection_settings.hpp"
@@ -68,6 +73,10 @@ struct BackgroundSettings {
 BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {
+    // The live lens's own effects, set passes on the rendered set before the key: the set blurred
+    // by the lens's focus and iris, then distorted as the lens distorts the picture.
+    depth_of_field,
+    lens_distortion,
     garbage_matte,  // what the camera sees past the green screen's edges is cut from the live element
     shadow,         // the talent's silhouette cast on the floor by the scene's light (negative light)
     reflection,     // the talent mirrored in the floor in front of it, at partial opacity
@@ -95,6 +104,9 @@ struct Scene {
     ReflectionSettings reflection;
     // [garbage_matte]: where the green screen is (garbage_matte needs it).
     std::optional<GarbageMatteSettings> garbage_matte;
+    // [depth_of_field] (every key has a default) and [lens_distortion] (lens_distortion needs it).
+    DepthOfFieldSettings depth_of_field;
+    std::optional<LensDistortionSettings> lens_distortion;
 
     bool wants(Effect e) const;
 };

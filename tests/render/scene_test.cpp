@@ -80,7 +80,8 @@ TEST(Scene, RejectsUnknownRepeatedEffectsAndUnknownKeys) {
         FAIL() << "accepted an unknown effect";
     } catch (const config::ConfigError& e) {
         EXPECT_NE(std::string(e.what()).find(
-                      "unknown effect \"lens_flare\" (known: garbage_matte, shadow, reflection, colour_match)"),
+                      "unknown effect \"lens_flare\" (known: depth_of_field, lens_distortion, garbage_matte, shadow, "
+                      "reflection, colour_match)"),
                   std::string::npos)
             << e.what();
     }
