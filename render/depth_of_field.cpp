@@ -83,24 +83,26 @@ DepthOfFieldPass::DepthOfFieldPass(const DepthOfFieldSettings& settings, const V
     if (width_ <= 0 || rows_ <= 0) {
         throw std::invalid_argument("depth_of_field: empty video format");
     }
-    const int res = std::max(1, settings_.resolution);
-    low_w_ = (width_ + res - 1) / res;
-    low_h_ = (rows_ + res - 1) / res;
+    settings_.levels = std::clamp(settings_.levels, 1, 8);
+    settings_.resolution = std::clamp(settings_.resolution, 1, 4);
+    const int res = settings_.resolution;
     sigma_.create(rows_, width_, CV_32FC1);
-    weight_.create(rows_, width_, CV_32FC1);
-    premul_.create(rows_, width_, CV_32FC1);
-    if (res > 1) {
-        source_.create(low_h_, low_w_, CV_32FC1);  // a level's plane before its blur
+    accum_.create(rows_, 3 * width_, CV_32FC1);
+    full_.resize(4);
+    for (cv::Mat& p : full_) {
+        p.create(rows_, width_, CV_32FC1);
     }
-    const int levels = std::clamp(settings_.levels, 1, 8);
-    level_planes_.resize(static_cast<std::size_t>(levels));
-    for (auto& planes : level_planes_) {
-        planes.resize(4);
-        for (cv::Mat& p : planes) {
-            p.create(low_h_, low_w_, CV_32FC1);
+    // A level is blurred at the coarsest of 1/2, 1/4 (up to 1/resolution) whose own reduction and
+    // read-back blur stays under the level's: buffers for each.
+    for (int f = 2, i = 0; f <= res; f *= 2, ++i) {
+        Reduced& r = reduced_[i];
+        r.factor = f;
+        const int lw = (width_ + f - 1) / f, lh = (rows_ + f - 1) / f;
+        r.scratch.create(lh, lw, CV_32FC1);
+        for (cv::Mat& p : r.planes) {
+            p.create(lh, lw, CV_32FC1);
         }
     }
-    knots_.reserve(static_cast<std::size_t>(levels) + 1);
 }
 
 std::string_view DepthOfFieldPass::name() const {
@@ -146,126 +148,117 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
     if (max_sigma_ < kSharpSigma) {
         return;  // all in focus: the set as rendered
     }
-    // The levels over this field's own range of blur; knot -1: the sharp set.
-    const int n = static_cast<int>(level_planes_.size());
-    knots_.clear();
+    // The levels over this field's own range of blur, evenly spaced: knots first + i * step, the
+    // sharp set itself at knot 0 when some pixel is (nearly) sharp. Each pixel takes the two knots
+    // around its sigma, weighted by a tent (a linear blend).
+    const int n = settings_.levels;
+    float first = 0.f, step = 0.f;
+    int knots = 0;
+    bool sharp_knot = false;
     if (max_sigma_ - min_sigma_ <= 1e-3f * max_sigma_) {
-        knots_.push_back(max_sigma_);  // uniform blur (a picture without depth): one exact level
+        first = max_sigma_;  // uniform blur (a picture without depth): one exact level
+        knots = 1;
     } else if (min_sigma_ < 0.25f || n == 1) {
-        knots_.push_back(-1.f);
-        for (int k = 1; k <= n; ++k) {
-            knots_.push_back(max_sigma_ * static_cast<float>(k) / static_cast<float>(n));
-        }
+        sharp_knot = true;
+        step = max_sigma_ / static_cast<float>(n);
+        knots = n + 1;
     } else {
-        for (int k = 0; k < n; ++k) {
-            knots_.push_back(min_sigma_ +
-                             (max_sigma_ - min_sigma_) * static_cast<float>(k) / static_cast<float>(n - 1));
-        }
+        first = min_sigma_;
+        step = (max_sigma_ - min_sigma_) / static_cast<float>(n - 1);
+        knots = n;
     }
-    const int res = std::max(1, settings_.resolution);
-    const cv::Rect plane_roi[3] = {cv::Rect(0, 0, width_, rows_), cv::Rect(width_, 0, width_, rows_),
-                                   cv::Rect(2 * width_, 0, width_, rows_)};
-    // Each level: weight, weighted colour, reduced, blurred (what the reduction and the bilinear
-    // read-back blur already taken off the sigma).
-    int level = 0;
-    for (const float knot : knots_) {
-        if (knot < 0.f) {
-            continue;
+    const auto tent = [first, step, knots](float sg, int knot) {
+        if (knots == 1) {
+            return 1.f;
         }
-        std::vector<cv::Mat>& planes = level_planes_[static_cast<std::size_t>(level++)];
+        const float u = std::clamp((sg - first) / step, 0.f, static_cast<float>(knots - 1));
+        return std::max(0.f, 1.f - std::abs(u - static_cast<float>(knot)));
+    };
+    const int res = settings_.resolution;
+    for (int knot = 0; knot < knots; ++knot) {
+        const bool sharp = sharp_knot && knot == 0;
+        const float level = first + step * static_cast<float>(knot);
+        if (!sharp) {
+            // This level's weights and weighted colour at full resolution, then (reduced,) blurred by
+            // what the reduction and the bilinear read-back have not already blurred, and back up.
+            cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
+                for (int r = rr.start; r < rr.end; ++r) {
+                    const float* s = sigma_.ptr<float>(r);
+                    const float* set = planar_set.ptr<float>(r);
+                    float* pr = full_[0].ptr<float>(r);
+                    float* pg = full_[1].ptr<float>(r);
+                    float* pb = full_[2].ptr<float>(r);
+                    float* w = full_[3].ptr<float>(r);
+                    for (int x = 0; x < width_; ++x) {
+                        w[x] = edge_weight(s[x], level);
+                        pr[x] = w[x] * set[x];
+                        pg[x] = w[x] * set[width_ + x];
+                        pb[x] = w[x] * set[2 * width_ + x];
+                    }
+                }
+            });
+            // The coarsest raster whose reduction (a box) and bilinear read-back (a tent), variance
+            // factor^2 / 4 together, leave some of the level's own blur to do.
+            int factor = res;
+            while (factor > 1 && 0.5 * factor > level) {
+                factor /= 2;
+            }
+            const double residual = static_cast<double>(level) * level - (factor > 1 ? 0.25 * factor * factor : 0.0);
+            const double sx = std::sqrt(std::max(0.0, residual)) / factor;
+            const double sy = std::max(sx * g.sigma_scale_y, 1e-3);
+            for (int c = 0; c < 4; ++c) {
+                if (factor == 1) {
+                    if (sx > 0.0) {
+                        cv::GaussianBlur(full_[c], full_[c], cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
+                    }
+                    continue;
+                }
+                Reduced& low = reduced_[factor == 2 ? 0 : 1];
+                cv::Mat& plane = low.planes[static_cast<std::size_t>(c)];
+                cv::resize(full_[c], low.scratch, low.scratch.size(), 0.0, 0.0, cv::INTER_AREA);
+                if (sx > 0.0) {
+                    cv::GaussianBlur(low.scratch, plane, cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
+                } else {
+                    low.scratch.copyTo(plane);
+                }
+                cv::resize(plane, full_[c], full_[c].size(), 0.0, 0.0, cv::INTER_LINEAR);
+            }
+            ++levels_used_;
+        }
         cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
             for (int r = rr.start; r < rr.end; ++r) {
                 const float* s = sigma_.ptr<float>(r);
-                float* w = weight_.ptr<float>(r);
+                const float* set = planar_set.ptr<float>(r);
+                float* acc = accum_.ptr<float>(r);
+                const float* pr = full_[0].ptr<float>(r);
+                const float* pg = full_[1].ptr<float>(r);
+                const float* pb = full_[2].ptr<float>(r);
+                const float* w = full_[3].ptr<float>(r);
                 for (int x = 0; x < width_; ++x) {
-                    w[x] = edge_weight(s[x], knot);
+                    const float t = tent(s[x], knot);
+                    float vr = set[x], vg = set[width_ + x], vb = set[2 * width_ + x];
+                    // A level no neighbour is blurred enough for (a sharp pixel among sharp ones):
+                    // the set itself.
+                    if (!sharp && w[x] > 1e-4f) {
+                        const float inv = 1.f / w[x];
+                        vr = pr[x] * inv;
+                        vg = pg[x] * inv;
+                        vb = pb[x] * inv;
+                    }
+                    if (knot == 0) {
+                        acc[x] = t * vr;
+                        acc[width_ + x] = t * vg;
+                        acc[2 * width_ + x] = t * vb;
+                    } else {
+                        acc[x] += t * vr;
+                        acc[width_ + x] += t * vg;
+                        acc[2 * width_ + x] += t * vb;
+                    }
                 }
             }
         });
-        const double residual = static_cast<double>(knot) * knot - (res > 1 ? 0.25 * res * res : 0.0);
-        const double sx = std::sqrt(std::max(0.0, residual)) / res;
-        const double sy = sx * g.sigma_scale_y;
-        const auto blur = [&](const cv::Mat& full, cv::Mat& out) {
-            const cv::Mat* src = &full;
-            if (res > 1) {
-                cv::resize(full, source_, source_.size(), 0.0, 0.0, cv::INTER_AREA);
-                src = &source_;
-            }
-            if (sx > 0.0) {
-                cv::GaussianBlur(*src, out, cv::Size(0, 0), sx, std::max(sy, 1e-3), cv::BORDER_REPLICATE);
-            } else {
-                src->copyTo(out);
-            }
-        };
-        for (int c = 0; c < 3; ++c) {
-            cv::multiply(planar_set(plane_roi[c]), weight_, premul_);
-            blur(premul_, planes[static_cast<std::size_t>(c)]);
-        }
-        blur(weight_, planes[3]);
     }
-    levels_used_ = level;
-
-    // The gather: per pixel the two knots around its sigma, each level read back bilinearly.
-    const float scale_x = static_cast<float>(low_w_) / static_cast<float>(width_);
-    const float scale_y = static_cast<float>(low_h_) / static_cast<float>(rows_);
-    const int knots = static_cast<int>(knots_.size());
-    cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
-        for (int r = rr.start; r < rr.end; ++r) {
-            const float fy =
-                std::clamp((static_cast<float>(r) + 0.5f) * scale_y - 0.5f, 0.f, static_cast<float>(low_h_ - 1));
-            const int y0 = static_cast<int>(fy);
-            const int y1 = std::min(y0 + 1, low_h_ - 1);
-            const float ty = fy - static_cast<float>(y0);
-            const float* s = sigma_.ptr<float>(r);
-            float* out = planar_set.ptr<float>(r);
-            for (int x = 0; x < width_; ++x) {
-                const float sg = s[x];
-                // The knot pair: [k, k + 1] with knots_[k] <= sg (or the first).
-                int k = 0;
-                while (k + 2 < knots && knots_[static_cast<std::size_t>(k) + 1] < sg) {
-                    ++k;
-                }
-                const float ka = std::max(0.f, knots_[static_cast<std::size_t>(k)]);
-                const float kb = knots > 1 ? knots_[static_cast<std::size_t>(k) + 1] : ka;
-                const float t = kb > ka ? std::clamp((sg - ka) / (kb - ka), 0.f, 1.f) : 0.f;
-                const float fx =
-                    std::clamp((static_cast<float>(x) + 0.5f) * scale_x - 0.5f, 0.f, static_cast<float>(low_w_ - 1));
-                const int x0 = static_cast<int>(fx);
-                const int x1 = std::min(x0 + 1, low_w_ - 1);
-                const float tx = fx - static_cast<float>(x0);
-                float value[2][3];
-                for (int j = 0; j < 2; ++j) {
-                    const int knot = std::min(k + j, knots - 1);
-                    const bool sharp = knots_[static_cast<std::size_t>(knot)] < 0.f;
-                    // Level index: knots after the sharp one are levels 0, 1, ...
-                    const int li = knot - (knots_[0] < 0.f ? 1 : 0);
-                    float wsum = 0.f;
-                    float c[3] = {0.f, 0.f, 0.f};
-                    if (!sharp) {
-                        const std::vector<cv::Mat>& p = level_planes_[static_cast<std::size_t>(li)];
-                        const auto bil = [&](const cv::Mat& m) {
-                            const float* a = m.ptr<float>(y0);
-                            const float* b = m.ptr<float>(y1);
-                            const float top = a[x0] + tx * (a[x1] - a[x0]);
-                            const float bottom = b[x0] + tx * (b[x1] - b[x0]);
-                            return top + ty * (bottom - top);
-                        };
-                        wsum = bil(p[3]);
-                        for (int ch = 0; ch < 3; ++ch) {
-                            c[ch] = bil(p[static_cast<std::size_t>(ch)]);
-                        }
-                    }
-                    for (int ch = 0; ch < 3; ++ch) {
-                        // No neighbour as blurred as the level (a sharp pixel among sharp ones): the set itself.
-                        value[j][ch] = wsum > 1e-4f ? c[ch] / wsum : out[ch * width_ + x];
-                    }
-                }
-                for (int ch = 0; ch < 3; ++ch) {
-                    out[ch * width_ + x] = value[0][ch] + t * (value[1][ch] - value[0][ch]);
-                }
-            }
-        }
-    });
+    cv::swap(planar_set, accum_);  // the compositor's buffer becomes this pass's for the next field
 }
 
 cv::Mat reference_depth_of_field(const DepthOfFieldSettings& s, const VideoFormat& format,

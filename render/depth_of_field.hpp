@@ -10,15 +10,15 @@
 // c / 4 pixels; vertically scaled by the pixel aspect and halved in the rows of an interlaced
 // field), capped at max_blur_px.
 //
-// The blur is gathered from a few pre-blurred copies of the set ("levels", at 1/resolution of
-// the field), spread over the field's own range of blur and blended per pixel by its blur. Depth
-// edges: a pixel much sharper than a level (below half its sigma, fading in up to the level's
-// sigma) does not contribute to that level (a weighted, normalised blur), so an in-focus object
-// neither leaks its colour into the blurred set around it nor is washed over by it (it takes the
-// sharp set). The reference (reference_depth_of_field) is the same weighted blur computed per
-// pixel with that pixel's own sigma.
+// The blur is gathered from a few pre-blurred copies of the set ("levels", each blurred at the
+// coarsest of 1/2 and 1/4 of the field, up to 1/resolution, that its blur allows), spread over the field's own range of
+// blur and blended per pixel by its blur. Depth edges: a pixel much sharper than a level (below a quarter of its sigma,
+// fading in up to half) does not contribute to that level (a weighted, normalised blur), so an in-focus object neither
+// leaks its colour into the blurred set around it nor is washed over by it (it takes the sharp set). The reference
+// (reference_depth_of_field) is the same weighted blur computed per pixel with that pixel's own sigma.
 #pragma once
 
+#include <array>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -71,15 +71,17 @@ private:
     VideoFormat format_;
     int width_;
     int rows_;
-    int low_w_;
-    int low_h_;
-    cv::Mat sigma_;   // per pixel, columns (field raster)
-    cv::Mat source_;  // the sharp set, planar, kept for the gather
-    cv::Mat weight_;  // a level's contribution weights, full resolution
-    cv::Mat premul_;  // colour * weight, full resolution, one channel at a time
-    // Per level: the weighted colour R, G, B and the weight, blurred, at low resolution.
-    std::vector<std::vector<cv::Mat>> level_planes_;
-    std::vector<float> knots_;  // per level's sigma (columns); knot < 0: the sharp set itself
+    cv::Mat sigma_;  // per pixel, columns (field raster)
+    cv::Mat accum_;  // the blurred set, planar (swapped with the compositor's)
+    // One level at a time: weighted R, G, B and the weight at full resolution; reduced and blurred
+    // at 1/resolution.
+    std::vector<cv::Mat> full_;
+    struct Reduced {
+        int factor = 0;
+        cv::Mat scratch;
+        std::array<cv::Mat, 4> planes;
+    };
+    std::array<Reduced, 2> reduced_;  // at 1/2 and 1/4, as far as resolution goes
     float min_sigma_ = 0.f;
     float max_sigma_ = 0.f;
     int levels_used_ = 0;

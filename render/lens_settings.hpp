@@ -17,7 +17,7 @@ struct DepthOfFieldSettings {
     double focus_m = 3.0;           // when the camera's focus_m is 0 (not reported)
     double max_blur_px = 24.0;      // cap on the circle of confusion's diameter, field pixels
     int levels = 3;                 // pre-blurred copies (1..8)
-    int resolution = 2;             // they are blurred at 1/resolution of the field (1, 2, 4)
+    int resolution = 2;             // blurred at up to 1/resolution of the field (1, 2, 4)
 };
 
 // Reads [depth_of_field]: f_number 0.7..64, sensor_width_mm 1..100, focus_m 0.05..10000,

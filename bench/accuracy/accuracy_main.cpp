@@ -2,7 +2,7 @@
 // measured here in one run on one machine, against the simulator's ground truth, and printed as
 // Markdown (stdout, and --output FILE). Nothing in the tables is hard-coded: rerun to refresh.
 //
-//   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion|keyers|effects|raytrace]
+//   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only fusion|keyers|effects|lightfield|raytrace|lens]
 //
 // --config: the studio config whose [render] section is measured (default: the built-in
 // simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000);
@@ -727,12 +727,12 @@ Options parse_options(int argc, char** argv) {
         } else if (a == "--only") {
             o.only = value();
             if (o.only != "fusion" && o.only != "keyers" && o.only != "effects" && o.only != "lightfield" &&
-                o.only != "raytrace") {
-                throw std::invalid_argument("--only takes: fusion, keyers, effects, lightfield, raytrace");
+                o.only != "raytrace" && o.only != "lens") {
+                throw std::invalid_argument("--only takes: fusion, keyers, effects, lightfield, raytrace, lens");
             }
         } else if (a == "--help" || a == "-h") {
             std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] "
-                         "[--only fusion|keyers|effects|lightfield|raytrace]\n";
+                         "[--only fusion|keyers|effects|lightfield|raytrace|lens]\n";
             std::exit(0);
         } else {
             throw std::invalid_argument("unknown argument '" + a + "' (try --help)");
@@ -787,6 +787,9 @@ int run(int argc, char** argv) {
     }
     if (opt.only.empty() || opt.only == "raytrace") {
         ray_trace_table(body);
+    }
+    if (opt.only.empty() || opt.only == "lens") {
+        lens_table(body);
     }
 
     const double seconds = elapsed_ns(start, SteadyClock::now()) * 1e-9;

@@ -28,9 +28,7 @@ using sim::look_at;
 template <typename Pass, typename Begin>
 Stats time_pass(Pass& pass, const VideoFormat& format, Begin&& begin) {
     cv::Mat background(format.field_height(), 3 * format.width, CV_32FC1, cv::Scalar(0.5));
-    std::vector<double> ns;
-    for (int i = 0; i < 31; ++i) {
-        const auto t0 = SteadyClock::now();
+    return time_fields([&] {
         begin();
         for (int r = 0; r < format.field_height(); ++r) {
             float* bg = background.ptr<float>(r);
@@ -42,11 +40,7 @@ Stats time_pass(Pass& pass, const VideoFormat& format, Begin&& begin) {
             row.bg_b = bg + 2 * format.width;
             pass.run(row);
         }
-        if (i > 0) {
-            ns.push_back(elapsed_ns(t0, SteadyClock::now()));
-        }
-    }
-    return summarize(ns);
+    });
 }
 
 void reflection_rows(std::ostream& md, const VideoFormat& format, const sim::SceneSettings& scene,

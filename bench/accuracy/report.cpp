@@ -55,6 +55,18 @@ Stats summarize(std::vector<double> v) {
     return s;
 }
 
+Stats time_fields(const std::function<void()>& field, int fields) {
+    std::vector<double> ns;
+    for (int i = 0; i <= fields; ++i) {
+        const auto t0 = SteadyClock::now();
+        field();
+        if (i > 0) {
+            ns.push_back(elapsed_ns(t0, SteadyClock::now()));
+        }
+    }
+    return summarize(ns);
+}
+
 std::string fixed(double v, int decimals) {
     char buf[64];
     std::snprintf(buf, sizeof buf, "%.*f", decimals, v);

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cstddef>
+#include <functional>
 #include <iosfwd>
 #include <string>
 #include <vector>
@@ -36,6 +37,8 @@ struct Stats {
 // Nearest-rank percentile of sorted values: the smallest value with at least p% at or below it.
 double percentile_sorted(const std::vector<double>& sorted, double p);
 Stats summarize(std::vector<double> v);
+// One field's work timed: `fields` calls of `field` (ns each) after one that builds the buffers.
+Stats time_fields(const std::function<void()>& field, int fields = 30);
 
 std::string fixed(double v, int decimals);
 
@@ -66,5 +69,8 @@ void light_field_table(std::ostream& md);
 // Section 10: the ray-traced polygonal set's light samples and mirror against their cost
 // (bench/accuracy/ray_trace_table.cpp).
 void ray_trace_table(std::ostream& md);
+// Section 11: the live lens's depth of field and distortion against their cost
+// (bench/accuracy/lens_table.cpp).
+void lens_table(std::ostream& md);
 
 }  // namespace vset::bench

@@ -207,10 +207,14 @@ TEST(DepthOfField, TheFirstFieldAllocatesAndTheNextDoNot) {
     DepthOfFieldPass pass(DepthOfFieldSettings{}, f);
     cv::Mat set = textured_set(f);
     cv::Mat depth(f.field_height(), f.width, CV_32FC1, cv::Scalar(10.0));
-    const float* data = set.ptr<float>();
+    // The pass swaps the set with its own buffer: two buffers take turns, nothing new after the first.
     pass.run(set, depth, camera_at(0.5, 1.0), 0);
+    const float* first = set.ptr<float>();
     pass.run(set, depth, camera_at(0.5, 1.0), 0);
-    EXPECT_EQ(set.ptr<float>(), data);  // in place
+    const float* second = set.ptr<float>();
+    pass.run(set, depth, camera_at(0.5, 1.0), 0);
+    EXPECT_NE(first, second);
+    EXPECT_EQ(set.ptr<float>(), first);
     EXPECT_GT(pass.last_levels_used(), 0);
 }
 
