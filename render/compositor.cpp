@@ -252,6 +252,11 @@ void FieldCompositor::set_quality(const QualityLevel& level) {
             pass = std::move(changed);
         }
     }
+    for (auto& pass : set_passes_) {
+        if (auto changed = pass->at_quality(level)) {
+            pass = std::move(changed);
+        }
+    }
     update_foreground_step();
 }
 

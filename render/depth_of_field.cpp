@@ -261,6 +261,20 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
     cv::swap(planar_set, accum_);  // the compositor's buffer becomes this pass's for the next field
 }
 
+std::unique_ptr<SetPass> DepthOfFieldPass::at_quality(const QualityLevel& level) const {
+    DepthOfFieldSettings s = settings_;
+    if (level.dof_levels > 0) {
+        s.levels = level.dof_levels;
+    }
+    if (level.dof_resolution > 0) {
+        s.resolution = level.dof_resolution;
+    }
+    if (s.levels == settings_.levels && s.resolution == settings_.resolution) {
+        return nullptr;
+    }
+    return std::make_unique<DepthOfFieldPass>(s, format_);
+}
+
 cv::Mat reference_depth_of_field(const DepthOfFieldSettings& s, const VideoFormat& format,
                                  const tracking::CameraState& camera, const cv::Mat& planar_set, const cv::Mat& depth,
                                  int row_step) {

@@ -59,6 +59,8 @@ public:
     std::string describe() const override;
     bool wants_set_depth() const override { return true; }
     void run(cv::Mat& planar_set, cv::Mat& depth, const tracking::CameraState& camera, int parity) override;
+    // Rebuilt at the level's dof_levels and dof_resolution (0: as configured) when they differ.
+    std::unique_ptr<SetPass> at_quality(const QualityLevel& level) const override;
 
     const DepthOfFieldSettings& settings() const { return settings_; }
     // The last field's blur (sigma, columns) range and how many levels it blurred.

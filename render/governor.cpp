@@ -23,6 +23,11 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
     const bool reflection = settings.scene.wants(Effect::reflection);
     QualityLevel q{"as configured", settings.scene.background.map_step, shadow ? settings.scene.shadow->resolution : 0,
                    shadow ? settings.scene.shadow->levels : 0, reflection ? settings.scene.reflection.resolution : 0};
+    const bool dof = settings.scene.wants(Effect::depth_of_field);
+    if (dof) {
+        q.dof_levels = settings.scene.depth_of_field.levels;
+        q.dof_resolution = settings.scene.depth_of_field.resolution;
+    }
     std::vector<QualityLevel> ladder{q};
     const auto push = [&](const std::string& name) {
         q.name = name;
@@ -33,6 +38,12 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
     if (shadow && q.shadow_levels > 2) {
         q.shadow_levels = 2;
         push("shadow levels 2");
+    }
+    // The depth of field (section 11): the costliest pass; from 3 levels to 2 its error against the
+    // per-pixel blur grows by half, and the levels are most of its time.
+    if (dof && q.dof_levels > 2) {
+        q.dof_levels = 2;
+        push("depth_of_field levels 2");
     }
     if (q.map_step < 16) {
         q.map_step = 16;
@@ -48,6 +59,10 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
         q.reflection_resolution = 4;
         push("reflection resolution 1/4");
     }
+    if (dof && q.dof_resolution < 4) {
+        q.dof_resolution = 4;
+        push("depth_of_field resolution 1/4");
+    }
     if (q.map_step < 32) {
         q.map_step = 32;
         push("map_step 32");
@@ -59,6 +74,10 @@ std::vector<QualityLevel> quality_ladder(const RenderSettings& settings) {
     if (reflection && q.reflection_resolution < 8) {
         q.reflection_resolution = 8;
         push("reflection resolution 1/8");
+    }
+    if (dof && q.dof_levels > 1) {
+        q.dof_levels = 1;
+        push("depth_of_field levels 1");
     }
     return ladder;
 }

@@ -40,11 +40,14 @@ struct QualityLevel {
     int shadow_resolution;      // [shadow] resolution (1, 2, 4, 8)
     int shadow_levels;          // [shadow] levels (1..8)
     int reflection_resolution;  // [reflection] resolution (1, 2, 4, 8); 0 without the reflection
+    int dof_levels = 0;         // [depth_of_field] levels (1..8); 0 without the depth of field
+    int dof_resolution = 0;     // [depth_of_field] resolution (1, 2, 4)
 };
 
 // The ladder for `settings`: level 0 as configured, then, as far as each knob can go, fewer
-// shadow levels, a coarser panorama lookup grid, a coarser shadow and reflection, a still coarser
-// grid, one shadow level, the coarsest reflection. Knobs
+// shadow levels, two depth-of-field levels, a coarser panorama lookup grid, a coarser shadow,
+// reflection and depth of field, a still coarser grid, one shadow level, the coarsest reflection,
+// one depth-of-field level. Knobs
 // of effects the scene does not use are not on it.
 std::vector<QualityLevel> quality_ladder(const RenderSettings& settings);
 

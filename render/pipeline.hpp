@@ -105,6 +105,11 @@ public:
     // moves pixels moves their depth with them, so the row passes see the depth of what they get.
     // Never throws; allocates only on the first field.
     virtual void run(cv::Mat& planar_set, cv::Mat& depth, const tracking::CameraState& camera, int parity) = 0;
+    // This pass at another rung of the quality ladder (RowPass::at_quality); null: unchanged.
+    virtual std::unique_ptr<SetPass> at_quality(const QualityLevel& level) const {
+        static_cast<void>(level);
+        return nullptr;
+    }
 };
 
 using SetPasses = std::vector<std::unique_ptr<SetPass>>;

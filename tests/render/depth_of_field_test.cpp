@@ -266,6 +266,36 @@ TEST(DepthOfField, TheCompositorRunsTheSetPassesOnTheRenderedSet) {
     EXPECT_LT(cv::norm(expected, comp.background(), cv::NORM_INF), 1e-6);
 }
 
+TEST(DepthOfField, TheQualityLadderGivesUpLevelsThenResolutionAndTheCompositorRebuildsThePass) {
+    RenderSettings r = default_render_settings();
+    r.scene.effects = {Effect::depth_of_field};
+    const auto ladder = quality_ladder(r);
+    // map_step 16, 32 and three depth-of-field rungs.
+    ASSERT_EQ(ladder.size(), 6u);
+    EXPECT_EQ(ladder[0].dof_levels, 3);
+    EXPECT_EQ(ladder[0].dof_resolution, 2);
+    EXPECT_EQ(ladder[1].name, "depth_of_field levels 2");
+    EXPECT_EQ(ladder[1].dof_levels, 2);
+    EXPECT_EQ(ladder[3].name, "depth_of_field resolution 1/4");
+    EXPECT_EQ(ladder[3].dof_resolution, 4);
+    EXPECT_EQ(ladder[5].dof_levels, 1);
+    // A scene without the effect has none of its rungs.
+    EXPECT_EQ(quality_ladder(default_render_settings()).size(), 3u);
+
+    const VideoFormat f = *find_format("720p59.94");
+    FieldCompositor comp(r, f, Panorama(cv::Mat(64, 128, CV_32FC3, cv::Scalar(0.2, 0.3, 0.4))));
+    const SetPass* before = comp.set_passes()[0].get();
+    comp.set_quality(ladder[0]);
+    EXPECT_EQ(comp.set_passes()[0].get(), before);  // as configured: nothing rebuilt
+    comp.set_quality(ladder[3]);
+    const auto* pass = dynamic_cast<const DepthOfFieldPass*>(comp.set_passes()[0].get());
+    ASSERT_NE(pass, nullptr);
+    EXPECT_EQ(pass->settings().levels, 2);
+    EXPECT_EQ(pass->settings().resolution, 4);
+    comp.set_quality(ladder[0]);
+    EXPECT_EQ(dynamic_cast<const DepthOfFieldPass*>(comp.set_passes()[0].get())->settings().levels, 3);
+}
+
 TEST(DepthOfField, SceneKeysAreReadAndBadOnesRefused) {
     const auto doc = config::Document::parse_string(
         "[scene]\neffects = [\"depth_of_field\"]\n[depth_of_field]\nf_number = 4.0\nsensor_width_mm = 23.5\n"

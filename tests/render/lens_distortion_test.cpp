@@ -235,5 +235,13 @@ TEST(LensDistortion, ASceneWithATableBuildsThePass) {
     EXPECT_FALSE(passes[1]->wants_set_depth());
 }
 
+TEST(LensDistortion, TheExampleSceneDocumentsItsKeys) {
+    const Scene s = load_scene(std::string(VSET_SOURCE_DIR) + "/config/scenes/example.toml");
+    ASSERT_TRUE(s.lens_distortion.has_value());
+    EXPECT_EQ(s.lens_distortion->points[0].k1, -0.05);
+    EXPECT_EQ(s.depth_of_field.f_number, 2.8);
+    EXPECT_FALSE(s.wants(Effect::lens_distortion));
+}
+
 }  // namespace
 }  // namespace vset::render
