@@ -109,8 +109,10 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
 
 void FieldCompositor::update_foreground_step() {
     int step = 0;
-    want_depth_ = std::any_of(set_passes_.begin(), set_passes_.end(),
-                              [](const std::unique_ptr<SetPass>& p) { return p->wants_set_depth(); });
+    // A background without geometry is at infinity everywhere: the set passes are told so by an
+    // empty depth plane rather than one of +inf to read.
+    want_depth_ = source_->has_depth() && std::any_of(set_passes_.begin(), set_passes_.end(),
+                                                      [](const auto& p) { return p->wants_set_depth(); });
     for (const auto& pass : passes_) {
         want_depth_ = want_depth_ || pass->wants_set_depth();
         const int wanted = pass->previous_foreground_step();
@@ -145,7 +147,7 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     render_background_planar(*source_, camera, format_, parity, background_, background_scratch_,
                              want_depth_ ? &set_depth_ : nullptr);
     for (const auto& pass : set_passes_) {
-        pass->run(background_, set_depth_, camera, parity);
+        pass->run(background_, want_depth_ ? set_depth_ : no_depth_, camera, parity);
     }
     for (const auto& pass : passes_) {
         pass->begin_field(

@@ -90,6 +90,7 @@ private:
     cv::Mat previous_foreground_;
     bool have_previous_foreground_ = false;
     cv::Mat no_foreground_;  // always empty
+    cv::Mat no_depth_;       // empty: the set passes' depth when none is rendered
     // Per band: live R, G, B, out R, G, B, encode scratch (3 rows); with passes or a row keyer
     // also foreground R, G, B, alpha and shadow.
     std::vector<float> scratch_;

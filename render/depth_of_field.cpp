@@ -128,13 +128,17 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
     }
     const BlurGeometry g = blur_geometry(settings_, camera, format_);
     const bool have_depth = depth.rows == rows_ && depth.cols == width_ && depth.type() == CV_32FC1;
+    if (!have_depth) {
+        // Everything at infinity (a panorama, a light field): one blur of the CoC at infinity.
+        min_sigma_ = max_sigma_ = g.sigma(std::numeric_limits<float>::infinity());
+        if (max_sigma_ >= kSharpSigma) {
+            blur_uniformly(planar_set, max_sigma_, g.sigma_scale_y);
+        }
+        return;
+    }
     cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
         for (int r = rr.start; r < rr.end; ++r) {
             float* s = sigma_.ptr<float>(r);
-            if (!have_depth) {
-                std::fill(s, s + width_, g.sigma(std::numeric_limits<float>::infinity()));
-                continue;
-            }
             const float* z = depth.ptr<float>(r);
             for (int x = 0; x < width_; ++x) {
                 s[x] = g.sigma(z[x]);
@@ -148,6 +152,10 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
     if (max_sigma_ < kSharpSigma) {
         return;  // all in focus: the set as rendered
     }
+    if (max_sigma_ - min_sigma_ <= 1e-3f * max_sigma_) {
+        blur_uniformly(planar_set, max_sigma_, g.sigma_scale_y);
+        return;
+    }
     // The levels over this field's own range of blur, evenly spaced: knots first + i * step, the
     // sharp set itself at knot 0 when some pixel is (nearly) sharp. Each pixel takes the two knots
     // around its sigma, weighted by a tent (a linear blend).
@@ -155,10 +163,7 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
     float first = 0.f, step = 0.f;
     int knots = 0;
     bool sharp_knot = false;
-    if (max_sigma_ - min_sigma_ <= 1e-3f * max_sigma_) {
-        first = max_sigma_;  // uniform blur (a picture without depth): one exact level
-        knots = 1;
-    } else if (min_sigma_ < 0.25f || n == 1) {
+    if (min_sigma_ < 0.25f || n == 1) {
         sharp_knot = true;
         step = max_sigma_ / static_cast<float>(n);
         knots = n + 1;
@@ -168,13 +173,9 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
         knots = n;
     }
     const auto tent = [first, step, knots](float sg, int knot) {
-        if (knots == 1) {
-            return 1.f;
-        }
         const float u = std::clamp((sg - first) / step, 0.f, static_cast<float>(knots - 1));
         return std::max(0.f, 1.f - std::abs(u - static_cast<float>(knot)));
     };
-    const int res = settings_.resolution;
     for (int knot = 0; knot < knots; ++knot) {
         const bool sharp = sharp_knot && knot == 0;
         const float level = first + step * static_cast<float>(knot);
@@ -199,13 +200,9 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
             });
             // The coarsest raster whose reduction (a box) and bilinear read-back (a tent), variance
             // factor^2 / 4 together, leave some of the level's own blur to do.
-            int factor = res;
-            while (factor > 1 && 0.5 * factor > level) {
-                factor /= 2;
-            }
-            const double residual = static_cast<double>(level) * level - (factor > 1 ? 0.25 * factor * factor : 0.0);
-            const double sx = std::sqrt(std::max(0.0, residual)) / factor;
-            const double sy = std::max(sx * g.sigma_scale_y, 1e-3);
+            const Raster at = raster_for(level, g.sigma_scale_y);
+            const int factor = at.factor;
+            const double sx = at.sx, sy = at.sy;
             for (int c = 0; c < 4; ++c) {
                 if (factor == 1) {
                     if (sx > 0.0) {
@@ -259,6 +256,42 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
         });
     }
     cv::swap(planar_set, accum_);  // the compositor's buffer becomes this pass's for the next field
+}
+
+DepthOfFieldPass::Raster DepthOfFieldPass::raster_for(float level, double scale_y) const {
+    // The coarsest raster whose reduction (a box) and bilinear read-back (a tent), variance
+    // factor^2 / 4 together, leave some of the level's own blur to do.
+    Raster r;
+    r.factor = settings_.resolution;
+    while (r.factor > 1 && 0.5 * r.factor > level) {
+        r.factor /= 2;
+    }
+    const double residual = static_cast<double>(level) * level - (r.factor > 1 ? 0.25 * r.factor * r.factor : 0.0);
+    r.sx = std::sqrt(std::max(0.0, residual)) / r.factor;
+    r.sy = std::max(r.sx * scale_y, 1e-3);
+    return r;
+}
+
+void DepthOfFieldPass::blur_uniformly(cv::Mat& planar_set, float sigma, double scale_y) {
+    // Every weight is 1: each channel blurred where it lies (ISOLATED: an ROI's filter must not
+    // read the next channel past its edge).
+    const Raster at = raster_for(sigma, scale_y);
+    for (int c = 0; c < 3; ++c) {
+        cv::Mat plane = planar_set(cv::Rect(c * width_, 0, width_, rows_));
+        if (at.factor == 1) {
+            cv::GaussianBlur(plane, plane, cv::Size(0, 0), at.sx, at.sy, cv::BORDER_REPLICATE | cv::BORDER_ISOLATED);
+            continue;
+        }
+        Reduced& low = reduced_[at.factor == 2 ? 0 : 1];
+        cv::resize(plane, low.scratch, low.scratch.size(), 0.0, 0.0, cv::INTER_AREA);
+        if (at.sx > 0.0) {
+            cv::GaussianBlur(low.scratch, low.planes[0], cv::Size(0, 0), at.sx, at.sy, cv::BORDER_REPLICATE);
+        } else {
+            low.scratch.copyTo(low.planes[0]);
+        }
+        cv::resize(low.planes[0], plane, plane.size(), 0.0, 0.0, cv::INTER_LINEAR);
+    }
+    levels_used_ = 1;
 }
 
 std::unique_ptr<SetPass> DepthOfFieldPass::at_quality(const QualityLevel& level) const {

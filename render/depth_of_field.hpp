@@ -69,6 +69,14 @@ public:
     int last_levels_used() const { return levels_used_; }
 
 private:
+    struct Raster {
+        int factor = 1;   // blurred at 1/factor
+        double sx = 0.0;  // the Gaussian there, columns and rows
+        double sy = 0.0;
+    };
+    Raster raster_for(float level, double scale_y) const;
+    void blur_uniformly(cv::Mat& planar_set, float sigma, double scale_y);
+
     DepthOfFieldSettings settings_;
     VideoFormat format_;
     int width_;

@@ -101,7 +101,8 @@ public:
     // `planar_set`: the field's set as render_background_planar leaves it (CV_32FC1, field rows of
     // 3 * width floats: R, then G, then B; linear light), changed in place (a pass may swap the
     // Mat with a buffer of its own of the same size). `depth`: the set's depth (CV_32FC1, field
-    // rows x width, Background::depth_row) when any pass asks for it, else empty; a pass that
+    // rows x width, Background::depth_row) when any pass asks for it and the background has
+    // depth, else empty (a background without depth: +infinity everywhere); a pass that
     // moves pixels moves their depth with them, so the row passes see the depth of what they get.
     // Never throws; allocates only on the first field.
     virtual void run(cv::Mat& planar_set, cv::Mat& depth, const tracking::CameraState& camera, int parity) = 0;

@@ -206,8 +206,11 @@ TEST(DepthOfField, TheFirstFieldAllocatesAndTheNextDoNot) {
     const VideoFormat f = test::test_format(160, 90, false);
     DepthOfFieldPass pass(DepthOfFieldSettings{}, f);
     cv::Mat set = textured_set(f);
-    cv::Mat depth(f.field_height(), f.width, CV_32FC1, cv::Scalar(10.0));
-    // The pass swaps the set with its own buffer: two buffers take turns, nothing new after the first.
+    // Varying depth: the pass swaps the set with its own buffer, two buffers take turns.
+    cv::Mat depth(f.field_height(), f.width, CV_32FC1);
+    for (int x = 0; x < f.width; ++x) {
+        depth.col(x).setTo(0.5 + 0.1 * x);
+    }
     pass.run(set, depth, camera_at(0.5, 1.0), 0);
     const float* first = set.ptr<float>();
     pass.run(set, depth, camera_at(0.5, 1.0), 0);
@@ -215,7 +218,12 @@ TEST(DepthOfField, TheFirstFieldAllocatesAndTheNextDoNot) {
     pass.run(set, depth, camera_at(0.5, 1.0), 0);
     EXPECT_NE(first, second);
     EXPECT_EQ(set.ptr<float>(), first);
-    EXPECT_GT(pass.last_levels_used(), 0);
+    EXPECT_EQ(pass.last_levels_used(), DepthOfFieldSettings{}.levels);
+    // No depth (everything at infinity): blurred where it lies.
+    cv::Mat no_depth;
+    pass.run(set, no_depth, camera_at(0.5, 1.0), 0);
+    EXPECT_EQ(set.ptr<float>(), first);
+    EXPECT_EQ(pass.last_levels_used(), 1);
 }
 
 TEST(DepthOfField, ASceneAsksForTheEffectAndTheCompositorRendersDepthForIt) {
