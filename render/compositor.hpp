@@ -50,7 +50,7 @@ public:
     void process(const VideoField& live, const tracking::CameraState& camera, VideoField& out, cv::Mat& matte);
     StageTimes last_times() const { return times_; }
 
-    // Last rendered background, row-planar (see Panorama::render_planar).
+    // Last rendered background after the set passes, row-planar (see Panorama::render_planar).
     const cv::Mat& background() const { return background_; }
     Background& background_source() { return *source_; }
     const Background& background_source() const { return *source_; }

@@ -517,6 +517,14 @@ std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(co
     reflection.scene.effects = {render::Effect::reflection};
     reflection.scene.reflection.fade_m = 1.5;  // the example scene's
     out.emplace_back("+ reflection (the example scene's)", reflection);
+    render::RenderSettings dof = base;
+    dof.scene.effects = {render::Effect::depth_of_field};
+    out.emplace_back("+ depth_of_field (f/2.8, the panorama at infinity)", dof);
+    render::RenderSettings lens = base;
+    lens.scene.effects = {render::Effect::lens_distortion};
+    lens.scene.lens_distortion = render::LensDistortionSettings{};
+    lens.scene.lens_distortion->points[0].k1 = -0.05;  // the example scene's
+    out.emplace_back("+ lens_distortion (the example scene's k1)", lens);
     render::RenderSettings binary = base;
     binary.keyer.type = render::KeyerType::binary;
     out.emplace_back("binary keyer", binary);
