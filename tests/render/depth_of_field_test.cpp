@@ -142,6 +142,27 @@ TEST(DepthOfField, UniformDepthIsTheGaussianOfTheCircleOfConfusion) {
     expect_uniform_blur(1, 2e-6, 2e-7);
 }
 
+TEST(DepthOfField, AUniformFiniteDepthIsOneGaussianToo) {
+    const VideoFormat f = test::test_format(320, 180, false);
+    DepthOfFieldSettings s;
+    s.f_number = 1.4;
+    s.resolution = 1;
+    DepthOfFieldPass pass(s, f);
+    cv::Mat set = textured_set(f);
+    const cv::Mat original = set.clone();
+    cv::Mat depth(f.field_height(), f.width, CV_32FC1, cv::Scalar(0.8));
+    pass.run(set, depth, camera_at(hfov_of_20mm(), 3.0), 0);
+    // Nearer than the focus: c = f^2 (s - z) / (N z (s - f)).
+    const double sigma = 0.02 * 0.02 * (3.0 - 0.8) / (1.4 * 0.8 * (3.0 - 0.02)) / 9.59e-3 * 320.0 / 4.0;
+    EXPECT_NEAR(pass.last_max_sigma(), sigma, 1e-4);
+    for (int c = 0; c < 3; ++c) {
+        const cv::Rect roi(c * f.width, 0, f.width, f.field_height());
+        cv::Mat expected;
+        cv::GaussianBlur(original(roi).clone(), expected, cv::Size(0, 0), sigma, sigma, cv::BORDER_REPLICATE);
+        EXPECT_LT(cv::norm(set(roi), expected, cv::NORM_INF), 2e-6) << c;
+    }
+}
+
 TEST(DepthOfField, UniformDepthAtHalfResolutionIsCloseToIt) {
     expect_uniform_blur(2, 0.08, 0.01);
 }
