@@ -57,6 +57,9 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
     genlock_events_ = reference_->status().events;
     {
         std::string passes;
+        for (const std::string& n : compositor_.set_pass_names()) {
+            passes += (passes.empty() ? "" : ", ") + n;
+        }
         for (const std::string& n : compositor_.pass_names()) {
             passes += (passes.empty() ? "" : ", ") + n;
         }
@@ -65,6 +68,11 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
                   ": background " + scene.background.type + ", effects: " + (passes.empty() ? "none" : passes));
         if (studio_.render.keyer.type == render::KeyerType::clean_plate) {
             log::info("keyer: clean plate " + studio_.render.keyer.clean_plate);
+        }
+        for (const auto& pass : compositor_.set_passes()) {
+            if (const std::string d = pass->describe(); !d.empty()) {
+                log::info(std::string(pass->name()) + ": " + d);
+            }
         }
         for (const auto& pass : compositor_.passes()) {
             if (const std::string d = pass->describe(); !d.empty()) {

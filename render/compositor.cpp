@@ -87,7 +87,8 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
       source_(std::move(background)),
       keyer_(settings.keyer, format.matrix),
       codec_(format.matrix),
-      passes_(std::move(passes)) {
+      passes_(std::move(passes)),
+      set_passes_(build_set_passes(settings.scene, format)) {
     if (settings.keyer.type != KeyerType::linear) {
         row_keyer_ = make_keyer(settings.keyer, format.matrix,
                                 clean_plate != nullptr ? clean_plate : settings.clean_plate.get());
@@ -109,7 +110,10 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
 
 void FieldCompositor::update_foreground_step() {
     int step = 0;
-    want_depth_ = false;
+    // A background without geometry is at infinity everywhere: the set passes are told so by an
+    // empty depth plane rather than one of +inf to read.
+    want_depth_ = source_->has_depth() && std::any_of(set_passes_.begin(), set_passes_.end(),
+                                                      [](const auto& p) { return p->wants_set_depth(); });
     for (const auto& pass : passes_) {
         want_depth_ = want_depth_ || pass->wants_set_depth();
         const int wanted = pass->previous_foreground_step();
@@ -143,6 +147,9 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     const MonoInstant t0 = now_monotonic();
     render_background_planar(*source_, camera, format_, parity, background_, background_scratch_,
                              want_depth_ ? &set_depth_ : nullptr);
+    for (const auto& pass : set_passes_) {
+        pass->run(background_, want_depth_ ? set_depth_ : no_depth_, camera, parity);
+    }
     for (const auto& pass : passes_) {
         pass->begin_field(
             camera, parity,
@@ -249,7 +256,20 @@ void FieldCompositor::set_quality(const QualityLevel& level) {
             pass = std::move(changed);
         }
     }
+    for (auto& pass : set_passes_) {
+        if (auto changed = pass->at_quality(level)) {
+            pass = std::move(changed);
+        }
+    }
     update_foreground_step();
+}
+
+std::vector<std::string> FieldCompositor::set_pass_names() const {
+    std::vector<std::string> names;
+    for (const auto& pass : set_passes_) {
+        names.emplace_back(pass->name());
+    }
+    return names;
 }
 
 std::vector<std::string> FieldCompositor::pass_names() const {

@@ -23,6 +23,10 @@
 //   [reflection]                      # reflection: opacity, fade, floor extent, blur, resolution
 //   [garbage_matte]                   # garbage_matte: feather_px and the screen's quads
 //   [[garbage_matte.screen]]          # a = [x, y, z], b, c, d: one flat piece of the green screen
+//   [depth_of_field]                  # depth_of_field: f_number (the iris), sensor_width_mm, focus_m
+//                                     # (when the lens reports none), max_blur_px, levels, resolution
+//   [lens_distortion]                 # lens_distortion: k1, k2 (OpenCV's radial model), or a table
+//   [[lens_distortion.point]]         # hfov_deg, k1, k2: the coefficients at one zoom
 //   [occlusion]                       # occlusion: bias_m, feather_m, feather_px (the set's depth, if any)
 //   [[occlusion.occluder]]            # a, b, c, d: a flat set piece the picture has no depth for
 #pragma once
@@ -37,6 +41,7 @@
 #include "render/colour_match.hpp"
 #include "render/garbage_matte_settings.hpp"
 #include "render/gltf_set.hpp"
+#include "render/lens_settings.hpp"
 #include "render/light_field.hpp"
 #include "render/occlusion_settings.hpp"
 #include "render/panorama.hpp"
@@ -83,6 +88,10 @@ struct BackgroundSettings {
 BackgroundSettings background_settings_from(config::Table& bg);
 
 enum class Effect : std::uint8_t {
+    // The live lens's own effects, set passes on the rendered set before the key: the set blurred
+    // by the lens's focus and iris, then distorted as the lens distorts the picture.
+    depth_of_field,
+    lens_distortion,
     garbage_matte,  // what the camera sees past the green screen's edges is cut from the live element
     occlusion,      // the set hides the talent where it is nearer than the video polygon, per pixel
     shadow,         // the talent's silhouette cast on the floor by the scene's light (negative light)
@@ -120,6 +129,9 @@ struct Scene {
     // [occlusion]: the depth test's bias and feathers, the occluder quads (occlusion; every key
     // has a default, but a set without depth needs occluders).
     OcclusionSettings occlusion;
+    // [depth_of_field] (every key has a default) and [lens_distortion] (lens_distortion needs it).
+    DepthOfFieldSettings depth_of_field;
+    std::optional<LensDistortionSettings> lens_distortion;
 
     bool wants(Effect e) const;
 };

@@ -3,7 +3,7 @@
 // Markdown (stdout, and --output FILE). Nothing in the tables is hard-coded: rerun to refresh.
 //
 //   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only
-//   fusion|keyers|effects|lightfield|raytrace|still|occlusion]
+//   fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]
 //
 // --config: the studio config whose [render] section is measured (default: the built-in
 // simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000);
@@ -514,6 +514,14 @@ std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(co
     occlusion.scene.occlusion.occluders = {{{glm::dvec3(-0.8, 2.5, 0.0), glm::dvec3(0.8, 2.5, 0.0),
                                              glm::dvec3(0.8, 2.5, 0.9), glm::dvec3(-0.8, 2.5, 0.9)}}};
     out.emplace_back("+ occlusion (the example scene's desk occluder)", occlusion);
+    render::RenderSettings dof = base;
+    dof.scene.effects = {render::Effect::depth_of_field};
+    out.emplace_back("+ depth_of_field (f/2.8, the panorama at infinity)", dof);
+    render::RenderSettings lens = base;
+    lens.scene.effects = {render::Effect::lens_distortion};
+    lens.scene.lens_distortion = render::LensDistortionSettings{};
+    lens.scene.lens_distortion->points[0].k1 = -0.05;  // the example scene's
+    out.emplace_back("+ lens_distortion (the example scene's k1)", lens);
     render::RenderSettings binary = base;
     binary.keyer.type = render::KeyerType::binary;
     out.emplace_back("binary keyer", binary);
@@ -724,13 +732,13 @@ Options parse_options(int argc, char** argv) {
         } else if (a == "--only") {
             o.only = value();
             if (o.only != "fusion" && o.only != "keyers" && o.only != "effects" && o.only != "lightfield" &&
-                o.only != "raytrace" && o.only != "still" && o.only != "occlusion") {
+                o.only != "raytrace" && o.only != "still" && o.only != "lens" && o.only != "occlusion") {
                 throw std::invalid_argument(
-                    "--only takes: fusion, keyers, effects, lightfield, raytrace, still, occlusion");
+                    "--only takes: fusion, keyers, effects, lightfield, raytrace, still, lens, occlusion");
             }
         } else if (a == "--help" || a == "-h") {
             std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] "
-                         "[--only fusion|keyers|effects|lightfield|raytrace|still|occlusion]\n";
+                         "[--only fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]\n";
             std::exit(0);
         } else {
             throw std::invalid_argument("unknown argument '" + a + "' (try --help)");
@@ -788,6 +796,9 @@ int run(int argc, char** argv) {
     }
     if (opt.only.empty() || opt.only == "still") {
         still_table(body);
+    }
+    if (opt.only.empty() || opt.only == "lens") {
+        lens_table(body);
     }
     if (opt.only == "occlusion") {
         occlusion_table(body);  // a part of the effects section, alone

@@ -33,9 +33,7 @@ template <typename Pass, typename Begin>
 Stats time_pass(Pass& pass, const VideoFormat& format, Begin&& begin, const cv::Mat* set_depth = nullptr) {
     cv::Mat background(format.field_height(), 3 * format.width, CV_32FC1, cv::Scalar(0.5));
     std::vector<float> keyed(static_cast<std::size_t>(4 * format.width), 0.5f);
-    std::vector<double> ns;
-    for (int i = 0; i < 31; ++i) {
-        const auto t0 = SteadyClock::now();
+    return time_fields([&] {
         begin();
         for (int r = 0; r < format.field_height(); ++r) {
             float* bg = background.ptr<float>(r);
@@ -52,11 +50,7 @@ Stats time_pass(Pass& pass, const VideoFormat& format, Begin&& begin, const cv::
             row.set_depth = set_depth != nullptr ? set_depth->ptr<float>(r) : nullptr;
             pass.run(row);
         }
-        if (i > 0) {
-            ns.push_back(elapsed_ns(t0, SteadyClock::now()));
-        }
-    }
-    return summarize(ns);
+    });
 }
 
 void reflection_rows(std::ostream& md, const VideoFormat& format, const sim::SceneSettings& scene,

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cstddef>
+#include <functional>
 #include <iosfwd>
 #include <string>
 #include <vector>
@@ -53,6 +54,8 @@ Stats time_calls(int runs, Call&& call);
 // Nearest-rank percentile of sorted values: the smallest value with at least p% at or below it.
 double percentile_sorted(const std::vector<double>& sorted, double p);
 Stats summarize(std::vector<double> v);
+// One field's work timed: `fields` calls of `field` (ns each) after one that builds the buffers.
+Stats time_fields(const std::function<void()>& field, int fields = 30);
 
 std::string fixed(double v, int decimals);
 
@@ -100,5 +103,8 @@ void ray_trace_table(std::ostream& md);
 // Section 11: the single still image background against a direct render, by camera move, depth
 // plane and lookup grid (bench/accuracy/still_table.cpp).
 void still_table(std::ostream& md);
+// Section 12: the live lens's depth of field and distortion against their cost
+// (bench/accuracy/lens_table.cpp).
+void lens_table(std::ostream& md);
 
 }  // namespace vset::bench

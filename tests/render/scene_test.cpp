@@ -81,7 +81,8 @@ TEST(Scene, RejectsUnknownRepeatedEffectsAndUnknownKeys) {
     } catch (const config::ConfigError& e) {
         EXPECT_NE(
             std::string(e.what()).find(
-                "unknown effect \"lens_flare\" (known: garbage_matte, occlusion, shadow, reflection, colour_match)"),
+                "unknown effect \"lens_flare\" (known: depth_of_field, lens_distortion, garbage_matte, occlusion, "
+                "shadow, reflection, colour_match)"),
             std::string::npos)
             << e.what();
     }
