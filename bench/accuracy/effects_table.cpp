@@ -127,33 +127,20 @@ void garbage_matte_rows(std::ostream& md, const VideoFormat& format) {
           "feather) plus every row's `run` on a keyed row, median of 30, on the field thread.\n\n"
        << "| feather_px | mean abs difference from the coverage | time per field median (ms) | p99 (ms) | notes |\n"
        << "|---:|---:|---:|---:|---|\n";
-    std::vector<float> planes(static_cast<std::size_t>(8 * format.width), 0.5f);
     for (const double feather : {0.0, 1.5, 4.0}) {
         render::GarbageMatteSettings s = base;
         s.feather_px = feather;
         progress("effects: garbage matte, feather " + fixed(feather, 1));
         render::GarbageMattePass pass(s, format);
-        std::vector<double> ns;
-        for (int i = 0; i < 31; ++i) {
-            const auto t0 = SteadyClock::now();
+        const Stats t = time_pass(pass, format, [&] {
             pass.begin_field(camera, 0, render::PreviousField{cv::Mat(), cv::Mat(), 0});
-            for (int r = 0; r < format.field_height(); ++r) {
-                float* p = planes.data();
-                const int w = format.width;
-                pass.run(
-                    render::KeyedRow{r, w, p, p + w, p + 2 * w, p + 3 * w, p + 4 * w, p + 5 * w, p + 6 * w, nullptr});
-            }
-            if (i > 0) {
-                ns.push_back(elapsed_ns(t0, SteadyClock::now()));
-            }
-        }
+        });
         double diff = 0.0;
         for (int r = 0; r < reference.rows; ++r) {
             for (int x = 0; x < reference.cols; ++x) {
                 diff += std::abs(pass.matte().at<std::uint8_t>(r, x) / 255.0 - reference.at<float>(r, x));
             }
         }
-        const Stats t = summarize(ns);
         md << "| " << fixed(feather, 1) << " | " << fixed(diff / static_cast<double>(reference.total()), 4) << " | "
            << ms(t.median) << " | " << ms(t.p99) << " | "
            << (feather == render::GarbageMatteSettings{}.feather_px ? "the default" : "") << " |\n";

@@ -56,15 +56,8 @@ Stats summarize(std::vector<double> v) {
 }
 
 Stats time_fields(const std::function<void()>& field, int fields) {
-    std::vector<double> ns;
-    for (int i = 0; i <= fields; ++i) {
-        const auto t0 = SteadyClock::now();
-        field();
-        if (i > 0) {
-            ns.push_back(elapsed_ns(t0, SteadyClock::now()));
-        }
-    }
-    return summarize(ns);
+    field();  // builds the buffers
+    return time_calls(fields, field);
 }
 
 std::string fixed(double v, int decimals) {
