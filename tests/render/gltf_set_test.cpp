@@ -397,13 +397,7 @@ TEST(GltfSet, TheCompositorOfAGltfSceneComposesOverTheRayTracedSet) {
     FieldCompositor comp(settings, f);
     const auto* set = dynamic_cast<const GltfBackground*>(&comp.background_source());
     ASSERT_NE(set, nullptr);
-    VideoField live;
-    live.parity = 1;
-    live.interlaced = true;
-    live.image.create(f.width, f.field_height());
-    live.image.y.setTo(100);
-    live.image.cb.setTo(128);
-    live.image.cr.setTo(128);
+    const VideoField live = testing::grey_live_field(f, 1);
     VideoField out;
     cv::Mat matte;
     const CameraState cam = look_at({0.0, 0.0, 1.6}, {0.0, 5.0, 0.6}, 0.9);
@@ -511,13 +505,7 @@ TEST(GltfSet, APassThatAsksForTheSetsDepthGetsTheRayTracedDepthAndOthersGetNone)
     b.mesh_node(b.box({-2.0, 5.0, 0.0}, {2.0, 5.5, 1.5}, grey));
     const VideoFormat f = test_format(48, 32, true);
     const CameraState cam = look_at({0.0, -1.0, 1.6}, {0.0, 5.0, 0.6}, 0.9);
-    VideoField live;
-    live.parity = 0;
-    live.interlaced = true;
-    live.image.create(f.width, f.field_height());
-    live.image.y.setTo(100);
-    live.image.cb.setTo(128);
-    live.image.cr.setTo(128);
+    const VideoField live = testing::grey_live_field(f, 0);
     VideoField out;
     cv::Mat matte;
     for (const bool wants : {true, false}) {

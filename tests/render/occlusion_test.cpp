@@ -216,13 +216,7 @@ TEST(Occlusion, TheCompositorGivesThePassTheTracedDepthAndTheSetShowsWhereTheTal
     const VideoFormat f = test_format(64, 48, true);
     const CameraState cam = look_at({0.4, -1.0, 1.6}, {0.1, 3.5, 0.9}, 0.9);
     TalentSettings talent;
-    VideoField live;
-    live.parity = 0;
-    live.interlaced = true;
-    live.image.create(f.width, f.field_height());
-    live.image.y.setTo(100);
-    live.image.cb.setTo(128);
-    live.image.cr.setTo(128);
+    const VideoField live = testing::grey_live_field(f, 0);
     cv::Mat mattes[2], depth;
     for (const int i : {0, 1}) {
         auto set = std::make_unique<GltfSet>(load_gltf(path), rs);

@@ -19,6 +19,7 @@
 #include "render/settings.hpp"
 #include "render/shadow.hpp"
 #include "sim/synthetic_set.hpp"
+#include "view_helpers.hpp"
 
 namespace vset::render {
 namespace {
@@ -442,13 +443,7 @@ TEST(StillImage, TheExampleSceneComposesOverThePhotoWithBothCapturedModes) {
         EXPECT_NEAR(mode.strength, capture.lights[i].strength, 0.03);
     }
     // The first field (no matte yet, so no shadow): the background is the photo reprojected.
-    VideoField live;
-    live.parity = 0;
-    live.interlaced = true;
-    live.image.create(f.width, f.field_height());
-    live.image.y.setTo(100);
-    live.image.cb.setTo(128);
-    live.image.cr.setTo(128);
+    const VideoField live = testing::grey_live_field(f, 0);
     VideoField out;
     cv::Mat matte;
     const tracking::CameraState cam = camera_at(still->capture_pose(), tracking::deg_to_rad(60.0));
