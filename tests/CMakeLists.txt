@@ -56,3 +56,14 @@ add_test(NAME systemd_unit COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/check_uni
 set_tests_properties(systemd_unit PROPERTIES SKIP_RETURN_CODE 77 LABELS systemd)
 add_subdirectory(fuzz)
 add_subdirectory(decode)
+
+# The kernel tier (tests/kernel/run_guest.sh): the tests whose drivers this machine's kernel lacks
+# (SocketCAN on vcan, HID through uhid/hidraw, V4L2 on vivid) run inside Debian's own kernel under
+# qemu, in one boot. Every selected test must PASS there (a skip is a failure); skipped only where
+# qemu cannot run. Serial: software emulation needs both cores to finish in a few minutes.
+add_test(NAME kernel_tier
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/kernel/run_guest.sh ${CMAKE_BINARY_DIR}/kernel-tier
+                 $<TARGET_FILE:test_drivers> "SocketCan*"
+                 $<TARGET_FILE:test_sim> "CanEncoderDevice.SocketCan*:HidDevice.*"
+                 $<TARGET_FILE:test_sinks> "V4l2*")
+set_tests_properties(kernel_tier PROPERTIES LABELS kernel SKIP_RETURN_CODE 77 TIMEOUT 600 RUN_SERIAL TRUE)
