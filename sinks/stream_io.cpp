@@ -27,22 +27,6 @@ void consume_pending_sigpipe() {
     }
 }
 
-// Waits until `fd` can take more bytes; false when cancelled.
-bool wait_writable(int fd, int cancel_fd) {
-    std::array<pollfd, 2> p{{{fd, POLLOUT, 0}, {cancel_fd, POLLIN, 0}}};
-    const nfds_t n = cancel_fd >= 0 ? 2 : 1;
-    for (;;) {
-        const int r = ::poll(p.data(), n, -1);
-        if (r < 0 && errno == EINTR) {
-            continue;
-        }
-        if (n == 2 && (p[1].revents & POLLIN)) {
-            return false;
-        }
-        return true;  // writable, or an error/hang-up that the next write() reports
-    }
-}
-
 bool cancelled(int cancel_fd) {
     if (cancel_fd < 0) {
         return false;
@@ -69,6 +53,21 @@ std::optional<IoResult> after_failed_write(int fd, int cancel_fd) {
 }
 
 }  // namespace
+
+bool wait_writable(int fd, int cancel_fd) {
+    std::array<pollfd, 2> p{{{fd, POLLOUT, 0}, {cancel_fd, POLLIN, 0}}};
+    const nfds_t n = cancel_fd >= 0 ? 2 : 1;
+    for (;;) {
+        const int r = ::poll(p.data(), n, -1);
+        if (r < 0 && errno == EINTR) {
+            continue;
+        }
+        if (n == 2 && (p[1].revents & POLLIN)) {
+            return false;
+        }
+        return true;  // writable, or an error/hang-up that the next write() reports
+    }
+}
 
 IoResult write_all(int fd, std::span<const iovec> parts, int cancel_fd) {
     constexpr std::size_t kMaxParts = 8;

@@ -34,6 +34,9 @@ IoResult write_all(int fd, std::span<const iovec> parts, int cancel_fd);
 // Exactly one write() of the whole buffer (V4L2 takes one frame per call), waiting like write_all.
 // A short write is an error (EIO).
 IoResult write_once(int fd, const void* data, std::size_t size, int cancel_fd);
+// Waits in poll() until `fd` can take more (or reports an error the next call will see); false
+// as soon as `cancel_fd` is readable.
+bool wait_writable(int fd, int cancel_fd);
 
 class PathStream {
 public:

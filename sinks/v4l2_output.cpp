@@ -2,6 +2,7 @@
 
 #include <fcntl.h>
 #include <sys/ioctl.h>
+#include <sys/mman.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -75,11 +76,10 @@ public:
     }
 
     WriteOutcome write(const Frame& frame) override {
-        if (content_ == SinkContent::matte) {
-            pack_key(frame.matte, pixel_format_, buffer_.data(), stride_);
-        } else {
-            pack_422(frame.picture, pixel_format_, buffer_.data(), stride_);
+        if (!mapped_.empty()) {
+            return write_streaming(frame);
         }
+        pack(frame, buffer_.data());
         const IoResult r = write_once(fd_, buffer_.data(), buffer_.size(), cancel_fd_);
         switch (r.status) {
             case IoStatus::ok:
@@ -90,18 +90,16 @@ public:
             case IoStatus::error:
                 break;
         }
-        const std::string why = r.error == ENODEV ? std::string("the device has gone away") : std::strerror(r.error);
-        set_state("write error on " + device_ + ": " + why);
-        std::uint64_t suppressed = 0;
-        if (log_.allow(suppressed)) {
-            log::error(who_ + ": cannot write a frame to " + device_ + ": " + why +
-                       (suppressed ? " (" + std::to_string(suppressed) + " similar messages suppressed)" : ""));
-        }
-        return WriteOutcome::failed;
+        return failed("write", r.error);
     }
 
     void close() override {
         if (fd_ >= 0) {
+            if (!mapped_.empty()) {
+                int type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+                xioctl(fd_, VIDIOC_STREAMOFF, &type);
+            }
+            unmap();
             ::close(fd_);
             fd_ = -1;
         }
@@ -114,6 +112,102 @@ public:
     }
 
 private:
+    void pack(const Frame& frame, std::uint8_t* out) const {
+        if (content_ == SinkContent::matte) {
+            pack_key(frame.matte, pixel_format_, out, stride_);
+        } else {
+            pack_422(frame.picture, pixel_format_, out, stride_);
+        }
+    }
+
+    WriteOutcome failed(const char* what, int error) {
+        const std::string why = error == ENODEV ? std::string("the device has gone away") : std::strerror(error);
+        set_state(std::string(what) + " error on " + device_ + ": " + why);
+        std::uint64_t suppressed = 0;
+        if (log_.allow(suppressed)) {
+            log::error(who_ + ": cannot " + what + " a frame to " + device_ + ": " + why +
+                       (suppressed ? " (" + std::to_string(suppressed) + " similar messages suppressed)" : ""));
+        }
+        return WriteOutcome::failed;
+    }
+
+    // mmap streaming: fill a buffer the driver has handed back (or one never queued), queue it.
+    WriteOutcome write_streaming(const Frame& frame) {
+        v4l2_buffer b{};
+        b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+        b.memory = V4L2_MEMORY_MMAP;
+        if (never_queued_ < mapped_.size()) {
+            b.index = static_cast<std::uint32_t>(never_queued_++);
+        } else {
+            while (xioctl(fd_, VIDIOC_DQBUF, &b) < 0) {
+                if (errno != EAGAIN) {
+                    return failed("dequeue", errno);
+                }
+                if (!wait_writable(fd_, cancel_fd_)) {
+                    return WriteOutcome::cancelled;
+                }
+            }
+        }
+        pack(frame, static_cast<std::uint8_t*>(mapped_[b.index].data));
+        b.bytesused = static_cast<std::uint32_t>(frame_bytes_);
+        b.field = field_;
+        b.flags = 0;
+        // The capture instant travels with the frame to consumers that read timestamps.
+        b.timestamp.tv_sec = static_cast<time_t>(frame.capture.ns / 1'000'000'000);
+        b.timestamp.tv_usec = static_cast<suseconds_t>(frame.capture.ns % 1'000'000'000 / 1000);
+        if (xioctl(fd_, VIDIOC_QBUF, &b) < 0) {
+            return failed("queue", errno);
+        }
+        if (!streaming_) {
+            int type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+            if (xioctl(fd_, VIDIOC_STREAMON, &type) < 0) {
+                return failed("start streaming", errno);
+            }
+            streaming_ = true;
+        }
+        return WriteOutcome::written;
+    }
+
+    // Buffers for mmap streaming, allocated once at open(). Throws SinkError.
+    void map_buffers() {
+        v4l2_requestbuffers req{};
+        req.count = 4;
+        req.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+        req.memory = V4L2_MEMORY_MMAP;
+        if (xioctl(fd_, VIDIOC_REQBUFS, &req) < 0 || req.count == 0) {
+            throw SinkError("V4L2 output " + device_ +
+                            " gave no mmap buffers (VIDIOC_REQBUFS: " + std::strerror(errno) + ")");
+        }
+        for (std::uint32_t i = 0; i < req.count; ++i) {
+            v4l2_buffer b{};
+            b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+            b.memory = V4L2_MEMORY_MMAP;
+            b.index = i;
+            if (xioctl(fd_, VIDIOC_QUERYBUF, &b) < 0) {
+                throw SinkError("VIDIOC_QUERYBUF on " + device_ + " failed: " + std::strerror(errno));
+            }
+            if (b.length < frame_bytes_) {
+                throw SinkError("V4L2 output " + device_ + " offers buffers of " + std::to_string(b.length) +
+                                " bytes for frames of " + std::to_string(frame_bytes_));
+            }
+            void* p = ::mmap(nullptr, b.length, PROT_READ | PROT_WRITE, MAP_SHARED, fd_, b.m.offset);
+            if (p == MAP_FAILED) {
+                throw SinkError("cannot mmap a buffer of V4L2 output " + device_ + ": " + std::strerror(errno));
+            }
+            std::memset(p, 0, b.length);  // driver padding stays zero
+            mapped_.push_back({p, b.length});
+        }
+        never_queued_ = 0;
+        streaming_ = false;
+    }
+
+    void unmap() {
+        for (const Mapping& m : mapped_) {
+            ::munmap(m.data, m.length);
+        }
+        mapped_.clear();
+    }
+
     void configure(const VideoFormat& format) {
         v4l2_capability caps{};
         if (xioctl(fd_, VIDIOC_QUERYCAP, &caps) < 0) {
@@ -150,7 +244,8 @@ private:
                          std::to_string(got.fmt.pix.quantization) + "; consumers may show wrong colours");
         }
         stride_ = got.fmt.pix.bytesperline;
-        buffer_.assign(got.fmt.pix.sizeimage, 0);  // once; driver padding stays zero
+        frame_bytes_ = got.fmt.pix.sizeimage;
+        field_ = got.fmt.pix.field;
 
         v4l2_streamparm parm = make_output_parm(format);
         const v4l2_fract want = parm.parm.output.timeperframe;
@@ -163,6 +258,15 @@ private:
             log::warning(who_ + ": " + device_ + " set timeperframe " + std::to_string(got_t.numerator) + "/" +
                          std::to_string(got_t.denominator) + " instead of " + std::to_string(want.numerator) + "/" +
                          std::to_string(want.denominator));
+        }
+
+        // Streaming where the driver has it: vb2 drivers (vivid, output cards) on Debian's 6.1
+        // kernel refuse write(), whose emulation queues the frame with a zero payload.
+        const std::uint32_t c = (caps.capabilities & V4L2_CAP_DEVICE_CAPS) ? caps.device_caps : caps.capabilities;
+        if (c & V4L2_CAP_STREAMING) {
+            map_buffers();
+        } else {
+            buffer_.assign(frame_bytes_, 0);  // once; driver padding stays zero
         }
     }
 
@@ -179,7 +283,16 @@ private:
     int fd_ = -1;
     int cancel_fd_ = -1;
     std::size_t stride_ = 0;
-    std::vector<std::uint8_t> buffer_;
+    std::size_t frame_bytes_ = 0;
+    std::uint32_t field_ = V4L2_FIELD_NONE;
+    std::vector<std::uint8_t> buffer_;  // write() I/O
+    struct Mapping {
+        void* data;
+        std::size_t length;
+    };
+    std::vector<Mapping> mapped_;  // mmap streaming I/O
+    std::size_t never_queued_ = 0;
+    bool streaming_ = false;
     mutable std::mutex state_mutex_;
     std::string state_ = "closed";
     log::RateLimit log_{Duration::from_seconds(1.0)};
@@ -262,8 +375,9 @@ std::string check_output_caps(const v4l2_capability& caps) {
         return "is not a video output device (no V4L2_CAP_VIDEO_OUTPUT; caps " + hex(c) +
                (c & V4L2_CAP_VIDEO_CAPTURE ? ", it is a capture device)" : ")");
     }
-    if (!(c & V4L2_CAP_READWRITE)) {
-        return "does not support write() I/O (no V4L2_CAP_READWRITE; caps " + hex(c) + ")";
+    if (!(c & (V4L2_CAP_READWRITE | V4L2_CAP_STREAMING))) {
+        return "supports neither write() nor streaming I/O (no V4L2_CAP_READWRITE or V4L2_CAP_STREAMING; caps " +
+               hex(c) + ")";
     }
     return {};
 }

@@ -63,7 +63,7 @@ TEST(V4l2Parm, TimePerFrameIsTheFramePeriod) {
     EXPECT_EQ(p.parm.output.timeperframe.denominator, 50u);
 }
 
-TEST(V4l2Caps, NeedsVideoOutputAndWrite) {
+TEST(V4l2Caps, NeedsVideoOutputAndStreamingOrWrite) {
     v4l2_capability c{};
     c.capabilities = V4L2_CAP_VIDEO_OUTPUT | V4L2_CAP_READWRITE | V4L2_CAP_STREAMING;
     EXPECT_EQ(check_output_caps(c), "");
@@ -72,8 +72,10 @@ TEST(V4l2Caps, NeedsVideoOutputAndWrite) {
     c.device_caps = V4L2_CAP_VIDEO_CAPTURE | V4L2_CAP_READWRITE;
     EXPECT_NE(check_output_caps(c).find("is not a video output device"), std::string::npos);
     EXPECT_NE(check_output_caps(c).find("capture device"), std::string::npos);
-    c.device_caps = V4L2_CAP_VIDEO_OUTPUT | V4L2_CAP_STREAMING;
-    EXPECT_NE(check_output_caps(c).find("does not support write()"), std::string::npos);
+    c.device_caps = V4L2_CAP_VIDEO_OUTPUT | V4L2_CAP_STREAMING;  // vb2 drivers: mmap streaming
+    EXPECT_EQ(check_output_caps(c), "");
+    c.device_caps = V4L2_CAP_VIDEO_OUTPUT;
+    EXPECT_NE(check_output_caps(c).find("supports neither write() nor streaming"), std::string::npos);
     c.device_caps = V4L2_CAP_VIDEO_OUTPUT_MPLANE | V4L2_CAP_READWRITE;
     EXPECT_NE(check_output_caps(c).find("multi-planar"), std::string::npos);
 }

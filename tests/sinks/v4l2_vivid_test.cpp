@@ -1,0 +1,263 @@
+// V4L2 output against the kernel's vivid driver: its video output is looped to its capture input
+// ("Loop Video", on-screen text off), the sink writes known frames, and what comes back through
+// capture must be, byte for byte, one of the frames a correct sink writes (tests/sinks/pattern.hpp's
+// reference packing, not sinks/packing.cpp). Skipped without vivid; the kernel tier
+// (tests/kernel/run_guest.sh) loads it with a capture and an output node and runs these.
+#include <fcntl.h>
+#include <linux/v4l2-dv-timings.h>
+#include <poll.h>
+#include <sys/ioctl.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <cerrno>
+#include <cstring>
+#include <optional>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "pattern.hpp"
+#include "sinks/v4l2_output.hpp"
+
+namespace vset::sinks {
+namespace {
+
+int xioctl(int fd, unsigned long request, void* arg) {
+    int r = 0;
+    do {
+        r = ::ioctl(fd, request, arg);
+    } while (r < 0 && errno == EINTR);
+    return r;
+}
+
+struct Fd {
+    explicit Fd(const std::string& path) : fd(::open(path.c_str(), O_RDWR | O_NONBLOCK | O_CLOEXEC)) {}
+    ~Fd() {
+        if (fd >= 0) {
+            ::close(fd);
+        }
+    }
+    Fd(const Fd&) = delete;
+    Fd& operator=(const Fd&) = delete;
+    int fd;
+};
+
+struct VividNodes {
+    std::string capture, output;
+};
+
+// vivid's first capture and output nodes (modprobe vivid n_devs=1 node_types=0x101), if loaded.
+std::optional<VividNodes> find_vivid() {
+    VividNodes n;
+    for (int i = 0; i < 64; ++i) {
+        const std::string path = "/dev/video" + std::to_string(i);
+        const Fd f(path);
+        v4l2_capability c{};
+        if (f.fd < 0 || xioctl(f.fd, VIDIOC_QUERYCAP, &c) < 0 ||
+            std::strcmp(reinterpret_cast<const char*>(c.driver), "vivid") != 0) {
+            continue;
+        }
+        const std::uint32_t caps = (c.capabilities & V4L2_CAP_DEVICE_CAPS) ? c.device_caps : c.capabilities;
+        if ((caps & V4L2_CAP_VIDEO_CAPTURE) && n.capture.empty()) {
+            n.capture = path;
+        }
+        if ((caps & V4L2_CAP_VIDEO_OUTPUT) && n.output.empty()) {
+            n.output = path;
+        }
+    }
+    if (n.capture.empty() || n.output.empty()) {
+        return std::nullopt;
+    }
+    return n;
+}
+
+// Sets the control named `name` (vivid's own controls have no public ids); for a menu control,
+// to the item named `item`. Returns what went wrong, or "".
+std::string set_control(int fd, const std::string& name, std::int32_t value, const std::string& item = "") {
+    v4l2_queryctrl q{};
+    q.id = V4L2_CTRL_FLAG_NEXT_CTRL;
+    while (xioctl(fd, VIDIOC_QUERYCTRL, &q) == 0) {
+        if (name == reinterpret_cast<const char*>(q.name)) {
+            if (!item.empty()) {
+                value = -1;
+                for (std::int32_t i = q.minimum; i <= q.maximum; ++i) {
+                    v4l2_querymenu m{};
+                    m.id = q.id;
+                    m.index = static_cast<std::uint32_t>(i);
+                    if (xioctl(fd, VIDIOC_QUERYMENU, &m) == 0 && item == reinterpret_cast<const char*>(m.name)) {
+                        value = i;
+                    }
+                }
+                if (value < 0) {
+                    return "control '" + name + "' has no item '" + item + "'";
+                }
+            }
+            v4l2_control c{q.id, value};
+            return xioctl(fd, VIDIOC_S_CTRL, &c) == 0 ? "" : "VIDIOC_S_CTRL " + name + ": " + std::strerror(errno);
+        }
+        q.id |= V4L2_CTRL_FLAG_NEXT_CTRL;
+    }
+    return "no control named '" + name + "'";
+}
+
+// The index of the input (capture) or output whose name starts with `prefix` ("S-Video", "HDMI").
+int find_connector(int fd, bool output, const std::string& prefix) {
+    for (std::uint32_t i = 0; i < 16; ++i) {
+        std::string name;
+        if (output) {
+            v4l2_output o{};
+            o.index = i;
+            if (xioctl(fd, VIDIOC_ENUMOUTPUT, &o) < 0) {
+                break;
+            }
+            name = reinterpret_cast<const char*>(o.name);
+        } else {
+            v4l2_input in{};
+            in.index = i;
+            if (xioctl(fd, VIDIOC_ENUMINPUT, &in) < 0) {
+                break;
+            }
+            name = reinterpret_cast<const char*>(in.name);
+        }
+        if (name.rfind(prefix, 0) == 0) {
+            return static_cast<int>(i);
+        }
+    }
+    return -1;
+}
+
+struct LoopCase {
+    const char* format;     // core/video_format.hpp name
+    const char* connector;  // vivid's S-Video connectors carry SDTV standards, HDMI carries DV timings
+    PackedFormat pixel_format;
+};
+
+// Points vivid's output and capture at the same connector type and raster. Returns what failed.
+std::string select_signal(int fd, bool output, const LoopCase& c) {
+    const int index = find_connector(fd, output, c.connector);
+    if (index < 0) {
+        return std::string("no ") + c.connector + (output ? " output" : " input");
+    }
+    int i = index;
+    if (xioctl(fd, output ? VIDIOC_S_OUTPUT : VIDIOC_S_INPUT, &i) < 0) {
+        return std::string(output ? "VIDIOC_S_OUTPUT: " : "VIDIOC_S_INPUT: ") + std::strerror(errno);
+    }
+    const VideoFormat f = *find_format(c.format);
+    if (std::string(c.connector) == "S-Video") {
+        v4l2_std_id std = f.height == 576 ? V4L2_STD_PAL : V4L2_STD_NTSC_M;
+        if (xioctl(fd, VIDIOC_S_STD, &std) < 0) {
+            return std::string("VIDIOC_S_STD: ") + std::strerror(errno);
+        }
+        return "";
+    }
+    const v4l2_dv_timings p720 = V4L2_DV_BT_CEA_1280X720P50;
+    const v4l2_dv_timings p1080 = V4L2_DV_BT_CEA_1920X1080P50;
+    if (f.frame_rate.num != 50 || (f.height != 720 && f.height != 1080)) {
+        return std::string("no DV timings in this test for ") + c.format;
+    }
+    v4l2_dv_timings t = f.height == 720 ? p720 : p1080;
+    return xioctl(fd, VIDIOC_S_DV_TIMINGS, &t) == 0 ? "" : std::string("VIDIOC_S_DV_TIMINGS: ") + std::strerror(errno);
+}
+
+void PrintTo(const LoopCase& c, std::ostream* os) {
+    *os << c.format << " over " << c.connector << " as " << packed_format_name(c.pixel_format);
+}
+
+class VividLoop : public ::testing::TestWithParam<LoopCase> {};
+
+TEST_P(VividLoop, CaptureReadsBackTheFramesTheSinkWrote) {
+    const std::optional<VividNodes> vivid = find_vivid();
+    if (!vivid) {
+        GTEST_SKIP() << "no vivid capture and output nodes on this kernel: the kernel tier runs this";
+    }
+    const LoopCase& c = GetParam();
+    const VideoFormat f = *find_format(c.format);
+
+    {
+        const Fd out(vivid->output);
+        ASSERT_GE(out.fd, 0) << vivid->output << ": " << std::strerror(errno);
+        ASSERT_EQ(select_signal(out.fd, true, c), "") << vivid->output;
+    }
+    const Fd cap(vivid->capture);
+    ASSERT_GE(cap.fd, 0) << vivid->capture << ": " << std::strerror(errno);
+    ASSERT_EQ(select_signal(cap.fd, false, c), "") << vivid->capture;
+    // The capture side as the sink will set the output: vivid loops only identical formats.
+    v4l2_format want = make_output_format(f, c.pixel_format, V4l2FieldMode::automatic);
+    want.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+    v4l2_format got = want;
+    ASSERT_EQ(xioctl(cap.fd, VIDIOC_S_FMT, &got), 0) << std::strerror(errno);
+    ASSERT_EQ(check_output_format(want, got), "") << "vivid's capture side";
+    ASSERT_EQ(set_control(cap.fd, "Loop Video", 1), "");
+    ASSERT_EQ(set_control(cap.fd, "OSD Text Mode", 0, "None"), "");
+
+    V4l2OutputSink sink(SinkOptions{"vivid", SinkContent::program, 4, Duration::from_seconds(2.0)}, vivid->output,
+                        c.pixel_format, V4l2FieldMode::automatic);
+    ASSERT_NO_THROW(sink.open(f));
+
+    // Frame k's first luma byte is 16 + 29k mod 220: unique for k < 220, so it names the frame.
+    constexpr int kFrames = 200;
+    const std::size_t stride = got.fmt.pix.bytesperline;
+    ASSERT_EQ(stride, 2u * static_cast<std::size_t>(f.width)) << "this test compares unpadded rows";
+    std::vector<std::uint8_t> buf(got.fmt.pix.sizeimage);
+    const std::size_t y0_offset = c.pixel_format == PackedFormat::uyvy ? 1 : 0;
+    int captured = 0, named = 0;
+    std::size_t best_mismatch = SIZE_MAX;
+    bool matched = false;
+    (void)::read(cap.fd, buf.data(), buf.size());  // starts capture streaming
+    for (int k = 0; k < kFrames && !matched; ++k) {
+        for (int i = 0; i < f.fields_per_frame(); ++i) {
+            const std::int64_t n = std::int64_t{k} * f.fields_per_frame() + i;
+            sink.consume(test::make_field(f, n), test::make_matte(f, n));
+        }
+        // Paces the feed at about one frame per captured frame (synchronisation, not a timing check).
+        pollfd p{cap.fd, POLLIN, 0};
+        if (::poll(&p, 1, 100) <= 0) {
+            continue;
+        }
+        const ssize_t r = ::read(cap.fd, buf.data(), buf.size());
+        if (r != static_cast<ssize_t>(buf.size())) {
+            continue;
+        }
+        ++captured;
+        for (int j = 0; j <= k; ++j) {
+            if (buf[y0_offset] != test::y_at(j, 0, 0, 0)) {
+                continue;
+            }
+            ++named;
+            const std::vector<std::uint8_t> expect =
+                test::packed_reference(test::expected_frame(f, j).picture, c.pixel_format);
+            std::size_t mismatch = 0;
+            for (std::size_t b = 0; b < expect.size(); ++b) {
+                mismatch += buf[b] != expect[b];
+            }
+            best_mismatch = std::min(best_mismatch, mismatch);
+            matched = mismatch == 0;
+        }
+    }
+    const std::string state = sink.health().state;
+    sink.close();
+    EXPECT_TRUE(matched) << captured << " frames captured, " << named
+                         << " looked like a written frame, fewest differing bytes " << best_mismatch
+                         << "; sink: " << state;
+    EXPECT_GT(captured, 0);
+}
+
+INSTANTIATE_TEST_SUITE_P(Formats, VividLoop,
+                         ::testing::Values(LoopCase{"576i50", "S-Video", PackedFormat::yuyv},
+                                           LoopCase{"576i50", "S-Video", PackedFormat::uyvy},
+                                           LoopCase{"720p50", "HDMI", PackedFormat::yuyv}),
+                         [](const auto& p) {
+                             std::string s = std::string(p.param.format) + "_" +
+                                             std::string(packed_format_name(p.param.pixel_format));
+                             for (char& ch : s) {
+                                 if (ch == '.') {
+                                     ch = '_';
+                                 }
+                             }
+                             return s;
+                         });
+
+}  // namespace
+}  // namespace vset::sinks
