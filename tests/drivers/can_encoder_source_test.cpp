@@ -5,8 +5,12 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <memory>
+#include <set>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -24,6 +28,7 @@
 #include "drivers/slcan.hpp"
 #include "drivers/socketcan.hpp"
 #include "drivers/source.hpp"
+#include "tests/support/run_tool.hpp"
 #include "tests/support/source_table.hpp"
 #include "tests/support/test_pty.hpp"
 #include "tests/support/wait_until.hpp"
@@ -1026,6 +1031,94 @@ TEST(SocketCan, FramesKernelStampsAndFilters) {
     EXPECT_GE(r.received, before);
     EXPECT_LE(r.received, now_monotonic());
     EXPECT_EQ(rx.read(r, 50), CanReadStatus::timeout);  // nothing else passed the filter
+}
+
+// Frames in the three shapes a bus carries, as can-utils writes them ("<id>#<data>", candump -L).
+struct ToolFrame {
+    const char* text;
+    CanFrame frame;
+};
+std::vector<ToolFrame> tool_frames() {
+    const std::uint8_t pos[] = {0x45, 0x23, 0x01, 0x00};
+    const std::uint8_t three[] = {0xFF, 0x00, 0x7F};
+    CanFrame ext = CanFrame::base(0x1ABCDEF0, three);
+    ext.extended = true;
+    CanFrame rtr;
+    rtr.id = 0x705;
+    rtr.remote = true;
+    rtr.length = 1;
+    return {{"185#45230100", CanFrame::base(0x185, pos)}, {"1ABCDEF0#FF007F", ext}, {"705#R1", rtr}};
+}
+
+#define REQUIRE_CAN_UTILS()                                                           \
+    if (!test_support::have_tool("cansend") || !test_support::have_tool("candump")) { \
+        GTEST_SKIP() << "cansend/candump (can-utils) not installed";                  \
+    }
+
+// can-utils' cansend puts frames on the bus; the driver reads exactly those frames.
+TEST(SocketCan, ReadsWhatCansendSends) {
+    REQUIRE_VCAN(iface);
+    REQUIRE_CAN_UTILS();
+    SocketCanOptions opt;
+    opt.interface = iface;
+    SocketCan rx(opt);
+    for (const ToolFrame& t : tool_frames()) {
+        bool ok = false;
+        const std::string out = test_support::run("cansend " + iface + " " + t.text + " 2>&1", ok);
+        ASSERT_TRUE(ok) << "cansend " << t.text << ": " << out;
+        CanRead r;
+        CanReadStatus st = CanReadStatus::timeout;
+        ASSERT_TRUE(wait_until([&] {
+            st = rx.read(r, 10);
+            return st != CanReadStatus::timeout;
+        })) << t.text;
+        ASSERT_EQ(st, CanReadStatus::frame) << t.text;
+        EXPECT_EQ(r.frame, t.frame) << t.text;
+    }
+}
+
+// can-utils' candump sees the driver's frames as the frames it wrote.
+TEST(SocketCan, CandumpSeesWhatItWrites) {
+    REQUIRE_VCAN(iface);
+    REQUIRE_CAN_UTILS();
+    const auto log = std::filesystem::temp_directory_path() / ("vset-candump-" + std::to_string(::getpid()));
+    // In the background, three frames at most: the test repeats its frames until candump has them.
+    ASSERT_EQ(std::system(("timeout 30 candump -L -n 3 " + iface + " >" + log.string() + " 2>&1 &").c_str()), 0);
+    SocketCanOptions opt;
+    opt.interface = iface;
+    SocketCan tx(opt);
+    const std::vector<ToolFrame> frames = tool_frames();
+    std::vector<std::string> lines;
+    const bool got = wait_until(
+        [&] {
+            for (const ToolFrame& t : frames) {
+                tx.write(t.frame);
+            }
+            std::this_thread::sleep_for(std::chrono::milliseconds(20));
+            std::ifstream in(log);
+            lines.clear();
+            for (std::string l; std::getline(in, l);) {
+                lines.push_back(l);
+            }
+            return lines.size() >= 3;
+        },
+        20.0);
+    std::filesystem::remove(log);
+    ASSERT_TRUE(got) << "candump wrote " << lines.size() << " lines";
+    // Three consecutive frames of the repeated batch: each of ours once, "(<time>) <iface> <frame>".
+    std::set<std::string> seen;
+    for (const std::string& l : lines) {
+        std::istringstream in(l);
+        std::string stamp, dev, text;
+        in >> stamp >> dev >> text;
+        EXPECT_EQ(dev, iface) << l;
+        seen.insert(text);
+    }
+    std::set<std::string> want;
+    for (const ToolFrame& t : frames) {
+        want.insert(t.text);
+    }
+    EXPECT_EQ(seen, want);
 }
 
 TEST(SocketCanEncoderSource, StartsNodesAndDecodesOverVcan) {

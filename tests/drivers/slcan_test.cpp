@@ -16,8 +16,13 @@
 
 #include <gtest/gtest.h>
 
+#include "tests/support/run_tool.hpp"
+
 namespace vset::drivers {
 namespace {
+
+using test_support::have_tool;
+using test_support::run;
 
 using slcan::Line;
 
@@ -318,29 +323,6 @@ TEST(Candump, FormatsLikeCandump) {
     EXPECT_EQ(candump::format_line(l), "(1436509052.009713) can0 705#R");
     l.frame.length = 3;
     EXPECT_EQ(candump::format_line(l), "(1436509052.009713) can0 705#R3");
-}
-
-// Runs a shell command, returns its standard output (empty and `ok` false on failure).
-std::string run(const std::string& cmd, bool& ok) {
-    std::string out;
-    FILE* p = ::popen(cmd.c_str(), "r");
-    ok = p != nullptr;
-    if (!p) {
-        return out;
-    }
-    char buf[4096];
-    std::size_t n = 0;
-    while ((n = std::fread(buf, 1, sizeof buf, p)) > 0) {
-        out.append(buf, n);
-    }
-    ok = ::pclose(p) == 0;
-    return out;
-}
-
-bool have_tool(const char* name) {
-    bool ok = false;
-    (void)run(std::string("command -v ") + name + " >/dev/null 2>&1", ok);
-    return ok;
 }
 
 std::vector<CanFrame> sample_frames() {
