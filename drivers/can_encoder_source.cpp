@@ -355,9 +355,10 @@ void CanOpenMaster::on_open(MonoInstant now) {
 void CanOpenMaster::configure(std::size_t i, MonoInstant now) {
     Node& n = nodes_[i];
     n.last_config = now;
+    const bool was_in_flight = n.sdo_in_flight && !n.sdo.empty();
+    const PendingSdo in_flight = was_in_flight ? n.sdo.front() : PendingSdo{};
     n.sdo.clear();
     n.sdo_in_flight = false;
-    n.sdo_attempts = 0;
     if (n.cfg.cyclic_timer_ms != 0) {
         n.sdo.push_back({false, cia406::kCyclicTimer, n.cfg.cyclic_timer_ms, 2});
     }
@@ -369,6 +370,14 @@ void CanOpenMaster::configure(std::size_t i, MonoInstant now) {
     if (settings_.nmt_start == NmtStartMode::all) {
         all_start_pending_ = true;
     }
+    // A boot-up that crossed our request on the bus: the node may still answer it (SDO answers
+    // carry no transaction id), so the same request stays in flight, its timeout resending it if
+    // the node lost it, rather than going out twice and drawing a second answer to nothing.
+    if (was_in_flight && !n.sdo.empty() && n.sdo.front() == in_flight) {
+        n.sdo_in_flight = true;
+        return;
+    }
+    n.sdo_attempts = 0;
     send_next_sdo(i, now);
 }
 

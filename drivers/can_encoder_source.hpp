@@ -222,6 +222,7 @@ private:
         std::uint16_t index = 0;
         std::uint32_t value = 0;
         std::uint8_t size = 0;
+        bool operator==(const PendingSdo&) const = default;
     };
     struct Node {
         EncoderNode cfg;

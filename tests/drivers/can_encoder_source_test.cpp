@@ -443,6 +443,43 @@ TEST(CanOpenMaster, BootUpReconfiguresTheNode) {
     EXPECT_EQ(event(h.health(), "node boot-ups"), 1u);
 }
 
+// The node's boot-up crosses the master's first request on the bus (seen on vcan in the kernel
+// tier): the request is not sent twice, its one answer is taken, nothing is rejected.
+TEST(CanOpenMaster, BootUpCrossingTheRequestDoesNotSendItTwice) {
+    CanEncoderSettings s = pan_tilt();
+    s.nodes[1].cyclic_timer_ms = 10;
+    Harness h(s);
+    h.master.on_open(kT0);
+    ASSERT_EQ(h.sent.size(), 2u);  // node 2's cyclic timer written, node 1 started
+    expect_frame(h.sent[0], 0x602, {0x2B, 0x00, 0x62, 0x00, 0x0A, 0x00, 0x00, 0x00});
+    expect_frame(h.sent[1], 0x000, {0x01, 0x01});
+    h.master.on_frame(frame(0x702, {0x00}), at_ms(1));  // sent by the node before it saw the request
+    EXPECT_EQ(h.sent.size(), 2u);
+    h.master.on_frame(frame(0x582, {0x60, 0x00, 0x62, 0x00, 0, 0, 0, 0}), at_ms(2));
+    ASSERT_EQ(h.sent.size(), 3u);
+    expect_frame(h.sent[2], 0x000, {0x01, 0x02});
+    EXPECT_TRUE(h.health().rejected.empty());
+    EXPECT_EQ(event(h.health(), "node boot-ups"), 1u);
+}
+
+// ... and when the node did lose it in the reboot, the request's timeout sends it again.
+TEST(CanOpenMaster, BootUpThatLostTheRequestIsAnsweredAfterTheResend) {
+    CanEncoderSettings s = pan_tilt();
+    s.nodes[1].cyclic_timer_ms = 10;
+    Harness h(s);
+    h.master.on_open(kT0);
+    h.master.on_frame(frame(0x702, {0x00}), at_ms(1));
+    ASSERT_EQ(h.sent.size(), 2u);
+    (void)h.master.on_idle(at_ms(250));  // 200 ms without an answer
+    ASSERT_EQ(h.sent.size(), 3u);
+    expect_frame(h.sent[2], 0x602, {0x2B, 0x00, 0x62, 0x00, 0x0A, 0x00, 0x00, 0x00});
+    h.master.on_frame(frame(0x582, {0x60, 0x00, 0x62, 0x00, 0, 0, 0, 0}), at_ms(251));
+    ASSERT_EQ(h.sent.size(), 4u);
+    expect_frame(h.sent[3], 0x000, {0x01, 0x02});
+    EXPECT_TRUE(h.health().rejected.empty());
+    EXPECT_EQ(event(h.health(), "SDO timeouts"), 0u);
+}
+
 TEST(CanOpenMaster, PreOperationalHeartbeatStartsTheNodeAgain) {
     Harness h(pan_tilt());
     h.master.on_open(kT0);

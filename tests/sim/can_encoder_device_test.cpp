@@ -598,7 +598,13 @@ TEST(CanEncoderDevice, SocketCanRoundTripIsTheGroundTruth) {
     src.stop();
     src.drain(got);
     expect_ground_truth(dev, got);
-    EXPECT_TRUE(src.health().rejected.empty());
+    for (const auto& [reason, count] : src.health().rejected) {
+        std::string events;
+        for (const auto& [what, n] : src.health().events) {
+            events += " " + what + "=" + std::to_string(n);
+        }
+        ADD_FAILURE() << "rejected " << count << " frames: " << reason << "; events:" << events;
+    }
     EXPECT_EQ(event(src.health(), "timestamp fallbacks"), 0u);
     // Node replug over the real kernel bus: boot-up, SDO and NMT again.
     src.start();
