@@ -12,7 +12,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev
   libmodbus-dev libhidapi-dev libeigen3-dev libembree-dev libtinygltf-dev
   ffmpeg can-utils mbpoll
-  qemu-system-x86 busybox-static cpio kmod
+  qemu-system-x86 busybox-static cpio kmod linux-headers-amd64
 )
 
 install_missing() {

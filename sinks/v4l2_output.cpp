@@ -244,7 +244,9 @@ private:
                          std::to_string(got.fmt.pix.quantization) + "; consumers may show wrong colours");
         }
         stride_ = got.fmt.pix.bytesperline;
-        frame_bytes_ = got.fmt.pix.sizeimage;
+        // The picture's bytes, not sizeimage: v4l2loopback rounds sizeimage up to whole pages, and
+        // consumers (ffmpeg) drop a frame whose payload is not bytesperline x height.
+        frame_bytes_ = static_cast<std::size_t>(got.fmt.pix.bytesperline) * got.fmt.pix.height;
         field_ = got.fmt.pix.field;
 
         v4l2_streamparm parm = make_output_parm(format);

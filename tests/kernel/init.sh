@@ -2,9 +2,9 @@
 # /init of the kernel tier's guest (tests/kernel/run_guest.sh packs it into the initramfs).
 #
 # Mounts the host's root read-only over 9p at /host (cache=loose: nothing changes under a test
-# run, and page-cached libraries load much faster under software emulation), loads the kernel's virtual devices (vcan,
-# uhid, vivid), runs each line of /tests.list ("<directory> <binary> <gtest filter>") chrooted
-# into /host, and reports on the serial console, one line per test:
+# run, and page-cached libraries load much faster under software emulation), loads the kernel's
+# virtual devices (vcan, uhid, vivid) and v4l2loopback, runs each line of /tests.list
+# ("<directory> <binary> <gtest filter>") chrooted into /host, and reports on the serial console, one line per test:
 #   VSET-KTEST BOOTED <kernel release> <guest uptime>
 #   VSET-KTEST SETUP-FAILED <what>             a device could not be set up
 #   VSET-KTEST <PASS|FAIL|SKIP|CRASH> <Suite.Test>   CRASH: started, never finished
@@ -47,6 +47,8 @@ setup modprobe uhid
 setup modprobe hid-generic
 # V4L2: one vivid instance with a capture (/dev/video0) and an output (/dev/video1) node.
 setup modprobe vivid n_devs=1 node_types=0x101
+# v4l2loopback (built by run_guest.sh) as browsers need it: /dev/video9.
+setup modprobe v4l2loopback devices=1 video_nr=9 exclusive_caps=1 card_label=vset
 
 uptime_s() { cut -d' ' -f1 /proc/uptime; }
 say BOOTED "$(uname -r)" "$(uptime_s)s"

@@ -11,10 +11,11 @@
 #
 # What it does: installs qemu-system-x86, busybox-static, cpio and kmod from Debian when missing;
 # fetches the kernel image package (`apt-get download`, unpacked with `dpkg-deb -x`, not installed)
-# into <cache dir>; builds a busybox initramfs holding tests/kernel/init.sh and only the modules
-# it loads (with their modules.dep dependencies); boots it with the host's root shared read-only
-# over 9p; prints the guest's console. The kernel package, its vmlinuz and the initramfs stay cached
-# for reruns.
+# into <cache dir>; builds v4l2loopback from Debian's v4l2loopback-dkms source (downloaded, not
+# installed) against linux-headers-<version> (installed when missing); builds a busybox initramfs
+# holding tests/kernel/init.sh and only the modules it loads (with their modules.dep dependencies); boots it with the host's root shared read-only
+# over 9p; prints the guest's console. The kernel package, its vmlinuz, v4l2loopback.ko and the
+# initramfs stay cached for reruns.
 #
 # Environment: VSET_KERNEL_VERSION (e.g. 6.1.0-59-amd64; default: what linux-image-amd64 depends
 # on, or the cached one), VSET_GUEST_TIMEOUT (seconds, default 300).
@@ -86,9 +87,38 @@ fi
 echo "$version" >"$cache/version"
 vmlinuz=$cache/vmlinuz-$version
 
+# --- v4l2loopback, built from Debian's source against the same kernel's headers ----------------
+headers=/usr/src/linux-headers-$version
+if [ ! -f "$headers/Makefile" ]; then
+  sudo=()
+  if [ "$(id -u)" -ne 0 ]; then
+    sudo -n true 2>/dev/null || fail "linux-headers-$version is missing and there is no root to install it"
+    sudo=(sudo -n)
+  fi
+  say "installing linux-headers-$version"
+  DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y -qq --no-install-recommends \
+    "linux-headers-$version" >/dev/null || fail "installing linux-headers-$version failed"
+fi
+loopback=$cache/v4l2loopback-$version.ko
+if [ ! -f "$loopback" ]; then
+  say "building v4l2loopback for $version"
+  src=$cache/v4l2loopback-src
+  rm -rf "$src" "$cache"/v4l2loopback-dkms_*.deb
+  (cd "$cache" && apt-get download -q v4l2loopback-dkms >/dev/null 2>&1) || fail "apt-get download v4l2loopback-dkms failed"
+  mkdir -p "$src"
+  dpkg-deb -x "$cache"/v4l2loopback-dkms_*.deb "$src/deb"
+  cp -r "$src"/deb/usr/src/v4l2loopback-*/. "$src/"
+  make -s -C "$headers" M="$src" modules >"$src/build.log" 2>&1 || {
+    cat "$src/build.log"
+    fail "building v4l2loopback against $headers failed"
+  }
+  cp "$src/v4l2loopback.ko" "$loopback"
+  rm -rf "$src" "$cache"/v4l2loopback-dkms_*.deb
+fi
+
 # --- Initramfs: busybox, init.sh, the modules; rebuilt only when init.sh or this script change --
 initrd=$cache/initrd-$version.cpio.gz
-stamp=$(cat "$here/init.sh" "$0" | sha256sum | cut -c1-16)
+stamp=$(cat "$here/init.sh" "$0" "$loopback" | sha256sum | cut -c1-16)
 if [ ! -f "$initrd" ] || [ ! -f "$vmlinuz" ] || [ "$(cat "$initrd.stamp" 2>/dev/null)" != "$stamp" ]; then
   root=$cache/unpacked
   stage=$cache/initramfs
@@ -112,6 +142,8 @@ if [ ! -f "$initrd" ] || [ ! -f "$vmlinuz" ] || [ "$(cat "$initrd.stamp" 2>/dev/
       cp "$mods/$f" "$stage/lib/modules/$version/$f"
     done
   done
+  mkdir -p "$stage/lib/modules/$version/extra"
+  cp "$loopback" "$stage/lib/modules/$version/extra/v4l2loopback.ko"
   depmod -b "$stage" "$version"
   (cd "$stage" && find . | cpio -o -H newc --quiet | gzip -1) >"$initrd"
   echo "$stamp" >"$initrd.stamp"

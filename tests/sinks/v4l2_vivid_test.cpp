@@ -3,10 +3,8 @@
 // capture must be, byte for byte, one of the frames a correct sink writes (tests/sinks/pattern.hpp's
 // reference packing, not sinks/packing.cpp). Skipped without vivid; the kernel tier
 // (tests/kernel/run_guest.sh) loads it with a capture and an output node and runs these.
-#include <fcntl.h>
 #include <linux/v4l2-dv-timings.h>
 #include <poll.h>
-#include <sys/ioctl.h>
 #include <unistd.h>
 
 #include <gtest/gtest.h>
@@ -20,29 +18,13 @@
 
 #include "pattern.hpp"
 #include "sinks/v4l2_output.hpp"
+#include "v4l2_nodes.hpp"
 
 namespace vset::sinks {
 namespace {
 
-int xioctl(int fd, unsigned long request, void* arg) {
-    int r = 0;
-    do {
-        r = ::ioctl(fd, request, arg);
-    } while (r < 0 && errno == EINTR);
-    return r;
-}
-
-struct Fd {
-    explicit Fd(const std::string& path) : fd(::open(path.c_str(), O_RDWR | O_NONBLOCK | O_CLOEXEC)) {}
-    ~Fd() {
-        if (fd >= 0) {
-            ::close(fd);
-        }
-    }
-    Fd(const Fd&) = delete;
-    Fd& operator=(const Fd&) = delete;
-    int fd;
-};
+using test::Fd;
+using test::xioctl;
 
 struct VividNodes {
     std::string capture, output;
@@ -50,23 +32,7 @@ struct VividNodes {
 
 // vivid's first capture and output nodes (modprobe vivid n_devs=1 node_types=0x101), if loaded.
 std::optional<VividNodes> find_vivid() {
-    VividNodes n;
-    for (int i = 0; i < 64; ++i) {
-        const std::string path = "/dev/video" + std::to_string(i);
-        const Fd f(path);
-        v4l2_capability c{};
-        if (f.fd < 0 || xioctl(f.fd, VIDIOC_QUERYCAP, &c) < 0 ||
-            std::strcmp(reinterpret_cast<const char*>(c.driver), "vivid") != 0) {
-            continue;
-        }
-        const std::uint32_t caps = (c.capabilities & V4L2_CAP_DEVICE_CAPS) ? c.device_caps : c.capabilities;
-        if ((caps & V4L2_CAP_VIDEO_CAPTURE) && n.capture.empty()) {
-            n.capture = path;
-        }
-        if ((caps & V4L2_CAP_VIDEO_OUTPUT) && n.output.empty()) {
-            n.output = path;
-        }
-    }
+    VividNodes n{test::find_node("vivid", V4L2_CAP_VIDEO_CAPTURE), test::find_node("vivid", V4L2_CAP_VIDEO_OUTPUT)};
     if (n.capture.empty() || n.output.empty()) {
         return std::nullopt;
     }
