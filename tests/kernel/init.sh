@@ -30,7 +30,7 @@ setup mount -t 9p -o trans=virtio,version=9p2000.L,ro,cache=loose,msize=524288 h
 mount -t proc proc /host/proc
 mount -t sysfs sys /host/sys
 mount -t devtmpfs dev /host/dev
-mkdir -p /dev/pts /dev/shm
+mkdir -p /host/dev/pts /host/dev/shm
 mount -t devpts devpts /host/dev/pts
 mount -t tmpfs shm /host/dev/shm
 mount -t tmpfs tmp /host/tmp

@@ -22,10 +22,10 @@
 set -euo pipefail
 
 here=$(cd "$(dirname "$0")" && pwd)
-[ $# -ge 3 ] && [ $(($# % 2)) -eq 1 ] || {
+if [ $# -lt 3 ] || [ $(($# % 2)) -ne 1 ]; then
   echo "usage: $0 <cache dir> <test binary> <gtest filter> [<test binary> <gtest filter> ...]" >&2
   exit 64
-}
+fi
 cache=$1
 shift
 mkdir -p "$cache"
@@ -76,13 +76,13 @@ if [ -z "$version" ]; then
 fi
 # Cached: the package (about 70 MB) and its vmlinuz. The unpacked modules (about 400 MB) live only
 # while an initramfs is built.
-deb=$(ls "$cache"/linux-image-"$version"_*.deb 2>/dev/null | head -1 || true)
+deb=$(find "$cache" -maxdepth 1 -name "linux-image-${version}_*.deb" | head -1)
 if [ -z "$deb" ]; then
   say "fetching linux-image-$version"
   rm -f "$cache"/linux-image-*.deb "$cache"/vmlinuz-* "$cache"/initrd-*
   (cd "$cache" && apt-get download -q "linux-image-$version" >/dev/null 2>&1) ||
     fail "apt-get download linux-image-$version failed"
-  deb=$(ls "$cache"/linux-image-"$version"_*.deb)
+  deb=$(find "$cache" -maxdepth 1 -name "linux-image-${version}_*.deb" | head -1)
 fi
 echo "$version" >"$cache/version"
 vmlinuz=$cache/vmlinuz-$version
@@ -134,7 +134,7 @@ if [ ! -f "$initrd" ] || [ ! -f "$vmlinuz" ] || [ "$(cat "$initrd.stamp" 2>/dev/
   cp "$mods"/modules.builtin* "$mods"/modules.order "$stage/lib/modules/$version/"
   for m in "${modules[@]}"; do
     # modules.dep names files with '-' or '_' as built; modprobe treats them alike.
-    pattern=$(echo "$m" | sed 's/[-_]/[-_]/g')
+    pattern=${m//[-_]/[-_]}
     line=$(grep -E "(^|/)${pattern}\.ko(\.[a-z]+)?:" "$mods/modules.dep" | head -1)
     [ -n "$line" ] || fail "module $m is not in linux-image-$version"
     for f in ${line//:/}; do
