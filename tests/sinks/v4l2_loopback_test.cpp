@@ -1,6 +1,6 @@
 // V4L2 output into v4l2loopback (loaded with exclusive_caps=1, as browsers need it), read back by
 // an independent consumer: ffmpeg's v4l2 demuxer. Every frame ffmpeg hands over must be, byte for
-// byte, one of the frames a correct sink writes (tests/sinks/pattern.hpp's reference packing).
+// byte, the frame a correct sink writes (tests/sinks/pattern.hpp's reference packing).
 // Skipped without a v4l2loopback device or ffmpeg; the kernel tier (tests/kernel/run_guest.sh)
 // builds the module against Debian's kernel and runs this.
 #include <gtest/gtest.h>
@@ -40,14 +40,17 @@ TEST(V4l2Loopback, FfmpegReadsBackTheFramesTheSinkWrote) {
                         PackedFormat::yuyv, V4l2FieldMode::progressive);
     ASSERT_NO_THROW(sink.open(f));
 
+    // One picture in every frame: v4l2loopback lets a reader take the buffer the producer is
+    // refilling (its ring has no ownership), so frames of different pictures could tear into each
+    // other; with one picture a tear is invisible and any differing byte is the sink's.
+    constexpr std::int64_t kPicture = 7;
     std::atomic<bool> stop{false};
-    std::atomic<std::int64_t> fed{0};
     std::thread feeder([&] {
         for (std::int64_t n = 0; !stop; ++n) {
-            VideoField v = test::make_field(f, n);
+            VideoField v = test::make_field(f, kPicture);
+            v.index = n;
             v.capture = now_monotonic();  // the buffer timestamps consumers see must increase
-            sink.consume(v, test::make_matte(f, n));
-            fed = n + 1;
+            sink.consume(v, test::make_matte(f, kPicture));
             std::this_thread::sleep_for(std::chrono::milliseconds(30));  // pacing, not a timing check
         }
     });
@@ -81,23 +84,15 @@ TEST(V4l2Loopback, FfmpegReadsBackTheFramesTheSinkWrote) {
 
     const std::size_t frame_bytes = static_cast<std::size_t>(f.width) * f.height * 2;
     ASSERT_EQ(out.size(), 3 * frame_bytes) << "ffmpeg returned " << out.size() << " bytes: " << ffmpeg_said;
-    // Frame k's first luma byte is 16 + 29k mod 220, so it names k up to a multiple of 220.
+    const std::vector<std::uint8_t> want =
+        test::packed_reference(test::expected_frame(f, kPicture).picture, PackedFormat::yuyv);
     for (std::size_t i = 0; i < 3; ++i) {
         const auto* got = reinterpret_cast<const std::uint8_t*>(out.data()) + i * frame_bytes;
-        bool matched = false;
-        std::int64_t named = -1;
-        for (std::int64_t k = 0; k < fed && !matched; ++k) {
-            if (got[0] != test::y_at(k, 0, 0, 0)) {
-                continue;
-            }
-            named = k;
-            const std::vector<std::uint8_t> want =
-                test::packed_reference(test::expected_frame(f, k).picture, PackedFormat::yuyv);
-            matched = std::equal(want.begin(), want.end(), got);
+        std::size_t differ = 0;
+        for (std::size_t b = 0; b < frame_bytes; ++b) {
+            differ += got[b] != want[b];
         }
-        EXPECT_TRUE(matched) << "frame " << i << " read by ffmpeg is no frame the sink wrote (its first luma byte "
-                             << int{got[0]} << (named >= 0 ? " names written frame " + std::to_string(named) : "")
-                             << ")";
+        EXPECT_EQ(differ, 0u) << "frame " << i << " read by ffmpeg differs from the frame the sink wrote";
     }
 }
 
