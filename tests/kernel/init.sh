@@ -33,7 +33,24 @@ mount -t devtmpfs dev /host/dev
 mkdir -p /host/dev/pts /host/dev/shm
 mount -t devpts devpts /host/dev/pts
 mount -t tmpfs shm /host/dev/shm
+# A writable /tmp for the tests. A checkout under the host's /tmp (CI's clean clone may be one)
+# would vanish under it, so the host's /tmp stays reachable at /hosttmp and each test folder's
+# top directory under /tmp is bound back into the tmpfs (read-only, like the rest of the host).
+mkdir -p /hosttmp
+mount -o bind /host/tmp /hosttmp
 mount -t tmpfs tmp /host/tmp
+while read -r dir bin filter; do
+  case "$dir" in
+    /tmp/?*)
+      top=${dir#/tmp/}
+      top=${top%%/*}
+      if [ ! -d "/host/tmp/$top" ]; then
+        mkdir -p "/host/tmp/$top"
+        setup mount -o bind "/hosttmp/$top" "/host/tmp/$top"
+      fi
+      ;;
+  esac
+done </tests.list
 mount -t tmpfs run /host/run
 ip link set lo up
 
