@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "polygon_test_util.hpp"
 #include "render/compositor.hpp"
 #include "render/scene.hpp"
 #include "render/settings.hpp"
@@ -26,19 +27,9 @@ VideoFormat progressive(int width, int height) {
     return f;
 }
 
-tracking::Pose pose_at(const glm::dvec3& p, double pan_deg = 0.0) {
-    tracking::Pose pose;
-    pose.position = p;
-    pose.orientation = tracking::orientation_from_ptr({tracking::deg_to_rad(pan_deg), 0.0, 0.0});
-    return pose;
-}
+using test::pose_at;
 
-tracking::CameraState camera_at(const tracking::Pose& pose, double hfov) {
-    tracking::CameraState c;
-    c.pose = pose;
-    c.hfov = hfov;
-    return c;
-}
+using test::camera_at;
 
 // An image as the row-planar layout the backgrounds render, through 16-bit like the light field
 // holds it.

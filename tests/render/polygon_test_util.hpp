@@ -50,4 +50,21 @@ std::string config_error_key(F&& f) {
     return "(no error)";
 }
 
+// A pose at `p` turned by pan, tilt and roll in degrees.
+inline tracking::Pose pose_at(const glm::dvec3& p, double pan_deg = 0.0, double tilt_deg = 0.0, double roll_deg = 0.0) {
+    tracking::Pose pose;
+    pose.position = p;
+    pose.orientation = tracking::orientation_from_ptr(
+        {tracking::deg_to_rad(pan_deg), tracking::deg_to_rad(tilt_deg), tracking::deg_to_rad(roll_deg)});
+    return pose;
+}
+
+// A camera at `pose` with horizontal field of view `hfov` (radians).
+inline tracking::CameraState camera_at(const tracking::Pose& pose, double hfov) {
+    tracking::CameraState c;
+    c.pose = pose;
+    c.hfov = hfov;
+    return c;
+}
+
 }  // namespace vset::render::test

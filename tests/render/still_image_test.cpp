@@ -24,22 +24,9 @@
 namespace vset::render {
 namespace {
 
+using test::camera_at;
+using test::pose_at;
 using test::test_format;
-
-tracking::Pose pose_at(const glm::dvec3& p, double pan_deg = 0.0, double tilt_deg = 0.0, double roll_deg = 0.0) {
-    tracking::Pose pose;
-    pose.position = p;
-    pose.orientation = tracking::orientation_from_ptr(
-        {tracking::deg_to_rad(pan_deg), tracking::deg_to_rad(tilt_deg), tracking::deg_to_rad(roll_deg)});
-    return pose;
-}
-
-tracking::CameraState camera_at(const tracking::Pose& pose, double hfov) {
-    tracking::CameraState c;
-    c.pose = pose;
-    c.hfov = hfov;
-    return c;
-}
 
 // The photo through 16 bits (what the still holds), row-planar.
 cv::Mat quantised(const cv::Mat& linear_rgb) {
