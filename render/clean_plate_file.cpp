@@ -29,20 +29,16 @@ void save_clean_plate(const std::string& path, const CleanPlate& plate, const Vi
         throw std::invalid_argument("clean plate " + path + ": the plate is not a " + raster(format.width, rows) +
                                     " linear RGB field of " + format.name);
     }
-    cv::Mat frame(format.height, format.width, CV_16UC3);
+    // The fields interleaved into the frame, then OpenCV's conversions: scaled, rounded and
+    // clamped to 16 bits, and RGB to the BGR imwrite writes.
+    cv::Mat linear(format.height, format.width, CV_32FC3);
     for (int y = 0; y < format.height; ++y) {
-        const int parity = two ? y % 2 : 0;
-        const cv::Mat& field = parity == 1 && !plate.odd.empty() ? plate.odd : plate.even;
-        const int row = two ? y / 2 : y;
-        // OpenCV writes BGR: swap while scaling, clamped (saturate_cast) to 0..65535.
-        const auto* in = field.ptr<cv::Vec3f>(row);
-        auto* out = frame.ptr<cv::Vec3w>(y);
-        for (int x = 0; x < format.width; ++x) {
-            out[x] = cv::Vec3w(cv::saturate_cast<std::uint16_t>(in[x][2] * kScale),
-                               cv::saturate_cast<std::uint16_t>(in[x][1] * kScale),
-                               cv::saturate_cast<std::uint16_t>(in[x][0] * kScale));
-        }
+        const cv::Mat& field = two && y % 2 == 1 && !plate.odd.empty() ? plate.odd : plate.even;
+        field.row(two ? y / 2 : y).copyTo(linear.row(y));
     }
+    cv::Mat frame;
+    linear.convertTo(frame, CV_16UC3, kScale);
+    cv::cvtColor(frame, frame, cv::COLOR_RGB2BGR);
     bool ok = false;
     try {
         ok = cv::imwrite(path, frame, {cv::IMWRITE_PNG_COMPRESSION, 3});
@@ -73,21 +69,18 @@ CleanPlate load_clean_plate(const std::string& path, const VideoFormat& format) 
         throw std::runtime_error("clean plate " + path + ": " + raster(frame.cols, frame.rows) + ", but " +
                                  format.name + " is " + raster(format.width, format.height));
     }
-    const bool two = format.interlaced();
-    const int rows = format.field_height();
-    CleanPlate plate;
-    plate.even.create(rows, format.width, CV_32FC3);
-    if (two) {
-        plate.odd.create(rows, format.width, CV_32FC3);
+    cv::Mat linear;
+    cv::cvtColor(frame, linear, cv::COLOR_BGR2RGB);
+    linear.convertTo(linear, CV_32FC3, 1.0 / kScale);
+    if (!format.interlaced()) {
+        return CleanPlate{linear, {}};
     }
+    // Frame row 2r + p is field row r of parity p.
+    CleanPlate plate;
+    plate.even.create(format.field_height(), format.width, CV_32FC3);
+    plate.odd.create(format.field_height(), format.width, CV_32FC3);
     for (int y = 0; y < format.height; ++y) {
-        cv::Mat& field = two && y % 2 == 1 ? plate.odd : plate.even;
-        const auto* in = frame.ptr<cv::Vec3w>(y);
-        auto* out = field.ptr<cv::Vec3f>(two ? y / 2 : y);
-        for (int x = 0; x < format.width; ++x) {
-            out[x] = cv::Vec3f(static_cast<float>(in[x][2] / kScale), static_cast<float>(in[x][1] / kScale),
-                               static_cast<float>(in[x][0] / kScale));
-        }
+        linear.row(y).copyTo((y % 2 == 1 ? plate.odd : plate.even).row(y / 2));
     }
     return plate;
 }
