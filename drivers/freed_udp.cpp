@@ -1,9 +1,7 @@
 #include "drivers/freed_udp.hpp"
 
-#include <chrono>
 #include <cmath>
-#include <system_error>
-#include <thread>
+#include <utility>
 
 #include "config/reader.hpp"
 #include "drivers/freed_sample.hpp"
@@ -45,7 +43,7 @@ FreedUdpSource::~FreedUdpSource() {
 }
 
 void FreedUdpSource::start() {
-    if (thread_.joinable()) {
+    if (listener_.running()) {
         return;
     }
     UdpReceiverOptions o;
@@ -53,72 +51,37 @@ void FreedUdpSource::start() {
     o.port = settings_.port;
     o.allowed_senders = settings_.allowed_senders;
     o.buffer_size = kReceiveBuffer;
-    // Opened here, on the caller's thread, so a bind failure reaches the caller as DeviceError.
-    auto rx = std::make_unique<UdpReceiver>(o);
-    bound_port_.store(rx->port(), std::memory_order_release);
-    stop_requested_.store(false, std::memory_order_relaxed);
-    state_.store(State::waiting, std::memory_order_relaxed);
     publisher_.restart_timing();
-    thread_ = std::thread([this, r = std::move(rx)]() mutable { run(std::move(r)); });
+    UdpListener::Callbacks c;
+    c.datagram = [this](const Datagram& d) { handle_datagram(d); };
+    c.refused = [this](ReceiveStatus st) {
+        reject(st == ReceiveStatus::sender_not_allowed ? Reason::sender_not_allowed : Reason::too_large);
+    };
+    listener_.start(o, std::move(c));
 }
 
 void FreedUdpSource::stop() {
-    if (!thread_.joinable()) {
-        return;
-    }
-    stop_requested_.store(true, std::memory_order_relaxed);
-    thread_.join();
-    bound_port_.store(0, std::memory_order_release);
-    state_.store(State::stopped, std::memory_order_relaxed);
+    listener_.stop();
 }
 
-void FreedUdpSource::run(std::unique_ptr<UdpReceiver> rx) {
-    Datagram d;
-    while (!stop_requested_.load(std::memory_order_relaxed)) {
-        const ReceiveStatus st = rx->receive(d, kPollTimeoutMs);
-        switch (st) {
-            case ReceiveStatus::timeout:
-                continue;
-            case ReceiveStatus::error:
-                last_errno_.store(rx->last_error(), std::memory_order_relaxed);
-                state_.store(State::receive_error, std::memory_order_relaxed);
-                // A persistent error returns at once; pausing keeps it from spinning a core.
-                std::this_thread::sleep_for(std::chrono::milliseconds(kPollTimeoutMs));
-                continue;
-            case ReceiveStatus::sender_not_allowed:
-                frames_received_.fetch_add(1, std::memory_order_relaxed);
-                reject(Reason::sender_not_allowed);
-                continue;
-            case ReceiveStatus::truncated:
-                frames_received_.fetch_add(1, std::memory_order_relaxed);
-                reject(Reason::too_large);
-                continue;
-            case ReceiveStatus::datagram:
-                break;
-        }
-        frames_received_.fetch_add(1, std::memory_order_relaxed);
-        const freed::DecodeResult r = freed::decode_d1(d.bytes);
-        switch (r.reject) {
-            case freed::Reject::none:
-                break;
-            case freed::Reject::wrong_length:
-                reject(Reason::wrong_length);
-                continue;
-            case freed::Reject::wrong_type:
-                reject(Reason::wrong_type);
-                continue;
-            case freed::Reject::bad_checksum:
-                reject(Reason::bad_checksum);
-                continue;
-        }
-        const freed::D1& m = r.message;
-        if (settings_.camera_id != freed::kAnyCamera && m.camera != settings_.camera_id) {
-            reject(Reason::camera_mismatch);
-            continue;
-        }
-        publisher_.publish(m, d.received);
-        state_.store(State::running, std::memory_order_relaxed);
+void FreedUdpSource::handle_datagram(const Datagram& d) {
+    const freed::DecodeResult r = freed::decode_d1(d.bytes);
+    switch (r.reject) {
+        case freed::Reject::none:
+            break;
+        case freed::Reject::wrong_length:
+            return reject(Reason::wrong_length);
+        case freed::Reject::wrong_type:
+            return reject(Reason::wrong_type);
+        case freed::Reject::bad_checksum:
+            return reject(Reason::bad_checksum);
     }
+    const freed::D1& m = r.message;
+    if (settings_.camera_id != freed::kAnyCamera && m.camera != settings_.camera_id) {
+        return reject(Reason::camera_mismatch);
+    }
+    publisher_.publish(m, d.received);
+    listener_.mark_running();
 }
 
 void FreedUdpSource::drain(std::vector<tracking::TrackingSample>& out) {
@@ -127,24 +90,10 @@ void FreedUdpSource::drain(std::vector<tracking::TrackingSample>& out) {
 
 SourceHealth FreedUdpSource::health() const {
     SourceHealth h;
-    h.frames_received = frames_received_.load(std::memory_order_relaxed);
+    h.frames_received = listener_.frames_received();
     publisher_.fill_health(h);
     rejected_.fill(h.rejected);  // only reasons that occurred: a healthy source reports none
-    switch (state_.load(std::memory_order_relaxed)) {
-        case State::stopped:
-            h.state = "stopped";
-            break;
-        case State::waiting:
-            h.state = "waiting for data";
-            break;
-        case State::running:
-            h.state = "running";
-            break;
-        case State::receive_error:
-            h.state = "receive error: " +
-                      std::error_code(last_errno_.load(std::memory_order_relaxed), std::system_category()).message();
-            break;
-    }
+    h.state = listener_.state();
     return h;
 }
 

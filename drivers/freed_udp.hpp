@@ -9,12 +9,10 @@
 #pragma once
 
 #include <array>
-#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "core/time.hpp"
@@ -22,13 +20,12 @@
 #include "drivers/freed_sample.hpp"
 #include "drivers/named_counters.hpp"
 #include "drivers/source.hpp"
+#include "drivers/udp_listener.hpp"
 #include "tracking/arrival_dejitter.hpp"
 #include "tracking/lens.hpp"
 #include "tracking/sample.hpp"
 
 namespace vset::drivers {
-
-class UdpReceiver;
 
 struct FreedUdpSettings : FreedCommonSettings {
     std::string bind = "127.0.0.1";
@@ -45,8 +42,6 @@ public:
     static constexpr std::size_t kQueueCapacity = FreedPublisher::kQueueCapacity;
     // Big enough to tell an over-long FreeD datagram ("wrong length") from a stray large one.
     static constexpr std::size_t kReceiveBuffer = 512;
-    // How long the I/O thread waits in poll() before looking at the stop flag.
-    static constexpr int kPollTimeoutMs = 20;
 
     FreedUdpSource(std::string name, FreedUdpSettings settings);
     ~FreedUdpSource() override;
@@ -62,7 +57,7 @@ public:
     SourceHealth health() const override;
 
     // The bound port once started (differs from settings().port when that is 0), else 0.
-    std::uint16_t bound_port() const { return bound_port_.load(std::memory_order_acquire); }
+    std::uint16_t bound_port() const { return listener_.bound_port(); }
     // Accepted samples whose zoom lay outside the lens table (their hfov is clamped).
     std::uint64_t lens_clamped() const { return publisher_.lens_clamped(); }
     const FreedUdpSettings& settings() const { return settings_; }
@@ -78,22 +73,15 @@ public:
     };
 
 private:
-    enum class State : std::uint8_t { stopped, waiting, running, receive_error };
-
-    void run(std::unique_ptr<UdpReceiver> rx);
+    void handle_datagram(const Datagram& d);  // the I/O thread
     void reject(Reason r) { rejected_.add(r); }
 
     std::string name_;
     FreedUdpSettings settings_;
     FreedPublisher publisher_;
-    std::thread thread_;
-    std::atomic<bool> stop_requested_{false};
-    std::atomic<std::uint16_t> bound_port_{0};
-    std::atomic<State> state_{State::stopped};
-    std::atomic<int> last_errno_{0};
-    std::atomic<std::uint64_t> frames_received_{0};
     NamedCounters rejected_{"wrong length",       "wrong message type", "bad checksum",
                             "camera id mismatch", "sender not allowed", "datagram too large"};
+    UdpListener listener_;  // last: its thread stops before the members it calls into go
 };
 
 // The registry's factory for type "freed-udp".

@@ -2,10 +2,8 @@
 
 #include <time.h>
 
-#include <chrono>
 #include <cstdlib>
-#include <system_error>
-#include <thread>
+#include <utility>
 
 #include "config/reader.hpp"
 #include "drivers/udp_socket.hpp"
@@ -128,7 +126,7 @@ OpenTrackioSource::~OpenTrackioSource() {
 }
 
 void OpenTrackioSource::start() {
-    if (thread_.joinable()) {
+    if (listener_.running()) {
         return;
     }
     UdpReceiverOptions o;
@@ -138,58 +136,27 @@ void OpenTrackioSource::start() {
     o.buffer_size = kReceiveBuffer;
     o.multicast_group = settings_.multicast_group;
     o.interface_name = settings_.interface_name;
-    // Opened here, on the caller's thread, so a bind or join failure reaches the caller as DeviceError.
-    auto rx = std::make_unique<UdpReceiver>(o);
-    bound_port_.store(rx->port(), std::memory_order_release);
-    stop_requested_.store(false, std::memory_order_relaxed);
-    state_.store(State::waiting, std::memory_order_relaxed);
     publisher_.restart_timing();
     device_clock_.restart();
     reassembler_.flush();
     duplicates_.clear();
-    thread_ = std::thread([this, r = std::move(rx)]() mutable { run(std::move(r)); });
+    UdpListener::Callbacks c;
+    c.datagram = [this](const Datagram& d) { handle_datagram(d.bytes, d.received); };
+    c.refused = [this](ReceiveStatus st) {
+        reject(st == ReceiveStatus::sender_not_allowed ? Reason::sender_not_allowed : Reason::too_large);
+    };
+    c.idle = [this] {
+        if (reassembler_.in_progress() && now_monotonic() - last_segment_ > kIncompleteTimeout) {
+            reassembler_.flush();
+            reject(Reason::incomplete_payload);
+        }
+    };
+    // Binds and joins on this thread, so a failure reaches the caller as DeviceError.
+    listener_.start(o, std::move(c));
 }
 
 void OpenTrackioSource::stop() {
-    if (!thread_.joinable()) {
-        return;
-    }
-    stop_requested_.store(true, std::memory_order_relaxed);
-    thread_.join();
-    bound_port_.store(0, std::memory_order_release);
-    state_.store(State::stopped, std::memory_order_relaxed);
-}
-
-void OpenTrackioSource::run(std::unique_ptr<UdpReceiver> rx) {
-    Datagram d;
-    while (!stop_requested_.load(std::memory_order_relaxed)) {
-        const ReceiveStatus st = rx->receive(d, kPollTimeoutMs);
-        switch (st) {
-            case ReceiveStatus::timeout:
-                if (reassembler_.in_progress() && now_monotonic() - last_segment_ > kIncompleteTimeout) {
-                    reassembler_.flush();
-                    reject(Reason::incomplete_payload);
-                }
-                continue;
-            case ReceiveStatus::error:
-                last_errno_.store(rx->last_error(), std::memory_order_relaxed);
-                state_.store(State::receive_error, std::memory_order_relaxed);
-                std::this_thread::sleep_for(std::chrono::milliseconds(kPollTimeoutMs));
-                continue;
-            case ReceiveStatus::sender_not_allowed:
-                frames_received_.fetch_add(1, std::memory_order_relaxed);
-                reject(Reason::sender_not_allowed);
-                continue;
-            case ReceiveStatus::truncated:
-                frames_received_.fetch_add(1, std::memory_order_relaxed);
-                reject(Reason::too_large);
-                continue;
-            case ReceiveStatus::datagram:
-                break;
-        }
-        frames_received_.fetch_add(1, std::memory_order_relaxed);
-        handle_datagram(d.bytes, d.received);
-    }
+    listener_.stop();
 }
 
 void OpenTrackioSource::handle_datagram(std::span<const std::uint8_t> bytes, MonoInstant received) {
@@ -302,7 +269,7 @@ void OpenTrackioSource::handle_sample(const otio::Sample& m, MonoInstant receive
         }
     }
     publisher_.publish(s, received, device_time);
-    state_.store(State::running, std::memory_order_relaxed);
+    listener_.mark_running();
 }
 
 void OpenTrackioSource::drain(std::vector<tracking::TrackingSample>& out) {
@@ -311,26 +278,12 @@ void OpenTrackioSource::drain(std::vector<tracking::TrackingSample>& out) {
 
 SourceHealth OpenTrackioSource::health() const {
     SourceHealth h;
-    h.frames_received = frames_received_.load(std::memory_order_relaxed);
+    h.frames_received = listener_.frames_received();
     publisher_.fill_health(h);
     rejected_.fill(h.rejected);
     events_.fill(h.events);
     clock_health_.fill(h.events);
-    switch (state_.load(std::memory_order_relaxed)) {
-        case State::stopped:
-            h.state = "stopped";
-            break;
-        case State::waiting:
-            h.state = "waiting for data";
-            break;
-        case State::running:
-            h.state = "running";
-            break;
-        case State::receive_error:
-            h.state = "receive error: " +
-                      std::error_code(last_errno_.load(std::memory_order_relaxed), std::system_category()).message();
-            break;
-    }
+    h.state = listener_.state();
     return h;
 }
 

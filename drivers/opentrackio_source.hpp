@@ -64,12 +64,10 @@
 // timestamp", "implausible sample timestamp", and the publisher's.
 #pragma once
 
-#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "core/time.hpp"
@@ -78,13 +76,12 @@
 #include "drivers/sample_publisher.hpp"
 #include "drivers/source.hpp"
 #include "drivers/source_settings.hpp"
+#include "drivers/udp_listener.hpp"
 #include "tracking/device_clock.hpp"
 #include "tracking/mount.hpp"
 #include "tracking/sample.hpp"
 
 namespace vset::drivers {
-
-class UdpReceiver;
 
 enum class OpenTrackioTimestamps : std::uint8_t { arrival, ptp, device };
 
@@ -120,7 +117,6 @@ class OpenTrackioSource final : public TrackingSource {
 public:
     // A datagram can be 16 + 0x7FFF bytes; anything larger is counted as "datagram too large".
     static constexpr std::size_t kReceiveBuffer = opentrackio::kHeaderSize + opentrackio::kMaxSegmentPayload + 1;
-    static constexpr int kPollTimeoutMs = 20;
     // A segmented payload with no new segment for this long is given up ("incomplete payload").
     static constexpr Duration kIncompleteTimeout{1'000'000'000};
     // A PTP sample instant further than this from its arrival is not believed.
@@ -139,7 +135,7 @@ public:
     void drain(std::vector<tracking::TrackingSample>& out) override;
     SourceHealth health() const override;
 
-    std::uint16_t bound_port() const { return bound_port_.load(std::memory_order_acquire); }
+    std::uint16_t bound_port() const { return listener_.bound_port(); }
     // timestamps = "device": the tracker's clock rate against ours (ppm, + fast). Any thread.
     double device_clock_skew_ppm() const { return clock_health_.skew_ppm(); }
     const OpenTrackioSettings& settings() const { return settings_; }
@@ -178,9 +174,6 @@ public:
     void handle_datagram(std::span<const std::uint8_t> bytes, MonoInstant received);
 
 private:
-    enum class State : std::uint8_t { stopped, waiting, running, receive_error };
-
-    void run(std::unique_ptr<UdpReceiver> rx);
     void handle_sample(const opentrackio::Sample& m, MonoInstant received);
     void reject(Reason r) { rejected_.add(r); }
 
@@ -195,12 +188,6 @@ private:
     tracking::DeviceClockMap device_clock_;
     tracking::DeviceClockHealth clock_health_;
 
-    std::thread thread_;
-    std::atomic<bool> stop_requested_{false};
-    std::atomic<std::uint16_t> bound_port_{0};
-    std::atomic<State> state_{State::stopped};
-    std::atomic<int> last_errno_{0};
-    std::atomic<std::uint64_t> frames_received_{0};
     NamedCounters rejected_{
         "short header",         "bad identifier",           "length mismatch",   "bad checksum",
         "unsupported encoding", "vendor-specific encoding", "duplicate",         "stale segment",
@@ -209,6 +196,7 @@ private:
         "sender not allowed",   "datagram too large"};
     NamedCounters events_{"static blocks", "static only",         "segmented samples",
                           "hfov unknown",  "no sample timestamp", "implausible sample timestamp"};
+    UdpListener listener_;  // last: its thread stops before the members it calls into go
 };
 
 // The registry's factory for type "opentrackio".
