@@ -1,5 +1,7 @@
 #include "core/image.hpp"
 
+#include <algorithm>
+#include <cstddef>
 #include <stdexcept>
 
 namespace vset {
@@ -14,9 +16,9 @@ void Image422::create(int width, int height) {
 }
 
 void Image422::fill(std::uint8_t yv, std::uint8_t cbv, std::uint8_t crv) {
-    y.setTo(yv);
-    cb.setTo(cbv);
-    cr.setTo(crv);
+    fill_rows(y, yv);
+    fill_rows(cb, cbv);
+    fill_rows(cr, crv);
 }
 
 void Image422::copy_to(Image422& dst) const {
@@ -59,6 +61,26 @@ void extract_field(const Image422& frame, int parity, Image422& field) {
     extract_plane(frame.y, parity, field.y);
     extract_plane(frame.cb, parity, field.cb);
     extract_plane(frame.cr, parity, field.cr);
+}
+
+namespace {
+template <class T>
+void fill_rows_of(cv::Mat& m, int depth, T v) {
+    CV_Assert(m.depth() == depth);
+    const auto n = static_cast<std::size_t>(m.cols) * static_cast<std::size_t>(m.channels());
+    for (int r = 0; r < m.rows; ++r) {
+        T* p = m.ptr<T>(r);
+        std::fill(p, p + n, v);
+    }
+}
+}  // namespace
+
+void fill_rows(cv::Mat m, std::uint8_t v) {
+    fill_rows_of(m, CV_8U, v);
+}
+
+void fill_rows(cv::Mat m, float v) {
+    fill_rows_of(m, CV_32F, v);
 }
 
 }  // namespace vset

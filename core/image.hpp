@@ -34,6 +34,12 @@ struct VideoField {
     Image422 image;       // width x field_height
 };
 
+// Sets every element of `m` (a CV_8U or CV_32F matrix, or a ROI of one; any channel count) to
+// `v`, row by row (`m` is a header: its pixels are written). cv::Mat::setTo takes a heap buffer whenever a block
+// exceeds about 1 KB: this never allocates, for the clears the field loop does every field.
+void fill_rows(cv::Mat m, std::uint8_t v);
+void fill_rows(cv::Mat m, float v);
+
 // Weaves two fields into a frame (top field on even lines), or splits a frame into a field.
 void weave_field(const Image422& field, int parity, Image422& frame);
 void extract_field(const Image422& frame, int parity, Image422& field);

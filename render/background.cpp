@@ -8,6 +8,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "core/parallel.hpp"
 #include "render/panorama.hpp"
 
 namespace vset::render {
@@ -35,7 +36,7 @@ void render_background_planar(Background& background, const tracking::CameraStat
     if (depth != nullptr) {
         depth->create(rows, width, CV_32FC1);
     }
-    cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
+    vset::parallel_for(cv::Range(0, kBands), [&](const cv::Range& bands) {
         for (int band = bands.start; band < bands.end; ++band) {
             float* s = scratch.data() + per_band * static_cast<std::size_t>(band);
             for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {

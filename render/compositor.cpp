@@ -6,6 +6,8 @@
 
 #include <opencv2/core/hal/intrin.hpp>
 
+#include "core/parallel.hpp"
+
 namespace vset::render {
 
 namespace {
@@ -167,7 +169,7 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
 
     const auto w = static_cast<std::size_t>(width);
     const bool general = general_path();
-    cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
+    vset::parallel_for(cv::Range(0, kBands), [&](const cv::Range& bands) {
         for (int band = bands.start; band < bands.end; ++band) {
             float* s = scratch_.data() + band_floats_ * static_cast<std::size_t>(band);
             float* __restrict lr = s;

@@ -7,6 +7,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "core/parallel.hpp"
 #include "render/scene.hpp"
 
 namespace vset::render {
@@ -136,7 +137,7 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
         }
         return;
     }
-    cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
+    vset::parallel_for(cv::Range(0, rows_), [&](const cv::Range& rr) {
         for (int r = rr.start; r < rr.end; ++r) {
             float* s = sigma_.ptr<float>(r);
             const float* z = depth.ptr<float>(r);
@@ -182,7 +183,7 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
         if (!sharp) {
             // This level's weights and weighted colour at full resolution, then (reduced,) blurred by
             // what the reduction and the bilinear read-back have not already blurred, and back up.
-            cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
+            vset::parallel_for(cv::Range(0, rows_), [&](const cv::Range& rr) {
                 for (int r = rr.start; r < rr.end; ++r) {
                     const float* s = sigma_.ptr<float>(r);
                     const float* set = planar_set.ptr<float>(r);
@@ -222,7 +223,7 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
             }
             ++levels_used_;
         }
-        cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
+        vset::parallel_for(cv::Range(0, rows_), [&](const cv::Range& rr) {
             for (int r = rr.start; r < rr.end; ++r) {
                 const float* s = sigma_.ptr<float>(r);
                 const float* set = planar_set.ptr<float>(r);
@@ -323,7 +324,7 @@ cv::Mat reference_depth_of_field(const DepthOfFieldSettings& s, const VideoForma
     }
     cv::Mat out = planar_set.clone();
     const int step = std::max(1, row_step);
-    cv::parallel_for_(cv::Range(0, (rows + step - 1) / step), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, (rows + step - 1) / step), [&](const cv::Range& range) {
         for (int i = range.start; i < range.end; ++i) {
             const int r = i * step;
             for (int x = 0; x < width; ++x) {

@@ -11,6 +11,7 @@
 #include <glm/geometric.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/parallel.hpp"
 #include "render/quad_raster.hpp"
 #include "render/video_polygon.hpp"
 
@@ -28,7 +29,7 @@ cv::Mat reference_screen_coverage(const GarbageMatteSettings& settings, const Vi
     const FieldLines lines = field_lines(format, parity);
     cv::Mat out(format.field_height(), format.width, CV_32FC1);
     const float share = 1.f / static_cast<float>(rays * rays);
-    cv::parallel_for_(cv::Range(0, out.rows), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, out.rows), [&](const cv::Range& range) {
         for (int r = range.start; r < range.end; ++r) {
             for (int x = 0; x < out.cols; ++x) {
                 int in = 0;
@@ -84,13 +85,13 @@ void GarbageMattePass::begin_field(const tracking::CameraState& camera, int pari
     if (!camera_usable(camera)) {
         // No pinhole, no screen to place: keep what the keyer keyed rather than cut it all.
         ++stats_.unusable_camera;
-        matte_.setTo(255);
+        fill_rows(matte_, std::uint8_t{255});
         std::fill(row_open_.begin(), row_open_.end(), std::uint8_t{1});
         return;
     }
     const tracking::Intrinsics k = intrinsics_of(camera, format_);
     const FieldLines lines = field_lines(format_, parity);
-    matte_.setTo(0);
+    fill_rows(matte_, std::uint8_t{0});
     for (const QuadPlane& plane : planes_) {
         const cv::Matx33d to_frame = plane_to_frame(k, camera.pose, plane.origin, plane.axis_a, plane.axis_b);
         std::array<cv::Point2d, 8> pts;

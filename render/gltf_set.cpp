@@ -15,6 +15,8 @@
 #include <glm/mat3x3.hpp>
 #include <glm/mat4x4.hpp>
 
+#include "core/parallel.hpp"
+
 namespace vset::render {
 
 namespace {
@@ -796,7 +798,7 @@ void GltfSet::render_planar(const tracking::CameraState& camera, const VideoForm
     if (depth != nullptr) {
         depth->create(rays.rows, width, CV_32FC1);
     }
-    cv::parallel_for_(cv::Range(0, rays.rows), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, rays.rows), [&](const cv::Range& range) {
         for (int r = range.start; r < range.end; ++r) {
             float* red = out.ptr<float>(r);
             float* green = red + width;

@@ -13,6 +13,7 @@
 #include <glm/matrix.hpp>
 
 #include "config/reader.hpp"
+#include "core/parallel.hpp"
 #include "render/texture16.hpp"
 
 namespace vset::render {
@@ -272,7 +273,7 @@ void LightField::prepare(const tracking::CameraState& camera, const VideoFormat&
         row_clamped_.resize(static_cast<std::size_t>(grid_rows_));
         row_parallel_.resize(static_cast<std::size_t>(grid_rows_));
     }
-    cv::parallel_for_(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
         for (int i = range.start; i < range.end; ++i) {
             const double cz = -(l.frame_v(static_cast<double>(i) * step) - l.k.cy) / l.k.fy;
             const std::size_t at = static_cast<std::size_t>(i) * static_cast<std::size_t>(grid_cols_);

@@ -12,6 +12,7 @@
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/parallel.hpp"
 #include "render/video_polygon.hpp"
 
 namespace vset::render {
@@ -51,7 +52,7 @@ cv::Mat reference_visibility(const OcclusionSettings& settings, const std::vecto
     const glm::dvec3 eye = camera.pose.position;
     const glm::dvec3 forward = glm::normalize(camera.pose.orientation) * glm::dvec3(0.0, 1.0, 0.0);
     const float share = 1.f / static_cast<float>(rays * rays);
-    cv::parallel_for_(cv::Range(0, out.rows), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, out.rows), [&](const cv::Range& range) {
         for (int r = range.start; r < range.end; ++r) {
             for (int x = 0; x < out.cols; ++x) {
                 float sum = 0.f;
@@ -131,7 +132,7 @@ void OcclusionPass::clear_matte() {
     if (dirty_.empty()) {
         return;
     }
-    matte_(dirty_).setTo(255);
+    fill_rows(matte_(dirty_), std::uint8_t{255});
     std::fill(row_open_.begin() + dirty_.y, row_open_.begin() + dirty_.y + dirty_.height, std::uint8_t{1});
     dirty_ = {};
 }

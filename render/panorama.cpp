@@ -14,6 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/colour.hpp"
+#include "core/parallel.hpp"
 #include "render/texture16.hpp"
 
 namespace vset::render {
@@ -179,7 +180,7 @@ void Panorama::build_grid(const tracking::CameraState& camera, const VideoFormat
     }
     const double w = width_;
     const double h = height_;
-    cv::parallel_for_(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
         for (int i = range.start; i < range.end; ++i) {
             const double cz = -(l.frame_v(static_cast<double>(i) * step) - l.k.cy) / l.k.fy;
             float* gx = grid_x_.data() + static_cast<std::size_t>(i) * grid_cols_;
@@ -285,7 +286,7 @@ void Panorama::render(const tracking::CameraState& camera, const VideoFormat& fo
     if (band_scratch_.size() < per_band * kBands) {
         band_scratch_.resize(per_band * kBands);
     }
-    cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
+    vset::parallel_for(cv::Range(0, kBands), [&](const cv::Range& bands) {
         for (int band = bands.start; band < bands.end; ++band) {
             float* s = band_scratch_.data() + per_band * static_cast<std::size_t>(band);
             float* pr = s + 2 * w;
@@ -524,7 +525,7 @@ Panorama make_builtin_panorama(int width, int map_step) {
     const int height = width / 2;
     cv::Mat rgb16(height, width, CV_16UC3);
     const double ta = kTwoPi / width;
-    cv::parallel_for_(cv::Range(0, height), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, height), [&](const cv::Range& range) {
         for (int j = range.start; j < range.end; ++j) {
             const double lat = (0.5 - (j + 0.5) / height) * kPi;
             auto* row = rgb16.ptr<std::uint16_t>(j);

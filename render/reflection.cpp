@@ -14,6 +14,8 @@
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/parallel.hpp"
+
 namespace vset::render {
 
 namespace {
@@ -215,9 +217,8 @@ void ReflectionPass::begin_field(const tracking::CameraState& camera, int parity
     ++stats_.fields;
     active_ = false;
     if (!map_area_.empty()) {
-        map_(map_area_).setTo(cv::Scalar::all(0.0));
-        rows_h_(cv::Rect(span_begin_, map_area_.y, span_end_ - span_begin_, map_area_.height))
-            .setTo(cv::Scalar::all(0.0));
+        fill_rows(map_(map_area_), 0.f);
+        fill_rows(rows_h_(cv::Rect(span_begin_, map_area_.y, span_end_ - span_begin_, map_area_.height)), 0.f);
         map_area_ = {};
     }
     if (!have_source_) {
@@ -303,7 +304,7 @@ bool ReflectionPass::reflect(const tracking::CameraState& camera, int parity, co
     const double opacity = settings_.opacity;
     const double inv_fade = settings_.fade_m > 0.0 ? 1.0 / settings_.fade_m : 0.0;
     std::atomic<bool> any{false};
-    cv::parallel_for_(cv::Range(0, roi.height), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, roi.height), [&](const cv::Range& range) {
         bool local_any = false;
         for (int j = range.start; j < range.end; ++j) {
             float* w = warped.ptr<float>(j);
@@ -354,7 +355,7 @@ void ReflectionPass::reduce_source(const cv::Rect& window) {
     // Source row j: the mean of field rows j * resolution ... (the last: of those left).
     const int res = settings_.resolution;
     const int n = 4 * window.width;
-    cv::parallel_for_(cv::Range(window.y, window.y + window.height), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(window.y, window.y + window.height), [&](const cv::Range& range) {
         for (int j = range.start; j < range.end; ++j) {
             float* __restrict out = source_.ptr<float>(j) + 4 * window.x;
             const int r0 = j * res;
@@ -386,7 +387,7 @@ void ReflectionPass::upsample_rows() {
     span_begin_ = std::max(0, static_cast<int>(std::floor((map_area_.x - 1) * raster_.scale_x))) & ~3;
     span_end_ =
         std::min(raster_.width, static_cast<int>(std::ceil((map_area_.x + map_area_.width + 1) * raster_.scale_x)));
-    cv::parallel_for_(cv::Range(map_area_.y, map_area_.y + map_area_.height), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(map_area_.y, map_area_.y + map_area_.height), [&](const cv::Range& range) {
         for (int j = range.start; j < range.end; ++j) {
             const float* m = map_.ptr<float>(j);
             float* out = rows_h_.ptr<float>(j);
@@ -504,7 +505,7 @@ cv::Mat reference_reflection(const ReflectionSettings& reflection, const TalentS
             }
         }
     };
-    cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, rows), [&](const cv::Range& range) {
         for (int r = range.start; r < range.end; ++r) {
             for (int c = 0; c < width; ++c) {
                 const glm::dvec3 d = tracking::ray_direction(k, q, c + 0.5, lines.a * (r + 0.5) + lines.b);

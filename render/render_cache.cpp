@@ -10,6 +10,8 @@
 #include <glm/geometric.hpp>
 #include <glm/matrix.hpp>
 
+#include "core/parallel.hpp"
+
 namespace vset::render {
 
 namespace {
@@ -143,7 +145,7 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
         std::fill(depth_.begin(), depth_.end(), std::numeric_limits<float>::infinity());
         std::fill(traced_.begin(), traced_.end(), 0);
         const Projector into(rays);
-        cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+        vset::parallel_for(cv::Range(0, rows), [&](const cv::Range& range) {
             const auto end = static_cast<std::size_t>(range.end) * static_cast<std::size_t>(width);
             for (auto i = static_cast<std::size_t>(range.start) * static_cast<std::size_t>(width); i < end; ++i) {
                 const Sample& s = samples_[i];
@@ -169,7 +171,7 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
         // no shading.
         const GltfSet& traced_set = *set_;
         const Projector from(last_rays_);
-        cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+        vset::parallel_for(cv::Range(0, rows), [&](const cv::Range& range) {
             for (int r = range.start; r < range.end; ++r) {
                 for (int c = 0; c < width; ++c) {
                     Sample& hole = next_[static_cast<std::size_t>(r * width + c)];
@@ -214,7 +216,7 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
         pick_evenly(holes, [&](std::size_t i) { return next_[i].valid == 0; });
         // Then the edges: where the picture changes sharply a sample off its pixel's ray shows
         // the wrong side (most of a reprojected field's error), evenly spread.
-        cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+        vset::parallel_for(cv::Range(0, rows), [&](const cv::Range& range) {
             for (int r = range.start; r < range.end; ++r) {
                 int count = 0;
                 for (int c = 0; c < width; ++c) {
@@ -268,7 +270,7 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
     stats_.traced = static_cast<int>(trace_list_.size());
 
     const GltfSet& set = *set_;
-    cv::parallel_for_(cv::Range(0, static_cast<int>(trace_list_.size())), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, static_cast<int>(trace_list_.size())), [&](const cv::Range& range) {
         for (int i = range.start; i < range.end; ++i) {
             const int pixel = trace_list_[static_cast<std::size_t>(i)];
             trace(set, rays, pixel, next_[static_cast<std::size_t>(pixel)]);
@@ -276,7 +278,7 @@ void RenderCache::render_planar(const tracking::CameraState& camera, const Video
     });
 
     // Holes left untraced show the nearest reprojected or traced pixel of the row.
-    cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, rows), [&](const cv::Range& range) {
         for (int r = range.start; r < range.end; ++r) {
             Sample* row = next_.data() + static_cast<std::size_t>(r) * static_cast<std::size_t>(width);
             float* red = out.ptr<float>(r);

@@ -13,6 +13,7 @@
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/parallel.hpp"
 #include "render/video_polygon.hpp"
 
 namespace vset::render {
@@ -296,7 +297,7 @@ void ShadowPass::begin_field(const tracking::CameraState& camera, int parity) {
     active_ = false;
     // Clear what the previous field left.
     if (!map_area_.empty()) {
-        map_(map_area_).setTo(0.f);
+        fill_rows(map_(map_area_), 0.f);
         map_area_ = {};
     }
     std::fill(low_span_.begin(), low_span_.end(), Span{});
@@ -439,7 +440,7 @@ bool ShadowPass::cast(const tracking::CameraState& camera, int parity, const tra
     std::array<double, kBands> band_weight{};
     std::array<double, kBands> band_weighted_sigma{};
     const cv::Matx33d d0e1 = d0 * e1;  // third row: the matte camera's depth sign
-    cv::parallel_for_(cv::Range(0, kBands), [&](const cv::Range& bands) {
+    vset::parallel_for(cv::Range(0, kBands), [&](const cv::Range& bands) {
         for (int band = bands.start; band < bands.end; ++band) {
             double local_max = 0.0, weight = 0.0, weighted = 0.0;
             for (int j = roi_.height * band / kBands; j < roi_.height * (band + 1) / kBands; ++j) {
@@ -538,14 +539,14 @@ void ShadowPass::combine() {
     const float step = levels > 1 ? max_sigma_x_ / static_cast<float>(levels - 1) : 1.f;
     const float last = static_cast<float>(levels - 1);
     if (levels == 1) {
-        pos_.setTo(0.f);
+        fill_rows(pos_, 0.f);
     } else {
         const auto position = [=](auto sigma, auto inv_step, auto top, auto below_top, auto one, auto two) {
             const auto u = min_of(sigma * inv_step, top);
             const auto k = min_of(floor_of(u), below_top);
             return k + min_of(one, (u * u - k * k) / (two * k + one));
         };
-        cv::parallel_for_(cv::Range(0, pos_.rows), [&](const cv::Range& range) {
+        vset::parallel_for(cv::Range(0, pos_.rows), [&](const cv::Range& range) {
             const cv::v_float32x4 inv = cv::v_setall_f32(1.f / step), top = cv::v_setall_f32(last),
                                   below = cv::v_setall_f32(last - 1.f), one = cv::v_setall_f32(1.f),
                                   two = cv::v_setall_f32(2.f);
@@ -571,7 +572,7 @@ void ShadowPass::combine() {
         const cv::Mat& src = sharp ? hard_ : level;
         const auto fk = static_cast<float>(k);
         // acc += max(0, 1 - |p - k|) * level (the hat of level k).
-        cv::parallel_for_(cv::Range(0, acc_.rows), [&](const cv::Range& range) {
+        vset::parallel_for(cv::Range(0, acc_.rows), [&](const cv::Range& range) {
             const cv::v_float32x4 vk = cv::v_setall_f32(fk), one = cv::v_setall_f32(1.f), zero = cv::v_setzero_f32();
             for (int j = range.start; j < range.end; ++j) {
                 const float* p = pos_.ptr<float>(j);
@@ -633,7 +634,7 @@ void ShadowPass::upsample_rows() {
             ready_span_[static_cast<std::size_t>(j)] = ready;
         }
     }
-    cv::parallel_for_(cv::Range(j_begin, std::max(j_begin, j_end)), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(j_begin, std::max(j_begin, j_end)), [&](const cv::Range& range) {
         for (int j = range.start; j < range.end; ++j) {
             const Span& ready = ready_span_[static_cast<std::size_t>(j)];
             const float* m = map_.ptr<float>(j);
@@ -768,7 +769,7 @@ cv::Mat reference_shadow(const ShadowSettings& shadow, const TalentSettings& tal
     cv::Mat hard(rows + 2 * my, width + 2 * mx, CV_64FC1);
     cv::Mat sig_x(rows, width, CV_64FC1);
     cv::Mat sig_y(rows, width, CV_64FC1);
-    cv::parallel_for_(cv::Range(-my, rows + my), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(-my, rows + my), [&](const cv::Range& range) {
         for (int r = range.start; r < range.end; ++r) {
             for (int c = -mx; c < width + mx; ++c) {
                 double h, sx, sy;
@@ -781,7 +782,7 @@ cv::Mat reference_shadow(const ShadowSettings& shadow, const TalentSettings& tal
             }
         }
     });
-    cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, rows), [&](const cv::Range& range) {
         std::vector<double> gx(static_cast<std::size_t>(2 * mx + 1));
         for (int r = range.start; r < range.end; ++r) {
             for (int c = 0; c < width; ++c) {

@@ -13,6 +13,7 @@
 #include <glm/matrix.hpp>
 
 #include "config/reader.hpp"
+#include "core/parallel.hpp"
 #include "render/texture16.hpp"
 
 namespace vset::render {
@@ -178,7 +179,7 @@ void StillImage::prepare(const tracking::CameraState& camera, const VideoFormat&
     }
     // Homogeneous coordinates keep float precision best at a common scale near 1.
     const double scale = 1.0 / std::max(1e-300, std::abs(map[1][2]) + std::abs(map[0][2]) + std::abs(map[2][2]));
-    cv::parallel_for_(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
         for (int i = range.start; i < range.end; ++i) {
             const double cz = -(l.frame_v(static_cast<double>(i) * step) - l.k.cy) / l.k.fy;
             const std::size_t at = static_cast<std::size_t>(i) * static_cast<std::size_t>(grid_cols_);

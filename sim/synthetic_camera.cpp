@@ -1,5 +1,6 @@
 #include "sim/synthetic_camera.hpp"
 
+#include "core/parallel.hpp"
 #include "sim/sample_random.hpp"
 
 #include <algorithm>
@@ -1011,7 +1012,7 @@ void SyntheticCamera::render_views(const tracking::CameraState& cam, std::span<c
             }
         };
         if (parallel_) {
-            cv::parallel_for_(cv::Range(0, kStripes), stripes, kStripes);
+            vset::parallel_for(cv::Range(0, kStripes), stripes, kStripes);
         } else {
             stripes(cv::Range(0, kStripes));
         }

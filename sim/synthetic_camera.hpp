@@ -37,6 +37,7 @@
 
 #include "core/colour.hpp"
 #include "core/image.hpp"
+#include "core/parallel.hpp"
 #include "core/row_codec.hpp"
 #include "core/video_format.hpp"
 #include "tracking/camera.hpp"

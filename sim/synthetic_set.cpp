@@ -17,6 +17,7 @@
 
 #include "config/reader.hpp"
 #include "core/colour.hpp"
+#include "core/parallel.hpp"
 #include "render/background.hpp"
 #include "render/shadow_settings.hpp"
 
@@ -176,7 +177,7 @@ void SyntheticSet::render_planar(const tracking::CameraState& camera, const Vide
     const render::FieldLens l = render::field_lens(camera, format, parity, "synthetic set");
     const glm::dmat3 rot = glm::mat3_cast(glm::normalize(camera.pose.orientation));
     out.create(l.rows, 3 * l.width, CV_32FC1);
-    cv::parallel_for_(cv::Range(0, l.rows), [&](const cv::Range& range) {
+    vset::parallel_for(cv::Range(0, l.rows), [&](const cv::Range& range) {
         for (int r = range.start; r < range.end; ++r) {
             const double cz = -(l.frame_v(r) - l.k.cy) / l.k.fy;
             float* o = out.ptr<float>(r);

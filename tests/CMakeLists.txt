@@ -67,3 +67,11 @@ add_test(NAME kernel_tier
                  $<TARGET_FILE:test_sim> "CanEncoderDevice.SocketCan*:HidDevice.*"
                  $<TARGET_FILE:test_sinks> "V4l2*:*VividLoop.*")
 set_tests_properties(kernel_tier PROPERTIES LABELS kernel SKIP_RETURN_CODE 77 TIMEOUT 600 RUN_SERIAL TRUE)
+
+# Issue 10: the steady state allocates nothing per field (tests/alloc). The program replaces
+# malloc to count allocations, so it is a program of its own.
+file(GLOB alloc_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/alloc/*.cpp)
+add_executable(test_alloc ${alloc_sources})
+target_link_libraries(test_alloc PRIVATE vset_render vset_sim vset_config GTest::gtest_main vset_warnings)
+target_compile_definitions(test_alloc PRIVATE VSET_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+gtest_discover_tests(test_alloc DISCOVERY_TIMEOUT 60 PROPERTIES LABELS alloc)

@@ -7,6 +7,7 @@
 #include <glm/geometric.hpp>
 
 #include "config/reader.hpp"
+#include "core/parallel.hpp"
 
 namespace vset::tracking {
 
@@ -226,7 +227,7 @@ cv::Mat GridBoard::print(double dpi, bool tones) const {
     constexpr int kSub = 4;
     const double sx = width_m() / w, sy = height_m() / h;
     cv::Mat grey(h, w, CV_8UC1);
-    cv::parallel_for_(cv::Range(0, h), [&](const cv::Range& rows) {
+    vset::parallel_for(cv::Range(0, h), [&](const cv::Range& rows) {
         for (int r = rows.start; r < rows.end; ++r) {
             auto* out = grey.ptr<std::uint8_t>(r);
             for (int c = 0; c < w; ++c) {
