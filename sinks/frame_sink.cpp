@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <pthread.h>
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <csignal>
@@ -80,7 +81,7 @@ void FrameSink::open(const VideoFormat& format) {
 
     const auto n = static_cast<std::size_t>(options_.queue_frames);
     pool_.resize(n);
-    for (Frame& f : pool_) {
+    const auto blank = [this](Frame& f) {
         if (options_.content == SinkContent::program) {
             f.picture.create(format_.width, format_.height);
             f.picture.fill(16, 128, 128);
@@ -88,7 +89,22 @@ void FrameSink::open(const VideoFormat& format) {
             f.matte.create(format_.height, format_.width, CV_8UC1);
             f.matte.setTo(0);
         }
+        f.filler = false;
+    };
+    for (Frame& f : pool_) {
+        blank(f);
     }
+    if (options_.fill != IdleFill::none) {
+        // SEAM(core/slate): black (a transparent key for matte sinks) until core/slate.{hpp,cpp}
+        // offers the colour-bar slate; fill slate_ from it here, once per open().
+        blank(slate_);
+        slate_.fields = 3;
+        blank(last_);
+        last_.fields = 3;
+    }
+    frame_period_ =
+        Duration{static_cast<std::int64_t>(1'000'000'000LL * format_.frame_rate.den / format_.frame_rate.num)};
+    have_written_ = false;
     free_.clear();
     free_.reserve(n);
     for (std::size_t i = n; i-- > 0;) {
@@ -101,7 +117,7 @@ void FrameSink::open(const VideoFormat& format) {
     pending_ = -1;
     have_last_ = dropping_ = false;
     for (auto* c : {&frames_written_, &frames_dropped_, &frames_field_filled_, &fields_missing_, &fields_rejected_,
-                    &frames_discarded_, &reader_lost_, &write_errors_}) {
+                    &frames_discarded_, &reader_lost_, &write_errors_, &frames_filled_}) {
         *c = 0;
     }
     writer_ = std::thread([this] { writer_loop(); });
@@ -177,6 +193,8 @@ void FrameSink::consume(const VideoField& field, const cv::Mat& matte) {
                                          suppressed));
         }
     }
+    const bool had_last = have_last_;
+    const std::int64_t last_frame = floor_div(last_index_, format_.fields_per_frame());
     have_last_ = true;
     last_index_ = n;
 
@@ -185,6 +203,9 @@ void FrameSink::consume(const VideoField& field, const cv::Mat& matte) {
     const int pos = static_cast<int>(n - frame_no * fpf);  // 0: first field of its frame
     if (pending_ >= 0 && pool_[static_cast<std::size_t>(pending_)].number != frame_no) {
         finish_pending();  // its second field never came
+    }
+    if (options_.fill != IdleFill::none && had_last && frame_no > last_frame + 1) {
+        queue_fillers(last_frame + 1, frame_no - 1);  // whole frames the compositor missed
     }
     if (dropping_ && dropping_frame_ == frame_no) {
         return;  // the first field of this frame was already dropped (and counted) for want of a buffer
@@ -208,9 +229,12 @@ void FrameSink::consume(const VideoField& field, const cv::Mat& matte) {
         Frame& f = pool_[static_cast<std::size_t>(pending_)];
         f.number = frame_no;
         f.capture = field.capture;
+        f.second_capture = field.capture;
         f.fields = 0;
+        f.filler = false;
     }
     Frame& f = pool_[static_cast<std::size_t>(pending_)];
+    (pos == 0 ? f.capture : f.second_capture) = field.capture;
     place_field(field, matte, parity, f);
     f.fields = static_cast<std::uint8_t>(f.fields | (1u << pos));
     if (pos == fpf - 1) {
@@ -218,8 +242,39 @@ void FrameSink::consume(const VideoField& field, const cv::Mat& matte) {
     }
 }
 
+void FrameSink::queue_fillers(std::int64_t from_frame, std::int64_t to_frame) {
+    // At most queue_frames - 2 (room for the frame before and after the gap): a longer gap is a stall the writer's
+    // timer covers anyway.
+    const std::int64_t last = std::min(to_frame, from_frame + options_.queue_frames - 3);
+    for (std::int64_t k = from_frame; k <= last; ++k) {
+        const int b = acquire_buffer();
+        if (b < 0) {
+            frames_dropped_.fetch_add(1, std::memory_order_relaxed);
+            return;
+        }
+        Frame& f = pool_[static_cast<std::size_t>(b)];
+        f.number = k;
+        f.filler = true;
+        {
+            const std::lock_guard lock(mutex_);
+            ready_[(ready_head_ + ready_count_) % ready_.size()] = b;
+            ++ready_count_;
+        }
+        wake_.notify_one();
+    }
+}
+
 void FrameSink::finish_pending() {
     Frame& f = pool_[static_cast<std::size_t>(pending_)];
+    if (format_.interlaced()) {
+        // Each field's instant, for outputs that stamp fields (V4L2_FIELD_ALTERNATE).
+        const Duration field_period{frame_period_.ns / 2};
+        if (!(f.fields & 2)) {
+            f.second_capture = f.capture + field_period;
+        } else if (!(f.fields & 1)) {
+            f.capture = f.second_capture - field_period;
+        }
+    }
     if (format_.interlaced() && f.fields != 3) {
         const int present_pos = (f.fields & 1) ? 0 : 1;
         const int present_parity = format_.parity_of_field(f.number * 2 + present_pos);
@@ -257,9 +312,31 @@ void FrameSink::writer_loop() {
     pthread_sigmask(SIG_BLOCK, &pipe_set, nullptr);
 
     output_->begin();
+    const auto have_work = [this] { return ready_count_ > 0 || stopping_; };
+    // Cadence: a filler is due a frame period after open(), then a period and a half after the
+    // last frame (half a period of grace for a late one), then every period while none comes.
+    MonoInstant due = now_monotonic() + frame_period_;
     std::unique_lock lock(mutex_);
     for (;;) {
-        wake_.wait(lock, [this] { return ready_count_ > 0 || stopping_; });
+        if (options_.fill == IdleFill::none) {
+            wake_.wait(lock, have_work);
+        } else if (const Duration left = due - now_monotonic();
+                   !wake_.wait_for(lock, std::chrono::nanoseconds(std::max<std::int64_t>(left.ns, 0)), have_work)) {
+            writing_ = true;
+            lock.unlock();
+            const std::int64_t number = have_written_ ? last_written_number_ + 1 : 0;
+            const MonoInstant at = have_written_ ? last_written_capture_ + frame_period_ : now_monotonic();
+            const WriteOutcome outcome = write_filler(number, at);
+            if (outcome == WriteOutcome::written && have_written_) {
+                last_written_number_ = number;
+                last_written_capture_ = at;
+            }
+            due = due + frame_period_;
+            lock.lock();
+            writing_ = false;
+            idle_.notify_all();
+            continue;
+        }
         if (ready_count_ == 0) {
             break;  // stopping, and everything is written
         }
@@ -270,23 +347,73 @@ void FrameSink::writer_loop() {
         lock.unlock();
 
         const Frame& f = pool_[static_cast<std::size_t>(b)];
-        WriteOutcome outcome = WriteOutcome::cancelled;
-        if (!cancelled_) {
-            try {
-                outcome = output_->write(f);
-            } catch (const std::exception& e) {
-                // An escaping exception would end the writer thread and the daemon with it.
-                outcome = WriteOutcome::failed;
-                log::error("sink '" + options_.name + "': frame " + std::to_string(f.number) + ": " + e.what());
+        if (f.filler) {
+            // A frame the compositor missed, unless a timed filler already stood in for it.
+            if (!have_written_ || f.number > last_written_number_) {
+                const MonoInstant at =
+                    have_written_
+                        ? last_written_capture_ + Duration{frame_period_.ns * (f.number - last_written_number_)}
+                        : now_monotonic();
+                if (write_filler(f.number, at) == WriteOutcome::written && have_written_) {
+                    last_written_number_ = f.number;
+                    last_written_capture_ = at;
+                }
+            }
+        } else {
+            WriteOutcome outcome = WriteOutcome::cancelled;
+            if (!cancelled_) {
+                try {
+                    outcome = output_->write(f);
+                } catch (const std::exception& e) {
+                    // An escaping exception would end the writer thread and the daemon with it.
+                    outcome = WriteOutcome::failed;
+                    log::error("sink '" + options_.name + "': frame " + std::to_string(f.number) + ": " + e.what());
+                }
+            }
+            count(outcome);
+            if (options_.fill != IdleFill::none) {
+                if (options_.fill == IdleFill::repeat) {
+                    if (options_.content == SinkContent::program) {
+                        f.picture.copy_to(last_.picture);
+                    } else {
+                        f.matte.copyTo(last_.matte);
+                    }
+                }
+                have_written_ = true;
+                last_written_number_ = f.number;
+                last_written_capture_ = f.capture;
+                due = now_monotonic() + Duration{frame_period_.ns * 3 / 2};
             }
         }
-        count(outcome);
 
         lock.lock();
         writing_ = false;
         free_.push_back(b);
         idle_.notify_all();
     }
+}
+
+WriteOutcome FrameSink::write_filler(std::int64_t number, MonoInstant capture) {
+    // Before the first composite there is nothing to repeat: the slate.
+    Frame& fill = options_.fill == IdleFill::repeat && have_written_ ? last_ : slate_;
+    fill.number = number;
+    fill.capture = capture;
+    fill.second_capture = capture + Duration{frame_period_.ns / 2};
+    WriteOutcome outcome = WriteOutcome::cancelled;
+    if (!cancelled_) {
+        try {
+            outcome = output_->write(fill);
+        } catch (const std::exception& e) {
+            outcome = WriteOutcome::failed;
+            log::error("sink '" + options_.name + "': filler frame " + std::to_string(number) + ": " + e.what());
+        }
+    }
+    if (outcome == WriteOutcome::written) {
+        frames_filled_.fetch_add(1, std::memory_order_relaxed);
+    } else {
+        count(outcome);
+    }
+    return outcome;
 }
 
 void FrameSink::count(WriteOutcome outcome) {
@@ -305,6 +432,9 @@ void FrameSink::count(WriteOutcome outcome) {
         case WriteOutcome::discarded:
         case WriteOutcome::cancelled:
             frames_discarded_.fetch_add(1, std::memory_order_relaxed);
+            break;
+        case WriteOutcome::dropped:
+            frames_dropped_.fetch_add(1, std::memory_order_relaxed);
             break;
     }
 }
@@ -355,6 +485,7 @@ SinkHealth FrameSink::health() const {
     h.frames_discarded = frames_discarded_;
     h.reader_lost = reader_lost_;
     h.write_errors = write_errors_;
+    h.frames_filled = frames_filled_;
     h.state = open_ ? output_->state() : "closed";
     return h;
 }

@@ -34,6 +34,7 @@ struct SinkHealth {
     std::uint64_t frames_discarded = 0;     // complete, but nobody to write to (no FIFO reader) or write failed
     std::uint64_t reader_lost = 0;          // a pipe/FIFO reader went away mid-stream (EPIPE)
     std::uint64_t write_errors = 0;         // failed writes other than a vanished reader
+    std::uint64_t frames_filled = 0;        // slate or repeated frames written to keep the cadence
     std::string state;
 };
 

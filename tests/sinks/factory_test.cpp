@@ -89,5 +89,43 @@ TEST(MakeSink, BadValuesAreReportedAtTheirLine) {
     EXPECT_EQ(error_of("[[sink]]\ntype = \"y4m\"\nname = \"\"\npath = \"p\"\n").key, "sink[0].name");
 }
 
+TEST(MakeSink, V4l2KeysOfThisVersion) {
+    const std::string toml = R"([[sink]]
+type = "v4l2"
+device = "/dev/video1"
+pixel_format = "nv12"
+field = "alternate"
+io = "mmap"
+signal = "keep"
+connector = "HDMI"
+fill = "slate"
+)";
+    EXPECT_EQ(build(toml)->health().state, "closed");
+    for (const char* field : {"auto", "progressive", "interlaced", "sequential", "alternate"}) {
+        EXPECT_NO_THROW(
+            build(std::string("[[sink]]\ntype = \"v4l2\"\ndevice = \"/dev/video1\"\nfield = \"") + field + "\"\n"))
+            << field;
+    }
+}
+
+TEST(MakeSink, V4l2BadSettingsAreReportedAtTheirLine) {
+    const std::string head = "[[sink]]\ntype = \"v4l2\"\ndevice = \"/dev/video1\"\n";
+    EXPECT_EQ(error_of(head + "io = \"userptr\"\n").line, 4);
+    EXPECT_EQ(error_of(head + "io = \"userptr\"\n").key, "sink[0].io");
+    EXPECT_EQ(error_of(head + "signal = \"ntsc\"\n").key, "sink[0].signal");
+    EXPECT_EQ(error_of(head + "fill = \"black\"\n").key, "sink[0].fill");
+    EXPECT_EQ(error_of(head + "pixel_format = \"nv21\"\n").key, "sink[0].pixel_format");
+    EXPECT_EQ(error_of(head + "connector = 3\n").key, "sink[0].connector");
+    // Combinations no device can carry, refused before anything is opened.
+    const auto alt = error_of(head + "io = \"write\"\nfield = \"alternate\"\n");
+    EXPECT_EQ(alt.key, "sink[0].field");
+    EXPECT_NE(std::string(alt.what()).find("needs mmap streaming"), std::string::npos) << alt.what();
+    const auto seq = error_of(head + "pixel_format = \"nv12\"\nfield = \"sequential\"\n");
+    EXPECT_EQ(seq.key, "sink[0].field");
+    EXPECT_NE(std::string(seq.what()).find("no NV12 layout"), std::string::npos) << seq.what();
+    // The cadence keys belong to V4L2 sinks only.
+    EXPECT_EQ(error_of("[[sink]]\ntype = \"raw\"\npath = \"p\"\nfill = \"slate\"\n").key, "sink[0].fill");
+}
+
 }  // namespace
 }  // namespace vset::sinks

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "pattern.hpp"
+#include "tests/support/wait_until.hpp"
 
 namespace vset::sinks {
 namespace {
@@ -18,6 +19,7 @@ using test::make_matte;
 
 struct Recorded {
     std::int64_t number = 0;
+    MonoInstant capture;
     Image422 picture;
     cv::Mat matte;
 };
@@ -51,6 +53,7 @@ public:
         s_->cv.wait(lock, [this] { return !s_->gated; });
         Recorded r;
         r.number = f.number;
+        r.capture = f.capture;
         if (content_ == SinkContent::program) {
             f.picture.copy_to(r.picture);
         } else {
@@ -72,11 +75,13 @@ struct Rig {
     std::unique_ptr<FrameSink> sink;
     VideoFormat format;
 
-    Rig(VideoFormat f, SinkContent content = SinkContent::program, int queue = 4) : format(std::move(f)) {
+    Rig(VideoFormat f, SinkContent content = SinkContent::program, int queue = 4, IdleFill fill = IdleFill::none)
+        : format(std::move(f)) {
         SinkOptions o;
         o.name = "rec";
         o.content = content;
         o.queue_frames = queue;
+        o.fill = fill;
         sink = std::make_unique<FrameSink>(o, std::make_unique<RecordingOutput>(shared));
         sink->open(format);
     }
@@ -269,6 +274,129 @@ TEST(FrameSink, ConsumeBeforeOpenIsRejectedNotFatal) {
     EXPECT_THROW(FrameSink(SinkOptions{"bad", SinkContent::program, 1, Duration::from_seconds(1.0)},
                            std::make_unique<RecordingOutput>(shared)),
                  SinkError);
+}
+
+// --- Cadence: fillers for missed frames and before the first composite ---------------------------
+
+// A frame rate so low (one frame per 100 s) that the writer's timer never fires during a test:
+// the fillers seen are the ones consume() queued for skipped indices, deterministically.
+VideoFormat glacial(Scan scan) {
+    VideoFormat f = test::small_format(scan, scan == Scan::interlaced ? FieldOrder::top_first : FieldOrder::none);
+    f.frame_rate = Rational{1, 100};
+    return f;
+}
+
+void feed_at(Rig& rig, std::int64_t index, MonoInstant at) {
+    VideoField v = make_field(rig.format, index);
+    v.capture = at;
+    rig.sink->consume(v, make_matte(rig.format, index));
+}
+
+bool is_black(const Image422& p) {
+    return cv::countNonZero(p.y != 16) == 0 && cv::countNonZero(p.cb != 128) == 0 && cv::countNonZero(p.cr != 128) == 0;
+}
+
+TEST(FrameSinkCadence, RepeatStandsInForFramesTheCompositorMissed) {
+    Rig rig(glacial(Scan::progressive), SinkContent::program, 4, IdleFill::repeat);
+    const Duration period = Duration::from_seconds(100.0);
+    const MonoInstant t0{5'000'000'000};
+    feed_at(rig, 0, t0);
+    feed_at(rig, 3, t0 + Duration{3 * period.ns});  // frames 1 and 2 never came
+    rig.sink->close();
+    const auto& fr = rig.shared->frames;
+    ASSERT_EQ(fr.size(), 4u);
+    for (std::size_t k = 0; k < 4; ++k) {
+        EXPECT_EQ(fr[k].number, static_cast<std::int64_t>(k));
+        // Stamped on the field clock: the last frame's instant plus whole frame periods.
+        EXPECT_EQ(fr[k].capture.ns, t0.ns + static_cast<std::int64_t>(k) * period.ns) << "frame " << k;
+    }
+    expect_picture(fr[1].picture, expected_frame(rig.format, 0).picture, "filler 1 repeats frame 0");
+    expect_picture(fr[2].picture, expected_frame(rig.format, 0).picture, "filler 2 repeats frame 0");
+    expect_picture(fr[3].picture, expected_frame(rig.format, 3).picture, "frame 3");
+    const SinkHealth h = rig.sink->health();
+    EXPECT_EQ(h.frames_written, 2u);
+    EXPECT_EQ(h.frames_filled, 2u);
+    EXPECT_EQ(h.fields_missing, 2u);
+}
+
+TEST(FrameSinkCadence, SlateStandsInForMissedInterlacedFrames) {
+    Rig rig(glacial(Scan::interlaced), SinkContent::program, 4, IdleFill::slate);
+    const MonoInstant t0{1'000'000'000};
+    feed_at(rig, 0, t0);
+    feed_at(rig, 1, t0);
+    feed_at(rig, 6, t0);  // frames 1 and 2 skipped; frame 3 starts
+    feed_at(rig, 7, t0);
+    rig.sink->close();
+    const auto& fr = rig.shared->frames;
+    ASSERT_EQ(fr.size(), 4u);
+    EXPECT_EQ(fr[1].number, 1);
+    EXPECT_EQ(fr[2].number, 2);
+    EXPECT_TRUE(is_black(fr[1].picture));
+    EXPECT_TRUE(is_black(fr[2].picture));
+    expect_picture(fr[0].picture, expected_frame(rig.format, 0).picture, "frame 0");
+    expect_picture(fr[3].picture, expected_frame(rig.format, 3).picture, "frame 3");
+    EXPECT_EQ(rig.sink->health().frames_filled, 2u);
+}
+
+TEST(FrameSinkCadence, MatteFillerIsATransparentKey) {
+    Rig rig(glacial(Scan::progressive), SinkContent::matte, 4, IdleFill::slate);
+    feed_at(rig, 0, MonoInstant{0});
+    feed_at(rig, 2, MonoInstant{0});
+    rig.sink->close();
+    const auto& fr = rig.shared->frames;
+    ASSERT_EQ(fr.size(), 3u);
+    EXPECT_EQ(cv::countNonZero(fr[1].matte), 0);
+    EXPECT_TRUE(same(fr[2].matte, expected_frame(rig.format, 2).matte));
+}
+
+TEST(FrameSinkCadence, AGapLongerThanThePoolIsFilledAsFarAsBuffersGo) {
+    Rig rig(glacial(Scan::progressive), SinkContent::program, 3, IdleFill::repeat);
+    feed_at(rig, 0, MonoInstant{0});
+    feed_at(rig, 50, MonoInstant{0});  // the writer's timer covers a stall this long
+    rig.sink->close();
+    const auto& fr = rig.shared->frames;
+    ASSERT_GE(fr.size(), 2u);
+    EXPECT_EQ(fr.front().number, 0);
+    EXPECT_EQ(fr.back().number, 50);
+    EXPECT_LE(fr.size(), 4u);  // at most queue_frames - 2 fillers: no unbounded burst
+}
+
+TEST(FrameSinkCadence, WithoutFillMissedFramesStayMissing) {
+    Rig rig(glacial(Scan::progressive));
+    feed_at(rig, 0, MonoInstant{0});
+    feed_at(rig, 3, MonoInstant{0});
+    rig.sink->close();
+    ASSERT_EQ(rig.shared->frames.size(), 2u);
+    EXPECT_EQ(rig.sink->health().frames_filled, 0u);
+}
+
+TEST(FrameSinkCadence, SlateAtTheFrameRateBeforeTheFirstComposite) {
+    VideoFormat f = test::small_format(Scan::progressive, FieldOrder::none);
+    f.frame_rate = Rational{50, 1};
+    Rig rig(f, SinkContent::program, 4, IdleFill::repeat);
+    // Nothing consumed yet: the writer keeps the output fed with the slate (a wait, not a timing check).
+    const bool slates = test_support::wait_until(
+        [&] {
+            const std::lock_guard lock(rig.shared->m);
+            return rig.shared->frames.size() >= 3;
+        },
+        30.0);
+    ASSERT_TRUE(slates) << "no slate frames before the first composite";
+    feed_at(rig, 0, now_monotonic());
+    rig.sink->close();
+    const auto& fr = rig.shared->frames;
+    for (std::size_t k = 0; k < 3; ++k) {
+        EXPECT_TRUE(is_black(fr[k].picture)) << "slate " << k;
+    }
+    const SinkHealth h = rig.sink->health();
+    EXPECT_GE(h.frames_filled, 3u);
+    EXPECT_EQ(h.frames_written, 1u);
+    // Frame 0 went out after the slates, as itself.
+    bool found = false;
+    for (std::size_t k = 3; k < fr.size(); ++k) {
+        found = found || (!is_black(fr[k].picture) && fr[k].number == 0);
+    }
+    EXPECT_TRUE(found);
 }
 
 }  // namespace

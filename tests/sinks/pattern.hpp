@@ -116,6 +116,58 @@ inline std::vector<std::uint8_t> packed_reference(const Image422& p, PackedForma
     return out;
 }
 
+// One field of a woven picture (rows parity, parity + 2, ...), copied.
+inline Image422 field_of(const Image422& frame, int parity) {
+    Image422 f;
+    f.create(frame.width(), frame.height() / 2);
+    for (int r = 0; r < f.height(); ++r) {
+        frame.y.row(2 * r + parity).copyTo(f.y.row(r));
+        frame.cb.row(2 * r + parity).copyTo(f.cb.row(r));
+        frame.cr.row(2 * r + parity).copyTo(f.cr.row(r));
+    }
+    return f;
+}
+
+// (wa * a + wb * b) / 4 rounded to nearest, ties to even (wa + wb = 4).
+inline std::uint8_t weighted_round(int wa, int a, int wb, int b) {
+    const int v = wa * a + wb * b;
+    int q = v / 4;
+    const int r = v % 4;
+    if (r > 2 || (r == 2 && (q & 1))) {
+        ++q;
+    }
+    return static_cast<std::uint8_t>(q);
+}
+
+// NV12 by the definition (sinks/packing.hpp's ChromaSiting), independently of sinks/packing.cpp:
+// the Y plane, then per chroma row j the Cb Cr pairs weighted from two rows of one field.
+// `siting`: 0 progressive (rows 2j, 2j+1 at 2:2), 1 interlaced (woven: field j % 2, its rows
+// 2m, 2m+1 for m = j / 2, at 3:1 for the top field and 1:3 for the bottom), 2 top field alone
+// (3:1), 3 bottom field alone (1:3).
+inline std::vector<std::uint8_t> nv12_reference(const Image422& p, int siting) {
+    std::vector<std::uint8_t> out;
+    append_plane(out, p.y);
+    for (int j = 0; j < p.height() / 2; ++j) {
+        int ra = 2 * j, rb = 2 * j + 1, wa = 2, wb = 2;
+        if (siting == 1) {
+            const int parity = j % 2, m = j / 2;
+            ra = parity + 4 * m;  // frame row of field row 2m
+            rb = ra + 2;          // field row 2m + 1
+            wa = parity == 0 ? 3 : 1;
+        } else if (siting == 2) {
+            wa = 3;
+        } else if (siting == 3) {
+            wa = 1;
+        }
+        wb = 4 - wa;
+        for (int x = 0; x < p.width() / 2; ++x) {
+            out.push_back(weighted_round(wa, p.cb.at<std::uint8_t>(ra, x), wb, p.cb.at<std::uint8_t>(rb, x)));
+            out.push_back(weighted_round(wa, p.cr.at<std::uint8_t>(ra, x), wb, p.cr.at<std::uint8_t>(rb, x)));
+        }
+    }
+    return out;
+}
+
 // A small format for fast tests (the sinks do not care about the raster).
 inline VideoFormat small_format(Scan scan, FieldOrder order, int width = 32, int height = 12) {
     VideoFormat f;

@@ -1,8 +1,11 @@
 // V4L2 output into v4l2loopback (loaded with exclusive_caps=1, as browsers need it), read back by
 // an independent consumer: ffmpeg's v4l2 demuxer. Every frame ffmpeg hands over must be, byte for
-// byte, the frame a correct sink writes (tests/sinks/pattern.hpp's reference packing).
-// Skipped without a v4l2loopback device or ffmpeg; the kernel tier (tests/kernel/run_guest.sh)
-// builds the module against Debian's kernel and runs this.
+// byte, the frame a correct sink writes (tests/sinks/pattern.hpp's reference packing), for each
+// pixel format (YUYV, UYVY, NV12), field layout v4l2loopback passes on (NONE, INTERLACED_TB,
+// SEQ_TB: it keeps the producer's field in the format; it has no per-buffer field, so no
+// ALTERNATE) and I/O method (mmap streaming and write()). Skipped without a v4l2loopback device
+// or ffmpeg; the kernel tier (tests/kernel/run_guest.sh) builds the module against Debian's
+// kernel and runs this.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -11,6 +14,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <ostream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -25,19 +29,88 @@
 namespace vset::sinks {
 namespace {
 
-TEST(V4l2Loopback, FfmpegReadsBackTheFramesTheSinkWrote) {
-    // With exclusive_caps=1 the node offers output until a producer streams, capture after.
-    const std::string node = test::find_node("v4l2 loopback", V4L2_CAP_VIDEO_OUTPUT | V4L2_CAP_VIDEO_CAPTURE);
+struct LoopbackCase {
+    const char* name;
+    PackedFormat pixel_format;
+    V4l2FieldMode field;
+    V4l2Io io;
+    bool interlaced;
+};
+
+void PrintTo(const LoopbackCase& c, std::ostream* os) {
+    *os << c.name;
+}
+
+// With exclusive_caps=1 the node offers output until a producer streams, capture after.
+std::string loopback_node() {
+    return test::find_node("v4l2 loopback", V4L2_CAP_VIDEO_OUTPUT | V4L2_CAP_VIDEO_CAPTURE);
+}
+
+// Runs ffmpeg on `node` for `frames` frames of `ffmpeg_format` while `feed` runs; returns its
+// stdout (the raw frames) or fails the test.
+struct Readback {
+    bool capture_ready = false;
+    bool ok = false;
+    std::string out, said;
+};
+
+Readback read_back(const std::string& node, const char* ffmpeg_format, int frames) {
+    Readback r;
+    // The producer is streaming once the node offers capture to consumers.
+    r.capture_ready = test_support::wait_until(
+        [&] {
+            const test::Fd probe(node);
+            return (test::node_caps(probe.fd) & V4L2_CAP_VIDEO_CAPTURE) != 0;
+        },
+        20.0);
+    const std::string errors = test::temp_dir() + "/ffmpeg.err";
+    if (r.capture_ready) {
+        r.out = test_support::run("timeout 60 ffmpeg -nostdin -v warning -f v4l2 -input_format " +
+                                      std::string(ffmpeg_format) + " -i " + node + " -frames:v " +
+                                      std::to_string(frames) + " -c:v copy -f rawvideo - 2>" + errors,
+                                  r.ok);
+    }
+    std::ifstream in(errors);
+    r.said.assign(std::istreambuf_iterator<char>(in), {});
+    std::filesystem::remove_all(std::filesystem::path(errors).parent_path());
+    return r;
+}
+
+const char* ffmpeg_name(PackedFormat pf) {
+    return pf == PackedFormat::nv12 ? "nv12" : pf == PackedFormat::uyvy ? "uyvy422" : "yuyv422";
+}
+
+// The bytes of frame `picture` in the case's layout, by the references in pattern.hpp.
+std::vector<std::uint8_t> expected_bytes(const VideoFormat& f, const LoopbackCase& c, std::int64_t picture) {
+    const Image422 frame = test::expected_frame(f, picture).picture;
+    if (c.pixel_format == PackedFormat::nv12) {
+        return test::nv12_reference(frame, f.interlaced() ? 1 : 0);
+    }
+    if (c.field == V4l2FieldMode::sequential) {
+        std::vector<std::uint8_t> out = test::packed_reference(test::field_of(frame, 0), c.pixel_format);
+        const std::vector<std::uint8_t> bottom = test::packed_reference(test::field_of(frame, 1), c.pixel_format);
+        out.insert(out.end(), bottom.begin(), bottom.end());
+        return out;
+    }
+    return test::packed_reference(frame, c.pixel_format);
+}
+
+class V4l2LoopbackReadback : public ::testing::TestWithParam<LoopbackCase> {};
+
+TEST_P(V4l2LoopbackReadback, FfmpegReadsBackTheFramesTheSinkWrote) {
+    const std::string node = loopback_node();
     if (node.empty()) {
         GTEST_SKIP() << "no v4l2loopback device on this kernel: the kernel tier runs this";
     }
     if (!test_support::have_tool("ffmpeg")) {
         GTEST_SKIP() << "ffmpeg is not installed";
     }
-    // Small and progressive (v4l2loopback takes nothing else), so ffmpeg is quick under emulation.
-    const VideoFormat f = test::small_format(Scan::progressive, FieldOrder::none, 320, 240);
-    V4l2OutputSink sink(SinkOptions{"loopback", SinkContent::program, 4, Duration::from_seconds(2.0)}, node,
-                        PackedFormat::yuyv, V4l2FieldMode::progressive);
+    const LoopbackCase& c = GetParam();
+    // Small, so ffmpeg is quick under emulation.
+    const VideoFormat f = c.interlaced ? test::small_format(Scan::interlaced, FieldOrder::top_first, 320, 240)
+                                       : test::small_format(Scan::progressive, FieldOrder::none, 320, 240);
+    V4l2OutputSink sink(SinkOptions{"loopback", SinkContent::program, 4, Duration::from_seconds(2.0)},
+                        test::settings(node, c.pixel_format, c.field, c.io));
     ASSERT_NO_THROW(sink.open(f));
 
     // One picture in every frame: v4l2loopback lets a reader take the buffer the producer is
@@ -47,53 +120,75 @@ TEST(V4l2Loopback, FfmpegReadsBackTheFramesTheSinkWrote) {
     std::atomic<bool> stop{false};
     std::thread feeder([&] {
         for (std::int64_t n = 0; !stop; ++n) {
-            VideoField v = test::make_field(f, kPicture);
+            VideoField v = test::make_field(f, kPicture * f.fields_per_frame() + n % f.fields_per_frame());
             v.index = n;
             v.capture = now_monotonic();  // the buffer timestamps consumers see must increase
             sink.consume(v, test::make_matte(f, kPicture));
-            std::this_thread::sleep_for(std::chrono::milliseconds(30));  // pacing, not a timing check
+            std::this_thread::sleep_for(std::chrono::milliseconds(15));  // pacing, not a timing check
         }
     });
-    // The producer is streaming once the node offers capture to consumers.
-    const bool capture_ready = test_support::wait_until(
-        [&] {
-            const test::Fd probe(node);
-            return (test::node_caps(probe.fd) & V4L2_CAP_VIDEO_CAPTURE) != 0;
-        },
-        20.0);
-    bool ok = false;
-    std::string out;
-    const std::string errors = test::temp_dir() + "/ffmpeg.err";
-    if (capture_ready) {
-        out = test_support::run("timeout 60 ffmpeg -nostdin -v warning -f v4l2 -input_format yuyv422 -i " + node +
-                                    " -frames:v 3 -c:v copy -f rawvideo - 2>" + errors,
-                                ok);
-    }
-    std::string ffmpeg_said;
-    {
-        std::ifstream in(errors);
-        ffmpeg_said.assign(std::istreambuf_iterator<char>(in), {});
-    }
-    std::filesystem::remove_all(std::filesystem::path(errors).parent_path());
+    const Readback r = read_back(node, ffmpeg_name(c.pixel_format), 3);
     stop = true;
     feeder.join();
     const std::string state = sink.health().state;
     sink.close();
-    ASSERT_TRUE(capture_ready) << node << " never offered capture; sink: " << state;
-    ASSERT_TRUE(ok) << "ffmpeg failed reading " << node << ": " << ffmpeg_said << "; sink: " << state;
+    ASSERT_TRUE(r.capture_ready) << node << " never offered capture; sink: " << state;
+    ASSERT_TRUE(r.ok) << "ffmpeg failed reading " << node << ": " << r.said << "; sink: " << state;
 
-    const std::size_t frame_bytes = static_cast<std::size_t>(f.width) * f.height * 2;
-    ASSERT_EQ(out.size(), 3 * frame_bytes) << "ffmpeg returned " << out.size() << " bytes: " << ffmpeg_said;
-    const std::vector<std::uint8_t> want =
-        test::packed_reference(test::expected_frame(f, kPicture).picture, PackedFormat::yuyv);
+    const std::vector<std::uint8_t> want = expected_bytes(f, c, kPicture);
+    const std::size_t frame_bytes = want.size();
+    ASSERT_EQ(r.out.size(), 3 * frame_bytes) << "ffmpeg returned " << r.out.size() << " bytes: " << r.said;
     for (std::size_t i = 0; i < 3; ++i) {
-        const auto* got = reinterpret_cast<const std::uint8_t*>(out.data()) + i * frame_bytes;
+        const auto* got = reinterpret_cast<const std::uint8_t*>(r.out.data()) + i * frame_bytes;
         std::size_t differ = 0;
         for (std::size_t b = 0; b < frame_bytes; ++b) {
             differ += got[b] != want[b];
         }
         EXPECT_EQ(differ, 0u) << "frame " << i << " read by ffmpeg differs from the frame the sink wrote";
     }
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Layouts, V4l2LoopbackReadback,
+    ::testing::Values(
+        LoopbackCase{"yuyv_progressive_mmap", PackedFormat::yuyv, V4l2FieldMode::progressive, V4l2Io::automatic, false},
+        LoopbackCase{"nv12_progressive_mmap", PackedFormat::nv12, V4l2FieldMode::automatic, V4l2Io::mmap, false},
+        LoopbackCase{"yuyv_interlaced_tb_mmap", PackedFormat::yuyv, V4l2FieldMode::interlaced, V4l2Io::mmap, true},
+        LoopbackCase{"uyvy_seq_tb_mmap", PackedFormat::uyvy, V4l2FieldMode::sequential, V4l2Io::mmap, true},
+        LoopbackCase{"nv12_interlaced_tb_mmap", PackedFormat::nv12, V4l2FieldMode::interlaced, V4l2Io::mmap, true},
+        // Last: after a write() producer v4l2loopback (0.12) offers only capture, in that
+        // producer's format, until the module is reloaded (no STREAMOFF ends a write() session).
+        LoopbackCase{"yuyv_interlaced_tb_write", PackedFormat::yuyv, V4l2FieldMode::interlaced, V4l2Io::write, true}),
+    [](const auto& p) { return std::string(p.param.name); });
+
+// Before the first composite the sink keeps the cadence with the slate (black until
+// core/slate lands): a consumer that opens the device gets frames, and they are the slate.
+TEST(V4l2Loopback, SlateAtTheCadenceBeforeTheFirstComposite) {
+    const std::string node = loopback_node();
+    if (node.empty()) {
+        GTEST_SKIP() << "no v4l2loopback device on this kernel: the kernel tier runs this";
+    }
+    if (!test_support::have_tool("ffmpeg")) {
+        GTEST_SKIP() << "ffmpeg is not installed";
+    }
+    const VideoFormat f = test::small_format(Scan::progressive, FieldOrder::none, 320, 240);
+    SinkOptions o{"loopback", SinkContent::program, 4, Duration::from_seconds(2.0)};
+    o.fill = IdleFill::repeat;
+    V4l2OutputSink sink(o, test::settings(node, PackedFormat::yuyv, V4l2FieldMode::progressive));
+    ASSERT_NO_THROW(sink.open(f));
+    const Readback r = read_back(node, "yuyv422", 2);
+    const SinkHealth h = sink.health();
+    sink.close();
+    ASSERT_TRUE(r.capture_ready) << node << " never offered capture: no slate was queued; sink: " << h.state;
+    ASSERT_TRUE(r.ok) << "ffmpeg failed reading " << node << ": " << r.said;
+    ASSERT_EQ(r.out.size(), 2u * 320u * 240u * 2u) << r.said;
+    std::size_t not_black = 0;
+    for (std::size_t b = 0; b < r.out.size(); ++b) {
+        not_black += static_cast<std::uint8_t>(r.out[b]) != (b % 2 == 0 ? 16 : 128);
+    }
+    EXPECT_EQ(not_black, 0u) << "the frames before the first composite are not the (black) slate";
+    EXPECT_GE(h.frames_filled, 2u);
+    EXPECT_EQ(h.frames_written, 0u);
 }
 
 }  // namespace

@@ -3,13 +3,19 @@
 
 #include <fcntl.h>
 #include <linux/videodev2.h>
+#include <poll.h>
 #include <sys/ioctl.h>
+#include <sys/mman.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <cstdint>
 #include <cstring>
 #include <string>
+#include <utility>
+#include <vector>
+
+#include "sinks/v4l2_output.hpp"
 
 namespace vset::sinks::test {
 
@@ -57,6 +63,107 @@ inline std::string find_node(const std::string& driver, std::uint32_t caps) {
         }
     }
     return "";
+}
+
+// mmap streaming capture (the buffers carry their field flag, which read() does not say).
+class MmapCapture {
+public:
+    struct Buffer {
+        const std::uint8_t* data = nullptr;
+        std::size_t bytes = 0;
+        std::uint32_t field = 0;
+    };
+    MmapCapture(const MmapCapture&) = delete;
+    MmapCapture& operator=(const MmapCapture&) = delete;
+    explicit MmapCapture(int fd) : fd_(fd) {}
+    ~MmapCapture() {
+        if (streaming_) {
+            int type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+            xioctl(fd_, VIDIOC_STREAMOFF, &type);
+        }
+        for (const auto& m : maps_) {
+            ::munmap(m.first, m.second);
+        }
+    }
+    // "" or what failed.
+    std::string start(std::uint32_t count = 4) {
+        v4l2_requestbuffers req{};
+        req.count = count;
+        req.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+        req.memory = V4L2_MEMORY_MMAP;
+        if (xioctl(fd_, VIDIOC_REQBUFS, &req) < 0 || req.count == 0) {
+            return std::string("VIDIOC_REQBUFS: ") + std::strerror(errno);
+        }
+        for (std::uint32_t i = 0; i < req.count; ++i) {
+            v4l2_buffer b{};
+            b.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+            b.memory = V4L2_MEMORY_MMAP;
+            b.index = i;
+            if (xioctl(fd_, VIDIOC_QUERYBUF, &b) < 0) {
+                return std::string("VIDIOC_QUERYBUF: ") + std::strerror(errno);
+            }
+            void* p = ::mmap(nullptr, b.length, PROT_READ | PROT_WRITE, MAP_SHARED, fd_, b.m.offset);
+            if (p == MAP_FAILED) {
+                return std::string("mmap: ") + std::strerror(errno);
+            }
+            maps_.emplace_back(p, b.length);
+            if (xioctl(fd_, VIDIOC_QBUF, &b) < 0) {
+                return std::string("VIDIOC_QBUF: ") + std::strerror(errno);
+            }
+        }
+        int type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+        if (xioctl(fd_, VIDIOC_STREAMON, &type) < 0) {
+            return std::string("VIDIOC_STREAMON: ") + std::strerror(errno);
+        }
+        streaming_ = true;
+        return "";
+    }
+    // The next filled buffer within `timeout_ms`, requeueing the one before; false if none.
+    bool next(Buffer& out, int timeout_ms) {
+        requeue();
+        pollfd p{fd_, POLLIN, 0};
+        if (::poll(&p, 1, timeout_ms) <= 0) {
+            return false;
+        }
+        v4l2_buffer b{};
+        b.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+        b.memory = V4L2_MEMORY_MMAP;
+        if (xioctl(fd_, VIDIOC_DQBUF, &b) < 0) {
+            return false;
+        }
+        held_ = static_cast<int>(b.index);
+        out.data = static_cast<const std::uint8_t*>(maps_[b.index].first);
+        out.bytes = b.bytesused;
+        out.field = b.field;
+        return true;
+    }
+
+private:
+    void requeue() {
+        if (held_ >= 0) {
+            v4l2_buffer b{};
+            b.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+            b.memory = V4L2_MEMORY_MMAP;
+            b.index = static_cast<std::uint32_t>(held_);
+            xioctl(fd_, VIDIOC_QBUF, &b);
+            held_ = -1;
+        }
+    }
+    int fd_;
+    std::vector<std::pair<void*, std::size_t>> maps_;
+    bool streaming_ = false;
+    int held_ = -1;
+};
+
+// Sink settings for a test: everything else at its default (signal set, current connector).
+inline V4l2Settings settings(const std::string& device, PackedFormat pf = PackedFormat::yuyv,
+                             V4l2FieldMode field = V4l2FieldMode::automatic, V4l2Io io = V4l2Io::automatic) {
+    V4l2Settings s;
+    s.device = device;
+    s.pixel_format = pf;
+    s.field = field;
+    s.io = io;
+    return s;
 }
 
 }  // namespace vset::sinks::test
