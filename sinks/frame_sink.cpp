@@ -331,7 +331,8 @@ void FrameSink::writer_loop() {
                 last_written_number_ = number;
                 last_written_capture_ = at;
             }
-            due = due + frame_period_;
+            // After an output that stalled for several periods: on from now, not a burst to catch up.
+            due = std::max(due + frame_period_, now_monotonic() + Duration{frame_period_.ns / 2});
             lock.lock();
             writing_ = false;
             idle_.notify_all();

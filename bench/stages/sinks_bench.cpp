@@ -59,4 +59,19 @@ void BM_PackUyvy1080Frame(benchmark::State& state) {
 }
 BENCHMARK(BM_PackUyvy1080Frame);
 
+// NV12 for the V4L2 sink: a woven 1080i frame, each field's chroma subsampled on its own.
+void BM_PackNv12Interlaced1080Frame(benchmark::State& state) {
+    Image422 frame;
+    frame.create(1920, 1080);
+    frame.fill(100, 120, 140);
+    std::vector<std::uint8_t> out(1920u * 1080u * 3u / 2u);
+    sinks::Nv12Scratch scratch;
+    for (auto _ : state) {
+        sinks::pack_nv12(frame, sinks::ChromaSiting::interlaced, out.data(), 1920u, scratch);
+        benchmark::DoNotOptimize(out.data());
+    }
+    state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_PackNv12Interlaced1080Frame);
+
 }  // namespace

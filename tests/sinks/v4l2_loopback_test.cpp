@@ -1,5 +1,7 @@
 // V4L2 output into v4l2loopback (loaded with exclusive_caps=1, as browsers need it), read back by
-// an independent consumer: ffmpeg's v4l2 demuxer. Every frame ffmpeg hands over must be, byte for
+// an independent consumer: ffmpeg's v4l2 demuxer, or (where ffmpeg's start-up under emulation
+// would make the tier slow) a plain read() on the capture side, which also checks the format
+// consumers are told (G_FMT: pixel format and field). Every frame ffmpeg hands over must be, byte for
 // byte, the frame a correct sink writes (tests/sinks/pattern.hpp's reference packing), for each
 // pixel format (YUYV, UYVY, NV12), field layout v4l2loopback passes on (NONE, INTERLACED_TB,
 // SEQ_TB: it keeps the producer's field in the format; it has no per-buffer field, so no
@@ -8,9 +10,13 @@
 // kernel and runs this.
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -35,6 +41,7 @@ struct LoopbackCase {
     V4l2FieldMode field;
     V4l2Io io;
     bool interlaced;
+    bool by_ffmpeg;  // else the test's own read() on the capture side (ffmpeg costs seconds under emulation)
 };
 
 void PrintTo(const LoopbackCase& c, std::ostream* os) {
@@ -54,15 +61,53 @@ struct Readback {
     std::string out, said;
 };
 
-Readback read_back(const std::string& node, const char* ffmpeg_format, int frames) {
-    Readback r;
+bool wait_capture_ready(const std::string& node) {
     // The producer is streaming once the node offers capture to consumers.
-    r.capture_ready = test_support::wait_until(
+    return test_support::wait_until(
         [&] {
             const test::Fd probe(node);
             return (test::node_caps(probe.fd) & V4L2_CAP_VIDEO_CAPTURE) != 0;
         },
         20.0);
+}
+
+// `frames` frames of `frame_bytes` read() from the capture side; `said` has what went wrong,
+// and the format the capture side reports goes to `format`.
+Readback read_capture(const std::string& node, std::size_t frame_bytes, int frames, v4l2_format& format) {
+    Readback r;
+    r.capture_ready = wait_capture_ready(node);
+    if (!r.capture_ready) {
+        return r;
+    }
+    const test::Fd cap(node);
+    format = v4l2_format{};
+    format.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+    if (cap.fd < 0 || test::xioctl(cap.fd, VIDIOC_G_FMT, &format) < 0) {
+        r.said = std::string("capture G_FMT: ") + std::strerror(errno);
+        return r;
+    }
+    std::vector<char> buf(frame_bytes * 2);
+    for (int i = 0; i < frames; ++i) {
+        ssize_t n = -1;
+        const bool got = test_support::wait_until(
+            [&] {
+                n = ::read(cap.fd, buf.data(), buf.size());
+                return n > 0 || (n < 0 && errno != EAGAIN);
+            },
+            20.0);
+        if (!got || n <= 0) {
+            r.said = "read() on the capture side: " + std::string(n < 0 ? std::strerror(errno) : "nothing");
+            return r;
+        }
+        r.out.append(buf.data(), static_cast<std::size_t>(n));
+    }
+    r.ok = true;
+    return r;
+}
+
+Readback read_back(const std::string& node, const char* ffmpeg_format, int frames) {
+    Readback r;
+    r.capture_ready = wait_capture_ready(node);
     const std::string errors = test::temp_dir() + "/ffmpeg.err";
     if (r.capture_ready) {
         r.out = test_support::run("timeout 60 ffmpeg -nostdin -v warning -f v4l2 -input_format " +
@@ -102,10 +147,10 @@ TEST_P(V4l2LoopbackReadback, FfmpegReadsBackTheFramesTheSinkWrote) {
     if (node.empty()) {
         GTEST_SKIP() << "no v4l2loopback device on this kernel: the kernel tier runs this";
     }
-    if (!test_support::have_tool("ffmpeg")) {
+    const LoopbackCase& c = GetParam();
+    if (c.by_ffmpeg && !test_support::have_tool("ffmpeg")) {
         GTEST_SKIP() << "ffmpeg is not installed";
     }
-    const LoopbackCase& c = GetParam();
     // Small, so ffmpeg is quick under emulation.
     const VideoFormat f = c.interlaced ? test::small_format(Scan::interlaced, FieldOrder::top_first, 320, 240)
                                        : test::small_format(Scan::progressive, FieldOrder::none, 320, 240);
@@ -127,15 +172,25 @@ TEST_P(V4l2LoopbackReadback, FfmpegReadsBackTheFramesTheSinkWrote) {
             std::this_thread::sleep_for(std::chrono::milliseconds(15));  // pacing, not a timing check
         }
     });
-    const Readback r = read_back(node, ffmpeg_name(c.pixel_format), 3);
+    const std::vector<std::uint8_t> want = expected_bytes(f, c, kPicture);
+    v4l2_format seen{};
+    const Readback r =
+        c.by_ffmpeg ? read_back(node, ffmpeg_name(c.pixel_format), 3) : read_capture(node, want.size(), 3, seen);
     stop = true;
     feeder.join();
     const std::string state = sink.health().state;
     sink.close();
     ASSERT_TRUE(r.capture_ready) << node << " never offered capture; sink: " << state;
-    ASSERT_TRUE(r.ok) << "ffmpeg failed reading " << node << ": " << r.said << "; sink: " << state;
-
-    const std::vector<std::uint8_t> want = expected_bytes(f, c, kPicture);
+    ASSERT_TRUE(r.ok) << (c.by_ffmpeg ? "ffmpeg" : "the capture side") << " failed reading " << node << ": " << r.said
+                      << "; sink: " << state;
+    if (!c.by_ffmpeg) {
+        // Consumers are told the layout the sink wrote.
+        const v4l2_format sent = make_output_format(f, c.pixel_format, c.field);
+        EXPECT_EQ(seen.fmt.pix.pixelformat, sent.fmt.pix.pixelformat);
+        EXPECT_EQ(v4l2_field_name(seen.fmt.pix.field), v4l2_field_name(sent.fmt.pix.field));
+        EXPECT_EQ(seen.fmt.pix.width, sent.fmt.pix.width);
+        EXPECT_EQ(seen.fmt.pix.height, sent.fmt.pix.height);
+    }
     const std::size_t frame_bytes = want.size();
     ASSERT_EQ(r.out.size(), 3 * frame_bytes) << "ffmpeg returned " << r.out.size() << " bytes: " << r.said;
     for (std::size_t i = 0; i < 3; ++i) {
@@ -151,14 +206,18 @@ TEST_P(V4l2LoopbackReadback, FfmpegReadsBackTheFramesTheSinkWrote) {
 INSTANTIATE_TEST_SUITE_P(
     Layouts, V4l2LoopbackReadback,
     ::testing::Values(
-        LoopbackCase{"yuyv_progressive_mmap", PackedFormat::yuyv, V4l2FieldMode::progressive, V4l2Io::automatic, false},
-        LoopbackCase{"nv12_progressive_mmap", PackedFormat::nv12, V4l2FieldMode::automatic, V4l2Io::mmap, false},
-        LoopbackCase{"yuyv_interlaced_tb_mmap", PackedFormat::yuyv, V4l2FieldMode::interlaced, V4l2Io::mmap, true},
-        LoopbackCase{"uyvy_seq_tb_mmap", PackedFormat::uyvy, V4l2FieldMode::sequential, V4l2Io::mmap, true},
-        LoopbackCase{"nv12_interlaced_tb_mmap", PackedFormat::nv12, V4l2FieldMode::interlaced, V4l2Io::mmap, true},
+        LoopbackCase{"yuyv_progressive_mmap", PackedFormat::yuyv, V4l2FieldMode::progressive, V4l2Io::automatic, false,
+                     true},
+        LoopbackCase{"nv12_progressive_mmap", PackedFormat::nv12, V4l2FieldMode::automatic, V4l2Io::mmap, false, true},
+        LoopbackCase{"yuyv_interlaced_tb_mmap", PackedFormat::yuyv, V4l2FieldMode::interlaced, V4l2Io::mmap, true,
+                     false},
+        LoopbackCase{"uyvy_seq_tb_mmap", PackedFormat::uyvy, V4l2FieldMode::sequential, V4l2Io::mmap, true, false},
+        LoopbackCase{"nv12_interlaced_tb_mmap", PackedFormat::nv12, V4l2FieldMode::interlaced, V4l2Io::mmap, true,
+                     false},
         // Last: after a write() producer v4l2loopback (0.12) offers only capture, in that
         // producer's format, until the module is reloaded (no STREAMOFF ends a write() session).
-        LoopbackCase{"yuyv_interlaced_tb_write", PackedFormat::yuyv, V4l2FieldMode::interlaced, V4l2Io::write, true}),
+        LoopbackCase{"yuyv_interlaced_tb_write", PackedFormat::yuyv, V4l2FieldMode::interlaced, V4l2Io::write, true,
+                     false}),
     [](const auto& p) { return std::string(p.param.name); });
 
 // Before the first composite the sink keeps the cadence with the slate (black until
@@ -168,19 +227,17 @@ TEST(V4l2Loopback, SlateAtTheCadenceBeforeTheFirstComposite) {
     if (node.empty()) {
         GTEST_SKIP() << "no v4l2loopback device on this kernel: the kernel tier runs this";
     }
-    if (!test_support::have_tool("ffmpeg")) {
-        GTEST_SKIP() << "ffmpeg is not installed";
-    }
     const VideoFormat f = test::small_format(Scan::progressive, FieldOrder::none, 320, 240);
     SinkOptions o{"loopback", SinkContent::program, 4, Duration::from_seconds(2.0)};
     o.fill = IdleFill::repeat;
     V4l2OutputSink sink(o, test::settings(node, PackedFormat::yuyv, V4l2FieldMode::progressive));
     ASSERT_NO_THROW(sink.open(f));
-    const Readback r = read_back(node, "yuyv422", 2);
+    v4l2_format seen{};
+    const Readback r = read_capture(node, 320u * 240u * 2u, 2, seen);
     const SinkHealth h = sink.health();
     sink.close();
     ASSERT_TRUE(r.capture_ready) << node << " never offered capture: no slate was queued; sink: " << h.state;
-    ASSERT_TRUE(r.ok) << "ffmpeg failed reading " << node << ": " << r.said;
+    ASSERT_TRUE(r.ok) << "the capture side failed reading " << node << ": " << r.said;
     ASSERT_EQ(r.out.size(), 2u * 320u * 240u * 2u) << r.said;
     std::size_t not_black = 0;
     for (std::size_t b = 0; b < r.out.size(); ++b) {
