@@ -649,8 +649,12 @@ std::string check_output_format(const v4l2_format& wanted, const v4l2_format& go
     if (g.field != w.field) {
         std::string s =
             "the driver changed the field from " + v4l2_field_name(w.field) + " to " + v4l2_field_name(g.field);
-        if (w.field != V4L2_FIELD_NONE) {
-            s += " (for a progressive-only device such as v4l2loopback set field = \"progressive\")";
+        if (g.field == V4L2_FIELD_ALTERNATE) {
+            s += " (it takes one field a buffer: set field = \"alternate\")";
+        } else if (g.field == V4L2_FIELD_NONE) {
+            s += " (a progressive-only device or signal: set field = \"progressive\")";
+        } else if (w.field != V4L2_FIELD_NONE) {
+            s += " (set field = \"interlaced\", or field = \"progressive\" for woven frames flagged NONE)";
         }
         add(s);
     }

@@ -91,6 +91,8 @@ TEST(V4l2Format, DriverChangesAreCaught) {
     got.fmt.pix.field = V4L2_FIELD_NONE;  // what a progressive-only driver does
     EXPECT_NE(check_output_format(want, got).find("from INTERLACED_TB to NONE"), std::string::npos);
     EXPECT_NE(check_output_format(want, got).find("field = \"progressive\""), std::string::npos);
+    got.fmt.pix.field = V4L2_FIELD_ALTERNATE;  // vivid's HDMI output with interlaced timings
+    EXPECT_NE(check_output_format(want, got).find("set field = \"alternate\""), std::string::npos);
     got = want;
     got.fmt.pix.width = 1280;
     got.fmt.pix.height = 720;
