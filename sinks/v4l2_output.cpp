@@ -5,6 +5,7 @@
 #include <sys/mman.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <cerrno>
 #include <cmath>
@@ -364,8 +365,7 @@ private:
 
     // The driver's output formats (VIDIOC_ENUM_FMT); must include ours when it lists any.
     void check_offered_format() {
-        const std::uint32_t want = v4l2_pixelformat(s_.pixel_format);
-        std::string offered;
+        std::vector<std::uint32_t> offered;
         for (std::uint32_t i = 0; i < 256; ++i) {
             v4l2_fmtdesc d{};
             d.index = i;
@@ -373,14 +373,10 @@ private:
             if (xioctl(fd_, VIDIOC_ENUM_FMT, &d) < 0) {
                 break;
             }
-            if (d.pixelformat == want) {
-                return;
-            }
-            offered += (offered.empty() ? "" : ", ") + fourcc(d.pixelformat);
+            offered.push_back(d.pixelformat);
         }
-        if (!offered.empty()) {
-            throw SinkError("V4L2 output " + s_.device + " does not offer " + fourcc(want) + " (pixel_format = \"" +
-                            std::string(packed_format_name(s_.pixel_format)) + "\"); it offers " + offered);
+        if (const std::string why = check_pixel_format_offered(offered, s_.pixel_format); !why.empty()) {
+            throw SinkError("V4L2 output " + s_.device + " " + why);
         }
     }
 
@@ -667,6 +663,19 @@ std::string check_output_format(const v4l2_format& wanted, const v4l2_format& go
             std::to_string(g.height));
     }
     return why;
+}
+
+std::string check_pixel_format_offered(const std::vector<std::uint32_t>& offered, PackedFormat pixel_format) {
+    const std::uint32_t want = v4l2_pixelformat(pixel_format);
+    if (offered.empty() || std::find(offered.begin(), offered.end(), want) != offered.end()) {
+        return {};
+    }
+    std::string list;
+    for (const std::uint32_t f : offered) {
+        list += (list.empty() ? "" : ", ") + fourcc(f);
+    }
+    return "does not offer " + fourcc(want) + " (pixel_format = \"" + std::string(packed_format_name(pixel_format)) +
+           "\"); it offers " + list;
 }
 
 double dv_frame_rate(const v4l2_bt_timings& bt) {

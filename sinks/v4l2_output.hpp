@@ -57,6 +57,9 @@ v4l2_streamparm make_output_parm(const VideoFormat& format);
 std::string check_output_caps(const v4l2_capability& caps);
 // Empty when `caps` allow `io`; else why not.
 std::string check_io(const v4l2_capability& caps, V4l2Io io);
+// Empty when `offered` (VIDIOC_ENUM_FMT's pixel formats) has the format, or lists nothing
+// (drivers without ENUM_FMT: S_FMT's answer decides); else which it offers.
+std::string check_pixel_format_offered(const std::vector<std::uint32_t>& offered, PackedFormat pixel_format);
 // Empty when the driver kept size, pixel format and field; else what it changed.
 std::string check_output_format(const v4l2_format& wanted, const v4l2_format& got);
 std::string v4l2_field_name(std::uint32_t field);  // "NONE", "INTERLACED_TB", ...

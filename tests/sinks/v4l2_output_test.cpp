@@ -151,6 +151,15 @@ TEST(V4l2Format, FieldModeAndPixelFormatCombinations) {
     EXPECT_EQ(check_field_mode(*find_format("486i59.94"), V4l2FieldMode::automatic, PackedFormat::uyvy), "");
 }
 
+TEST(V4l2Caps, PixelFormatMustBeOffered) {
+    EXPECT_EQ(check_pixel_format_offered({V4L2_PIX_FMT_YUYV, V4L2_PIX_FMT_NV12}, PackedFormat::nv12), "");
+    EXPECT_EQ(check_pixel_format_offered({}, PackedFormat::nv12), "");  // no ENUM_FMT: S_FMT decides
+    EXPECT_EQ(check_pixel_format_offered({V4L2_PIX_FMT_YUYV, V4L2_PIX_FMT_UYVY}, PackedFormat::nv12),
+              "does not offer NV12 (pixel_format = \"nv12\"); it offers YUYV, UYVY");
+    EXPECT_NE(check_pixel_format_offered({V4L2_PIX_FMT_NV12}, PackedFormat::uyvy).find("does not offer UYVY"),
+              std::string::npos);
+}
+
 TEST(V4l2Caps, IoMethodMustBeOffered) {
     v4l2_capability c{};
     c.capabilities = V4L2_CAP_VIDEO_OUTPUT | V4L2_CAP_STREAMING;
