@@ -198,7 +198,18 @@ private:
                 for (int j = 0; j < i; ++j) {
                     free_.push_back(idx[static_cast<std::size_t>(j)]);  // stays ours for the next frame
                 }
-                return idx[static_cast<std::size_t>(i)] == -1 ? WriteOutcome::dropped : failed("dequeue", e);
+                if (idx[static_cast<std::size_t>(i)] != -1) {
+                    return failed("dequeue", e);
+                }
+                std::uint64_t suppressed = 0;
+                if (full_log_.allow(suppressed)) {
+                    log::warning(
+                        who_ + ": frame " + std::to_string(frame.number) + " dropped: all " +
+                        std::to_string(mapped_.size()) + " buffers are queued to " + s_.device +
+                        " (it takes frames slower than they come)" +
+                        (suppressed ? " (" + std::to_string(suppressed) + " similar messages suppressed)" : ""));
+                }
+                return WriteOutcome::dropped;
             }
         }
         for (int i = 0; i < buffers; ++i) {
@@ -489,7 +500,7 @@ private:
     bool streaming_ = false;
     mutable std::mutex state_mutex_;
     std::string state_ = "closed";
-    log::RateLimit log_{Duration::from_seconds(1.0)};
+    log::RateLimit log_{Duration::from_seconds(1.0)}, full_log_{Duration::from_seconds(1.0)};
 };
 
 }  // namespace

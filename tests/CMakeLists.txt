@@ -65,5 +65,5 @@ add_test(NAME kernel_tier
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/kernel/run_guest.sh ${CMAKE_BINARY_DIR}/kernel-tier
                  $<TARGET_FILE:test_drivers> "SocketCan*"
                  $<TARGET_FILE:test_sim> "CanEncoderDevice.SocketCan*:HidDevice.*"
-                 $<TARGET_FILE:test_sinks> "V4l2*:*VividLoop.*:*V4l2LoopbackReadback.*")
+                 $<TARGET_FILE:test_sinks> "V4l2*:*VividLoop.*:VividOutput.*:*V4l2LoopbackReadback.*")
 set_tests_properties(kernel_tier PROPERTIES LABELS kernel SKIP_RETURN_CODE 77 TIMEOUT 600 RUN_SERIAL TRUE)

@@ -267,6 +267,37 @@ TEST_P(VividLoop, CaptureReadsBackTheFramesTheSinkWrote) {
     EXPECT_GT(captured, 0);
 }
 
+// A burst far faster than vivid's 25 frames/s output takes: the sink's four driver buffers fill,
+// VIDIOC_DQBUF on the non-blocking fd says EAGAIN, and the frame is dropped and counted, never
+// waited for. Every frame fed is accounted for: written, dropped or discarded.
+TEST(VividOutput, AFullQueueDropsAndCountsEveryFrame) {
+    const std::optional<VividNodes> vivid = find_vivid();
+    if (!vivid) {
+        GTEST_SKIP() << "no vivid output node on this kernel: the kernel tier runs this";
+    }
+    const VideoFormat f = *find_format("576i50");
+    V4l2Settings settings = test::settings(vivid->output, PackedFormat::yuyv);
+    settings.connector = "S-Video";
+    V4l2OutputSink sink(SinkOptions{"vivid", SinkContent::program, 4, Duration::from_seconds(5.0)}, settings);
+    ASSERT_NO_THROW(sink.open(f));
+    // Two fields made once, renumbered: the feed is copies only.
+    VideoField top = test::make_field(f, 0), bottom = test::make_field(f, 1);
+    const cv::Mat matte = test::make_matte(f, 0);
+    constexpr int kFrames = 200;
+    for (int k = 0; k < kFrames; ++k) {
+        top.index = 2 * k;
+        bottom.index = 2 * k + 1;
+        sink.consume(top, matte);
+        sink.consume(bottom, matte);
+    }
+    sink.close();
+    const SinkHealth h = sink.health();
+    EXPECT_EQ(h.frames_written + h.frames_dropped + h.frames_discarded, static_cast<std::uint64_t>(kFrames))
+        << h.frames_written << " written, " << h.frames_dropped << " dropped, " << h.frames_discarded << " discarded";
+    EXPECT_EQ(h.write_errors, 0u);
+    EXPECT_GT(h.frames_written, 0u);
+}
+
 INSTANTIATE_TEST_SUITE_P(Formats, VividLoop,
                          ::testing::Values(LoopCase{"576i50", "S-Video", PackedFormat::yuyv},
                                            LoopCase{"576i50", "S-Video", PackedFormat::uyvy},
