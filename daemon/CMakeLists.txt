@@ -1,5 +1,10 @@
 vset_library(vset_daemon daemon)
 target_link_libraries(vset_daemon PUBLIC vset_drivers vset_render vset_sinks vset_sim PkgConfig::SYSTEMD)
+# The status interface (daemon/control_server.hpp): cpp-httplib's server; its JSON is nlohmann's.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+find_package(nlohmann_json REQUIRED)
+target_link_libraries(vset_daemon PRIVATE PkgConfig::HTTPLIB PUBLIC nlohmann_json::nlohmann_json)
+target_compile_definitions(vset_daemon PRIVATE VSET_VERSION="${PROJECT_VERSION}")
 
 # The built-in simulated studio is the example config file itself, compiled in, so the two can
 # never disagree.

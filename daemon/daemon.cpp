@@ -6,6 +6,7 @@
 
 #include "config/reader.hpp"
 #include "core/log.hpp"
+#include "daemon/control_server.hpp"
 #include "daemon/field_loop.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/source_monitor.hpp"
@@ -161,12 +162,18 @@ int run_daemon(const Options& options) {
     Notifier notifier;
     // The loop builds the compositor (and loads a panorama image) and opens the field log: do
     // that before any device is opened, so such a failure is a config error like the others.
+    StatusBoard board;  // the field loop's status, for the control server
     std::unique_ptr<FieldLoop> loop;
     try {
         loop = std::make_unique<FieldLoop>(studio, notifier);
     } catch (const std::exception& e) {
         log::error(std::string(e.what()));
         return kExitConfig;
+    }
+    std::unique_ptr<ControlServer> control;
+    if (studio.control.enabled) {
+        loop->publish_status_to(&board, Duration::from_seconds(studio.control.publish_interval_s));
+        control = std::make_unique<ControlServer>(studio.control, studio, board, loop->latency());
     }
     log::notice("starting: " + describe(studio));
     // Open everything before the first field; any failure names the device and stops here.
@@ -187,6 +194,9 @@ int run_daemon(const Options& options) {
         if (studio.input) {
             studio.input->start(studio.format);
         }
+        if (control) {  // last: it reports on all of the above
+            control->start();
+        }
     } catch (const std::exception& e) {
         log::error(e.what());
         notifier.status(std::string("failed: ") + e.what());
@@ -203,6 +213,9 @@ int run_daemon(const Options& options) {
     try {
         loop->run(g_stop, g_reload_requested);
         monitor.stop();
+        if (control) {
+            control->stop();
+        }
         if (loop->latency()) {
             loop->latency()->stop();
         }

@@ -7,6 +7,7 @@
 
 #include "core/colour.hpp"
 #include "core/log.hpp"
+#include "render/colour_match_pass.hpp"
 
 namespace vset::daemon {
 
@@ -146,6 +147,8 @@ void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
         studio_.run.duration_s > 0 ? start + Duration::from_seconds(studio_.run.duration_s) : MonoInstant{INT64_MAX};
     const Duration status_every = Duration::from_seconds(studio_.run.status_interval_s);
     MonoInstant next_status = start + status_every;
+    MonoInstant next_publish = start;
+    bool texts_due = true;  // the status texts go with the STATUS= line
     // The reference starts on the first field of a frame, so sinks can weave whole frames.
     ScheduledField field = reference_->first(start);
     for (;;) {
@@ -185,6 +188,14 @@ void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
         if (now >= next_status) {
             next_status = now + status_every;
             notifier_.status(status_line());
+            texts_due = true;
+        }
+        if (board_ && now >= next_publish) {
+            fill_status(board_->staging(), texts_due);
+            if (board_->try_publish()) {  // else a reader holds it: next field
+                next_publish = now + publish_every_;
+                texts_due = false;
+            }
         }
     }
     if (field_log_) {
@@ -424,6 +435,101 @@ void FieldLoop::write_field_log(const VideoField& field, const TrackingVerdict& 
                  tracking::rad_to_deg(a.roll), p.x, p.y, p.z, tracking::rad_to_deg(last_camera_.hfov), v.status,
                  v.starved ? "true" : "false", v.gap.ms(), video_ok ? "true" : "false", cost.ms(),
                  late ? "true" : "false");
+}
+
+void FieldLoop::publish_status_to(StatusBoard* board, Duration every) {
+    board_ = board;
+    publish_every_ = every;
+    if (!board_) {
+        return;
+    }
+    // What does not change while running, once; the strings and vectors keep their capacity.
+    FieldLoopStatus& s = board_->staging();
+    s.format = studio_.format.name;
+    s.field_rate_hz = studio_.format.field_rate().value();
+    s.field_period_ms = reference_->nominal_period().ms();
+    s.filter = fusion_ != nullptr;
+    s.camera_source = camera_source_ ? camera_source_->name() : std::string();
+    s.fusion_sources.clear();
+    if (fusion_) {
+        for (std::size_t i = 0; i < fusion_->source_count(); ++i) {
+            s.fusion_sources.push_back({fusion_->source_settings(i).name, fusion_->source_settings(i).observes, {}});
+        }
+    }
+    s.budget_enabled = studio_.render.budget.enabled;
+    s.budget_ms = governor_.budget().ms();
+    s.levels = static_cast<int>(ladder_.size());
+    s.level_name.reserve(128);
+    s.passes.clear();
+    for (const auto& pass : compositor_.set_passes()) {
+        s.passes.push_back({std::string(pass->name()), {}});
+    }
+    s.has_realism = false;
+    for (const auto& pass : compositor_.passes()) {
+        s.passes.push_back({std::string(pass->name()), {}});
+        // A colour match with a white probe judges realism (its status says so from the start).
+        const auto* cm = dynamic_cast<const render::ColourMatchPass*>(pass.get());
+        s.has_realism = s.has_realism || (cm && !cm->status().empty());
+    }
+    fill_status(s, true);
+}
+
+void FieldLoop::fill_status(FieldLoopStatus& s, bool texts) const {
+    s.published = now_monotonic();
+    s.delivered = stats_.delivered;
+    s.late = stats_.late;
+    s.skipped = stats_.skipped;
+    s.video_missing = stats_.video_missing;
+    s.tracking_held = stats_.tracking_held;
+    s.tracking_starved = stats_.tracking_starved;
+    s.tracking_empty = stats_.tracking_empty;
+    s.prediction_bounded = stats_.prediction_bounded;
+    s.first_index = stats_.first_index;
+    s.last_index = stats_.last_index;
+    s.cost = summarize(stats_.cost);
+    s.render = summarize(stats_.render_cost);
+    const tracking::PanTiltRoll a = tracking::ptr_from_orientation(last_camera_.pose.orientation);
+    s.pan_deg = tracking::rad_to_deg(a.pan);
+    s.tilt_deg = tracking::rad_to_deg(a.tilt);
+    s.roll_deg = tracking::rad_to_deg(a.roll);
+    s.x_m = last_camera_.pose.position.x;
+    s.y_m = last_camera_.pose.position.y;
+    s.z_m = last_camera_.pose.position.z;
+    s.hfov_deg = tracking::rad_to_deg(last_camera_.hfov);
+    s.focus_m = last_camera_.focus_m;
+    s.genlock = reference_->status();
+    if (fusion_) {
+        for (std::size_t i = 0; i < s.fusion_sources.size() && i < fusion_->source_count(); ++i) {
+            s.fusion_sources[i].status = fusion_->source_status(i);
+        }
+        s.orientation_sources = fused_.orientation_sources;
+        s.position_sources = fused_.position_sources;
+        s.hfov_sources = fused_.hfov_sources;
+        s.focus_sources = fused_.focus_sources;
+        s.orientation_sigma_deg = tracking::rad_to_deg(fused_.orientation_sigma_rad);
+        s.position_sigma_m = fused_.position_sigma_m;
+        s.hfov_sigma_deg = tracking::rad_to_deg(fused_.hfov_sigma_rad);
+        s.fusion_counters = fusion_->counters();
+    }
+    s.level = governor_.level();
+    s.level_name = ladder_[static_cast<std::size_t>(s.level)].name;
+    s.steps_down = governor_.steps_down();
+    s.steps_up = governor_.steps_up();
+    for (const auto& pass : compositor_.passes()) {
+        if (const auto* cm = dynamic_cast<const render::ColourMatchPass*>(pass.get()); cm && s.has_realism) {
+            s.realism = cm->realism_stats();
+        }
+    }
+    if (texts) {
+        s.background_status = compositor_.background_source().status();
+        // Set passes have no status text; the row passes follow them in s.passes.
+        std::size_t i = compositor_.set_passes().size();
+        for (const auto& pass : compositor_.passes()) {
+            if (i < s.passes.size()) {
+                s.passes[i++].status = pass->status();
+            }
+        }
+    }
 }
 
 std::string FieldLoop::status_line() const {

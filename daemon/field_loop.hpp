@@ -15,6 +15,7 @@
 #include "core/image.hpp"
 #include "core/time.hpp"
 #include "daemon/notify.hpp"
+#include "daemon/status_snapshot.hpp"
 #include "daemon/studio.hpp"
 #include "render/compositor.hpp"
 #include "sinks/camera_output.hpp"
@@ -57,6 +58,10 @@ public:
     const tracking::CameraFusion* fusion() const { return fusion_.get(); }
     const FieldReference& reference() const { return *reference_; }
     LatencyMonitor* latency() { return latency_.get(); }
+    // From the next run(): the loop's status goes to `board` every `every`, between fields and
+    // without waiting (StatusBoard::try_publish); the passes' texts with the STATUS= line. Null:
+    // none. `board` must outlive the loop.
+    void publish_status_to(StatusBoard* board, Duration every);
 
 private:
     // What the camera of one field came from, for the field log and the counters.
@@ -72,6 +77,9 @@ private:
     void publish_camera(std::int64_t index, MonoInstant capture, const tracking::CameraState& camera, bool predicted);
     void log_fusion_changes();
     void write_field_log(const VideoField& field, const TrackingVerdict& v, bool video_ok, Duration cost, bool late);
+    // Everything that changes per field into `s` (no allocation once its strings have grown);
+    // `texts`: also the passes' and the background's status texts (which allocate).
+    void fill_status(FieldLoopStatus& s, bool texts) const;
 
     Studio& studio_;
     Notifier& notifier_;
@@ -99,6 +107,8 @@ private:
     bool have_live_ = false;
     FieldStats stats_;
     std::FILE* field_log_ = nullptr;
+    StatusBoard* board_ = nullptr;
+    Duration publish_every_{0};
 };
 
 }  // namespace vset::daemon

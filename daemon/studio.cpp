@@ -121,6 +121,9 @@ Studio load_studio(const config::Document& doc, const LoadOptions& options) {
     s.format = read_format(root);
     s.timing = read_timing(root);
     s.run = read_run(root);
+    if (auto ct = root.table("control")) {
+        s.control = control_settings_from(*ct);
+    }
     if (auto ft = root.table("fusion")) {
         s.fusion = tracking::fusion_config_from(*ft);
     }

@@ -11,6 +11,7 @@
 
 #include "core/genlock.hpp"
 #include "core/video_format.hpp"
+#include "daemon/control_settings.hpp"
 #include "daemon/latency_monitor.hpp"
 #include "drivers/source.hpp"
 #include "drivers/video_input.hpp"
@@ -56,6 +57,7 @@ struct Studio {
     VideoFormat format;
     TimingSettings timing;
     RunSettings run;
+    ControlSettings control;  // [control]: the status interface
     render::RenderSettings render;
     std::vector<std::unique_ptr<drivers::TrackingSource>> sources;
     // How the sources become one camera, and each source's measurement model (same order).

@@ -1,5 +1,6 @@
 find_package(GTest REQUIRED)
 find_package(nlohmann_json REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)  # the tests' HTTP client
 include(GoogleTest)
 
 # One GoogleTest program per module: tests/<module>/*.cpp, linked against vset_<module>.
@@ -22,7 +23,7 @@ vset_test(drivers)
 vset_test(render vset_sim)  # keyers are judged against the simulated camera's ground truth
 vset_test(sinks)
 vset_test(sim vset_render)  # the grid source tests mask the talent with the real keyer
-vset_test(daemon vset_testing)
+vset_test(daemon vset_testing PkgConfig::HTTPLIB)
 
 # Helpers for tests that run the real programs (tests/e2e/process.hpp, y4m_reader.hpp).
 add_library(vset_testing STATIC e2e/process.cpp e2e/y4m_reader.cpp)
@@ -45,9 +46,10 @@ endif()
 # truth. Serial, because the point is a field loop that holds its timing.
 file(GLOB e2e_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/e2e/*_test.cpp)
 add_executable(test_e2e ${e2e_sources})
-target_link_libraries(test_e2e PRIVATE vset_daemon vset_testing nlohmann_json::nlohmann_json GTest::gtest_main vset_warnings)
+target_link_libraries(test_e2e PRIVATE vset_daemon vset_testing nlohmann_json::nlohmann_json PkgConfig::HTTPLIB
+                               GTest::gtest_main vset_warnings)
 target_compile_definitions(test_e2e PRIVATE VSET_SOURCE_DIR="${CMAKE_SOURCE_DIR}" VSET_BINARY_DIR="${CMAKE_BINARY_DIR}")
-add_dependencies(test_e2e vsetd vset-sim)
+add_dependencies(test_e2e vsetd vset-sim vsetctl)
 gtest_discover_tests(test_e2e DISCOVERY_TIMEOUT 60 PROPERTIES LABELS e2e RUN_SERIAL TRUE TIMEOUT 300)
 
 # The systemd unit, checked offline.

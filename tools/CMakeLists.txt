@@ -11,3 +11,11 @@ find_package(OpenCV REQUIRED COMPONENTS imgcodecs)
 find_package(nlohmann_json REQUIRED)
 add_executable(vset-grid vset_grid_main.cpp)
 target_link_libraries(vset-grid PRIVATE vset_tracking opencv_imgcodecs nlohmann_json::nlohmann_json vset_warnings)
+
+#   vsetctl: the running daemon's status through its control interface ([control]; tests:
+#   tests/e2e/control_test.cpp). The address parser is the daemon's own, compiled in, so the
+#   client does not link the whole daemon.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+add_executable(vsetctl vsetctl_main.cpp ${CMAKE_SOURCE_DIR}/daemon/control_settings.cpp)
+target_include_directories(vsetctl PRIVATE ${CMAKE_SOURCE_DIR})
+target_link_libraries(vsetctl PRIVATE vset_config PkgConfig::HTTPLIB nlohmann_json::nlohmann_json vset_warnings)
