@@ -128,6 +128,9 @@ std::string describe(const Studio& studio) {
     if (!studio.simulated_devices.empty()) {
         s += ", " + std::to_string(studio.simulated_devices.size()) + " simulated device(s)";
     }
+    if (studio.control.enabled) {
+        s += ", status on " + studio.control.listen.text();
+    }
     const render::Scene& scene = studio.render.scene;
     s += ", scene \"" + scene.name + "\"";
     for (std::size_t i = 0; i < scene.effects.size(); ++i) {

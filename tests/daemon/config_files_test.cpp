@@ -181,6 +181,7 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
     const std::vector<std::string> headers = {"[video]",
                                               "[timing]",
                                               "[run]",
+                                              "[control]",
                                               "[input]",
                                               "[input.scene]",
                                               "[[source]]",
@@ -234,9 +235,9 @@ TEST_F(ConfigFiles, ReferenceDocumentsEveryKey) {
         "rate", "noise_angle_deg", "noise_position_mm", "seed", "focus_counts", "drop_probability",
         "corrupt_probability",
         // [run] health, FreeD profiles, [source.mount], hid, [[sim.hid]]
-        "health_log_s", "profile", "sensor_width_mm", "iris_fstop", "position", "rotation_deg", "camera_position",
-        "camera_rotation_deg", "vendor_id", "product_id", "serial", "report_id", "truncate_probability",
-        "silence_every_s", "silence_s", "burst_length",
+        "health_log_s", "listen", "token", "publish_ms", "profile", "sensor_width_mm", "iris_fstop", "position",
+        "rotation_deg", "camera_position", "camera_rotation_deg", "vendor_id", "product_id", "serial", "report_id",
+        "truncate_probability", "silence_every_s", "silence_s", "burst_length",
         // modbus-tcp, [[sim.modbus]]
         "unit_id", "poll_rate_hz", "response_timeout_ms", "max_gap_registers", "address", "function", "bits",
         "word_order", "signed", "counts_per_rev", "counts_per_metre", "wrap", "direction", "transport",

@@ -14,6 +14,9 @@
 
 #include "process.hpp"
 
+// This thread's calls of operator new (tests/daemon/allocation_counter.cpp).
+extern thread_local std::uint64_t g_allocations;
+
 namespace vset::daemon {
 namespace {
 
@@ -336,6 +339,34 @@ TEST(SourceVerdict, RunningRecentOkElseDegradedOrDown) {
     EXPECT_EQ(source_verdict(h, 10.0, 100.0, true), "degraded");   // the fusion ignores it
     h.state = "waiting for device";
     EXPECT_EQ(source_verdict(h, 10.0, 100.0, false), "down");
+}
+
+// What the field loop does between fields: refill the staging copy (numbers, the level's name
+// from the ladder, pass texts of similar length) and publish it. After the first publication the
+// published copy has the capacity, so it allocates nothing.
+TEST(StatusBoard, SteadyStatePublicationDoesNotAllocate) {
+    StatusBoard board;
+    FieldLoopStatus& st = board.staging();
+    st = known().loop;
+    st.level_name.reserve(128);
+    ASSERT_TRUE(board.try_publish());
+    const std::string ladder[] = {"as configured", "fewer shadow levels", "map_step 16"};
+    const std::uint64_t before = g_allocations;
+    for (int field = 0; field < 600; ++field) {
+        st.delivered = static_cast<std::uint64_t>(field);
+        st.cost.p99_ms = 5.0 + field * 0.01;
+        st.level_name = ladder[field % 3];
+        st.fusion_sources[1].status.accepted = static_cast<std::uint64_t>(field);
+        st.genlock.phase_error = Duration{field};
+        ASSERT_TRUE(board.try_publish());
+    }
+    EXPECT_EQ(g_allocations - before, 0u);
+    EXPECT_EQ(board.latest().delivered, 599u);
+    EXPECT_EQ(board.latest().level_name, "map_step 16");  // field 599: ladder[599 % 3]
+    // The counter sees allocations at all: a longer name than the capacity allocates.
+    st.level_name = std::string(200, 'x');
+    ASSERT_TRUE(board.try_publish());
+    EXPECT_GT(g_allocations - before, 0u);
 }
 
 TEST(StatusBoard, PublishesTheStagingCopy) {
