@@ -68,6 +68,7 @@ void ControlServer::start() {
     // Two workers: a status page and a Prometheus scrape at once; more clients wait their turn.
     s.new_task_queue = [] { return new httplib::ThreadPool(2); };
     s.set_keep_alive_max_count(16);
+    s.set_keep_alive_timeout(2);  // an idle client holds a worker no longer than this
     s.set_read_timeout(5, 0);
     s.set_write_timeout(5, 0);
     s.set_payload_max_length(64 * 1024);

@@ -139,8 +139,14 @@ TEST(Control, UnixSocketWithTokenRequiresIt) {
     const std::string sock = dir + "/vsetd.sock";
     const std::string token = "studio-token-0123456789";
     const std::string cfg = dir + "/control.toml";
+    // A scene with colour matching and a white probe: the realism report is in the status.
+    testing::write_file(dir + "/scene.toml",
+                        "[scene]\neffects = [\"colour_match\"]\n[colour]\nlive_black = [0.03, 0.025, 0.04]\n"
+                        "live_white = [0.85, 0.8, 0.7]\nset_black = [0.01, 0.012, 0.008]\n"
+                        "set_white = [0.9, 0.88, 0.86]\nwhite_point = [0.0, 3.4, 1.2]\n");
     testing::write_file(
-        cfg, studio_config(testing::free_udp_port(), "listen = \"unix:" + sock + "\"\ntoken = \"" + token + "\"\n"));
+        cfg, studio_config(testing::free_udp_port(), "listen = \"unix:" + sock + "\"\ntoken = \"" + token + "\"\n") +
+                 "[render]\nscene = \"scene.toml\"\n");
     testing::Process daemon({testing::binary("daemon/vsetd"), "--config", cfg}, {"NOTIFY_SOCKET="});
     httplib::Client c(sock);
     c.set_address_family(AF_UNIX);
@@ -162,10 +168,24 @@ TEST(Control, UnixSocketWithTokenRequiresIt) {
     for (int i = 0; i < 100 && json::parse(c.Get("/status", auth)->body)["fields"]["delivered"] == 0; ++i) {
         std::this_thread::sleep_for(std::chrono::milliseconds(100));
     }
+    // The colour match's realism counts fields: judged, or unmeasured with a reason.
+    for (int i = 0; i < 30; ++i) {
+        const json j = json::parse(c.Get("/status", auth)->body);
+        const json& rz = j["render"]["realism"];
+        ASSERT_TRUE(rz.is_object()) << j["render"];
+        EXPECT_EQ(j["render"]["passes"][0]["name"], "colour_match");
+        if (rz["judged"].get<int>() + rz["unmeasured"].get<int>() + rz["no_live_white"].get<int>() > 0) {
+            EXPECT_NE(j["render"]["passes"][0]["status"].get<std::string>().find("realism:"), std::string::npos);
+            break;
+        }
+        ASSERT_LT(i, 29) << "the realism report counted no field: " << rz;
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
     const auto m = c.Get("/metrics", auth);
     ASSERT_TRUE(m);
     EXPECT_EQ(m->status, 200);
     EXPECT_GT(metric(m->body, "vset_fields_delivered_total"), 0.0);
+    EXPECT_NE(m->body.find("\nvset_realism_fields_total{outcome=\"judged\"} "), std::string::npos);
 
     const std::string addr = "unix:" + sock;
     auto r = testing::run({testing::binary("tools/vsetctl"), "--connect", addr, "status"});
