@@ -31,11 +31,12 @@ target_include_directories(vset_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/e2e)
 target_link_libraries(vset_testing PUBLIC vset_core PRIVATE vset_warnings)
 target_compile_definitions(vset_testing PRIVATE VSET_BINARY_DIR="${CMAKE_BINARY_DIR}")
 
-# The command-line tools, run as processes (tests/tools/*.cpp): vset-grid.
-add_executable(test_tools tools/vset_grid_test.cpp)
-target_link_libraries(test_tools PRIVATE vset_tracking vset_testing opencv_imgcodecs nlohmann_json::nlohmann_json
-                                         GTest::gtest_main vset_warnings)
-add_dependencies(test_tools vset-grid)
+# The command-line tools, run as processes (tests/tools/*.cpp): vset-grid; vsetctl against an
+# in-process server that renders a known status with the daemon's own code.
+add_executable(test_tools tools/vset_grid_test.cpp tools/vsetctl_test.cpp)
+target_link_libraries(test_tools PRIVATE vset_tracking vset_daemon vset_testing opencv_imgcodecs
+                                         nlohmann_json::nlohmann_json PkgConfig::HTTPLIB GTest::gtest_main vset_warnings)
+add_dependencies(test_tools vset-grid vsetctl)
 gtest_discover_tests(test_tools DISCOVERY_TIMEOUT 60 PROPERTIES LABELS tools)
 
 if(TARGET test_daemon)
