@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <string>
 #include <thread>
 
@@ -103,6 +104,15 @@ TEST(Control, StatusMetricsAndVsetctlOnALoopbackPort) {
               metric(m1->body, "vset_source_samples_total{source=\"head\"}"));
     EXPECT_EQ(metric(m2->body, "vset_source_up{source=\"head\"}"), 1.0);
     EXPECT_EQ(metric(m2->body, "vset_fusion_drives{source=\"head\",axis=\"orientation\"}"), 1.0);
+    // The live exposition reads back with the Prometheus client's own parser, where installed.
+    if (std::system("/usr/bin/python3 -c 'import prometheus_client' > /dev/null 2>&1") == 0) {
+        testing::write_file(dir + "/metrics.txt", m2->body);
+        const auto p = testing::run({"/bin/sh", "-c",
+                                     std::string("/usr/bin/python3 ") + VSET_SOURCE_DIR +
+                                         "/tests/daemon/parse_metrics.py < " + dir + "/metrics.txt"});
+        EXPECT_EQ(p.exit_code, 0) << p.err;
+        EXPECT_NE(p.out.find("\"name\": \"vset_fields_delivered_total\""), std::string::npos) << p.out;
+    }
 
     // vsetctl against the same daemon.
     auto r = testing::run({testing::binary("tools/vsetctl"), "--connect", addr, "status"});
