@@ -73,9 +73,13 @@ void print_summary(const Studio& studio, const FieldStats& st, Duration elapsed)
     }
     if (studio.input) {
         const auto h = studio.input->health();
-        std::printf("  video \"%s\": %llu fields captured, %llu missing at the loop\n", studio.input->name().c_str(),
-                    static_cast<unsigned long long>(h.fields_captured),
-                    static_cast<unsigned long long>(st.video_missing));
+        std::printf(
+            "  video \"%s\": %llu fields captured, %llu missing at the loop, %llu frames dropped, %llu signal "
+            "losses, %llu reopens; %s\n",
+            studio.input->name().c_str(), static_cast<unsigned long long>(h.fields_captured),
+            static_cast<unsigned long long>(st.video_missing), static_cast<unsigned long long>(h.frames_dropped),
+            static_cast<unsigned long long>(h.signal_losses), static_cast<unsigned long long>(h.reopens),
+            h.state.c_str());
     }
     for (const auto& k : studio.sinks) {
         const auto h = k->health();

@@ -7,6 +7,7 @@
 #include "core/log.hpp"
 #include "drivers/grid_source.hpp"
 #include "drivers/source_settings.hpp"
+#include "drivers/v4l2_capture.hpp"
 #include "render/clean_plate_file.hpp"
 #include "render/keyer.hpp"
 #include "sim/camera_script.hpp"
@@ -208,21 +209,28 @@ Studio load_studio(const config::Document& doc, const LoadOptions& options) {
     }
 
     if (auto input = root.table("input")) {
-        const std::string type = input->choice("type", "sim", {"sim", "none"});
-        sim::SceneSettings scene;
-        if (auto sc = input->table("scene")) {
-            scene = sim::scene_settings_from(*sc);
-        }
-        scene.grid = board;
-        // A simulated camera that is not locked to the house reference: test material for
-        // [timing] reference = "video".
-        sim::CameraClockError clock;
-        clock.rate_ppm = input->number("clock_ppm", 0.0, -1000.0, 1000.0);
-        clock.phase_ms = input->number("clock_phase_ms", 0.0, -1000.0, 1000.0);
-        input->finish();
-        if (type == "sim") {
-            s.input = std::make_unique<sim::SimCameraInput>("sim-camera", script, scene,
-                                                            sim::SimCameraInput::kDefaultRing, false, clock);
+        const std::string type = input->choice("type", "sim", {"sim", "v4l2", "none"});
+        if (type == "v4l2") {
+            // A capture card; the simulated camera's keys do not apply and are refused.
+            s.input = std::make_unique<drivers::V4l2CaptureInput>(
+                "v4l2-capture", drivers::v4l2_capture_settings_from(*input, s.format));
+            input->finish();
+        } else {
+            sim::SceneSettings scene;
+            if (auto sc = input->table("scene")) {
+                scene = sim::scene_settings_from(*sc);
+            }
+            scene.grid = board;
+            // A simulated camera that is not locked to the house reference: test material for
+            // [timing] reference = "video".
+            sim::CameraClockError clock;
+            clock.rate_ppm = input->number("clock_ppm", 0.0, -1000.0, 1000.0);
+            clock.phase_ms = input->number("clock_phase_ms", 0.0, -1000.0, 1000.0);
+            input->finish();
+            if (type == "sim") {
+                s.input = std::make_unique<sim::SimCameraInput>("sim-camera", script, scene,
+                                                                sim::SimCameraInput::kDefaultRing, false, clock);
+            }
         }
     }
 

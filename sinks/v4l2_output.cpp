@@ -18,21 +18,8 @@ namespace vset::sinks {
 
 namespace {
 
-int xioctl(int fd, unsigned long request, void* arg) {
-    int r = 0;
-    do {
-        r = ::ioctl(fd, request, arg);
-    } while (r < 0 && errno == EINTR);
-    return r;
-}
-
-std::string fourcc(std::uint32_t f) {
-    std::string s;
-    for (int i = 0; i < 4; ++i) {
-        s += static_cast<char>((f >> (8 * i)) & 0xff);
-    }
-    return s;
-}
+using drivers::fourcc;
+using drivers::xioctl;
 
 std::string hex(std::uint32_t v) {
     std::ostringstream o;
@@ -311,33 +298,6 @@ std::uint32_t v4l2_field_code(const VideoFormat& format, V4l2FieldMode mode) {
         return V4L2_FIELD_NONE;
     }
     return format.field_order == FieldOrder::bottom_first ? V4L2_FIELD_INTERLACED_BT : V4L2_FIELD_INTERLACED_TB;
-}
-
-std::string v4l2_field_name(std::uint32_t field) {
-    switch (field) {
-        case V4L2_FIELD_ANY:
-            return "ANY";
-        case V4L2_FIELD_NONE:
-            return "NONE";
-        case V4L2_FIELD_TOP:
-            return "TOP";
-        case V4L2_FIELD_BOTTOM:
-            return "BOTTOM";
-        case V4L2_FIELD_INTERLACED:
-            return "INTERLACED";
-        case V4L2_FIELD_SEQ_TB:
-            return "SEQ_TB";
-        case V4L2_FIELD_SEQ_BT:
-            return "SEQ_BT";
-        case V4L2_FIELD_ALTERNATE:
-            return "ALTERNATE";
-        case V4L2_FIELD_INTERLACED_TB:
-            return "INTERLACED_TB";
-        case V4L2_FIELD_INTERLACED_BT:
-            return "INTERLACED_BT";
-        default:
-            return std::to_string(field);
-    }
 }
 
 v4l2_format make_output_format(const VideoFormat& format, PackedFormat pixel_format, V4l2FieldMode mode) {

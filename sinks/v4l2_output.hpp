@@ -16,6 +16,7 @@
 #include <string>
 
 #include "core/video_format.hpp"
+#include "drivers/v4l2_common.hpp"
 #include "sinks/frame_sink.hpp"
 #include "sinks/packing.hpp"
 #include "sinks/sink.hpp"
@@ -34,7 +35,7 @@ v4l2_streamparm make_output_parm(const VideoFormat& format);
 std::string check_output_caps(const v4l2_capability& caps);
 // Empty when the driver kept size, pixel format and field; else what it changed.
 std::string check_output_format(const v4l2_format& wanted, const v4l2_format& got);
-std::string v4l2_field_name(std::uint32_t field);  // "NONE", "INTERLACED_TB", ...
+using drivers::v4l2_field_name;  // "NONE", "INTERLACED_TB", ... (shared with the capture input)
 
 class V4l2OutputSink final : public FrameSink {
 public:
