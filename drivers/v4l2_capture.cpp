@@ -404,6 +404,14 @@ void V4l2CaptureInput::open_device() {
         if (const std::string why = check_capture_caps(caps); !why.empty()) {
             throw DeviceError(who + " " + why);
         }
+        // The whole picture, unscaled: a crop left behind by another program would scale it.
+        v4l2_selection crop{};
+        crop.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+        crop.target = V4L2_SEL_TGT_CROP_DEFAULT;
+        if (xioctl(fd_, VIDIOC_G_SELECTION, &crop) == 0) {
+            crop.target = V4L2_SEL_TGT_CROP;
+            static_cast<void>(xioctl(fd_, VIDIOC_S_SELECTION, &crop));
+        }
         const v4l2_format wanted =
             make_capture_format(format_, settings_.pixelformat, capture_field_code(format_, settings_.field_order));
         v4l2_format got = wanted;
@@ -419,6 +427,9 @@ void V4l2CaptureInput::open_device() {
         field_ = got.fmt.pix.field;
         stride_ = got.fmt.pix.bytesperline;
         buffer_height_ = static_cast<int>(got.fmt.pix.height);
+        if (const std::string why = fill_whole_buffer(); !why.empty()) {
+            throw DeviceError(who + ": " + why);
+        }
         // A hint only: most capture cards take the rate from the signal.
         v4l2_streamparm parm{};
         parm.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
@@ -471,6 +482,31 @@ void V4l2CaptureInput::open_device() {
                 fourcc(settings_.pixelformat) + " field " + v4l2_field_name(field_));
 }
 
+std::string V4l2CaptureInput::fill_whole_buffer() {
+    // Drivers that compose (vivid, scalers) may keep a smaller target from an earlier format and
+    // leave the rest of each buffer unwritten: the picture must cover the whole buffer.
+    const v4l2_rect full{0, 0, static_cast<std::uint32_t>(format_.width), static_cast<std::uint32_t>(buffer_height_)};
+    v4l2_selection c{};
+    c.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+    c.target = V4L2_SEL_TGT_COMPOSE;
+    if (xioctl(fd_, VIDIOC_G_SELECTION, &c) < 0) {
+        return {};  // no composing: the picture is the buffer
+    }
+    const auto is_full = [&](const v4l2_rect& r) {
+        return r.left == 0 && r.top == 0 && r.width == full.width && r.height == full.height;
+    };
+    if (is_full(c.r)) {
+        return {};
+    }
+    c.r = full;
+    if (xioctl(fd_, VIDIOC_S_SELECTION, &c) < 0 || !is_full(c.r)) {
+        return "composes the picture into " + std::to_string(c.r.width) + "x" + std::to_string(c.r.height) + " at " +
+               std::to_string(c.r.left) + "," + std::to_string(c.r.top) + " of the " + std::to_string(full.width) +
+               "x" + std::to_string(full.height) + " buffer and will not fill it";
+    }
+    return {};
+}
+
 void V4l2CaptureInput::close_device() {
     if (fd_ < 0) {
         return;
@@ -497,13 +533,15 @@ void V4l2CaptureInput::set_state(std::string s) {
 }
 
 void V4l2CaptureInput::set_lost(const std::string& why) {
-    if (lost_.exchange(true)) {
+    if (lost_.load()) {
         return;
     }
-    losses_.fetch_add(1);
     const std::string shown = settings_.on_loss == OnLoss::slate ? "colour bars" : "the last field";
     log::warning("input \"" + name_ + "\": signal lost on " + path_ + ": " + why + "; showing " + shown);
+    // State and counter first: whoever sees the flag sees why (only this thread writes them).
     set_state("signal lost on " + path_ + ": " + why + " (showing " + shown + ")");
+    losses_.fetch_add(1);
+    lost_.store(true);
 }
 
 void V4l2CaptureInput::set_live() {
@@ -512,13 +550,13 @@ void V4l2CaptureInput::set_live() {
     }
     // A signal that comes back may have another phase: place its first frame by its stamp.
     numbering_->reset();
-    lost_.store(false);
     if (losses_.load() > 0) {
         log::notice("input \"" + name_ + "\": signal back on " + path_);
     }
     set_state("capturing from " + path_ + " (" + card_ + "), " + std::to_string(format_.width) + "x" +
               std::to_string(buffer_height_) + " " + fourcc(settings_.pixelformat) + " field " +
               v4l2_field_name(field_));
+    lost_.store(false);
 }
 
 std::string V4l2CaptureInput::input_status() {

@@ -3,7 +3,8 @@
 // Set-up, in the order drivers expect: open (by path, or by card name among the capture nodes
 // /dev/video*), VIDIOC_QUERYCAP (video capture + streaming), VIDIOC_S_FMT (the daemon's raster,
 // UYVY or YUYV, the field order), and a refusal naming the device and what it offered when the
-// driver changes any of them; VIDIOC_S_PARM (a hint; many cards take the rate from the signal),
+// driver changes any of them; the default crop and a compose target covering the whole buffer
+// where the driver has them (VIDIOC_S_SELECTION); VIDIOC_S_PARM (a hint; many cards take the rate from the signal),
 // then VIDIOC_REQBUFS / QUERYBUF / mmap / QBUF and STREAMON.
 //
 // A capture thread polls the device (never the field loop), dequeues each buffer, splits it into
@@ -171,6 +172,8 @@ private:
     // Opens, configures and starts streaming; throws DeviceError.
     void open_device();
     void close_device();
+    // Makes the picture cover the whole buffer (VIDIOC_S_SELECTION compose); else why not.
+    std::string fill_whole_buffer();
     void run();
     // One dequeued buffer into the ring.
     void publish(const v4l2_buffer& b);

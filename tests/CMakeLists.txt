@@ -50,6 +50,14 @@ target_compile_definitions(test_e2e PRIVATE VSET_SOURCE_DIR="${CMAKE_SOURCE_DIR}
 add_dependencies(test_e2e vsetd vset-sim)
 gtest_discover_tests(test_e2e DISCOVERY_TIMEOUT 60 PROPERTIES LABELS e2e RUN_SERIAL TRUE TIMEOUT 300)
 
+# Kernel-tier programs of their own (tests/kernel/*.cpp): tests that need a kernel driver and the
+# daemon's wiring together (vivid capture as the live input through the key). They skip on the
+# host; the kernel_tier test below runs them in the guest.
+file(GLOB kernel_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/kernel/*.cpp)
+add_executable(test_kernel ${kernel_sources})
+target_link_libraries(test_kernel PRIVATE vset_daemon GTest::gtest_main vset_warnings)
+gtest_discover_tests(test_kernel DISCOVERY_TIMEOUT 60 PROPERTIES LABELS kernel_guest)
+
 # The systemd unit, checked offline.
 add_test(NAME systemd_unit COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/check_unit.sh
                                    ${CMAKE_SOURCE_DIR}/systemd/vsetd.service $<TARGET_FILE:vsetd>)
@@ -65,5 +73,6 @@ add_test(NAME kernel_tier
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/kernel/run_guest.sh ${CMAKE_BINARY_DIR}/kernel-tier
                  $<TARGET_FILE:test_drivers> "SocketCan*"
                  $<TARGET_FILE:test_sim> "CanEncoderDevice.SocketCan*:HidDevice.*"
-                 $<TARGET_FILE:test_sinks> "V4l2*:*VividLoop.*")
+                 $<TARGET_FILE:test_sinks> "V4l2*:*VividLoop.*"
+                 $<TARGET_FILE:test_kernel> "*VividCapture*")
 set_tests_properties(kernel_tier PROPERTIES LABELS kernel SKIP_RETURN_CODE 77 TIMEOUT 600 RUN_SERIAL TRUE)
