@@ -313,11 +313,7 @@ std::int64_t CaptureNumbering::index(std::uint32_t sequence, int field_in_frame,
 }
 
 V4l2CaptureInput::V4l2CaptureInput(std::string name, V4l2CaptureSettings settings)
-    : name_(std::move(name)), settings_(std::move(settings)) {
-    for (int i = 0; i < kRing; ++i) {
-        ring_.push_back(std::make_unique<Slot>());
-    }
-}
+    : name_(std::move(name)), settings_(std::move(settings)) {}
 
 V4l2CaptureInput::~V4l2CaptureInput() {
     stop();
@@ -333,12 +329,7 @@ void V4l2CaptureInput::start(const VideoFormat& format) {
     format_ = format;
     numbering_ = std::make_unique<CaptureNumbering>(format_);
     // Every buffer now: the capture thread and take_field never allocate.
-    for (auto& s : ring_) {
-        const std::lock_guard lock(s->m);
-        s->index = -1;
-        s->field.image.create(format_.width, format_.field_height());
-    }
-    spare_.image.create(format_.width, format_.field_height());
+    ring_.allocate(format_.width, format_.field_height());
     slate_field(format_, slate_);
     latest_.store(-1);
     lost_.store(true);
@@ -632,20 +623,15 @@ void V4l2CaptureInput::publish(const v4l2_buffer& b) {
         std::uint64_t dropped = 0;
         const std::int64_t index = numbering_->index(b.sequence, in_frame, frame_start, dropped);
         dropped_.fetch_add(dropped, std::memory_order_relaxed);
+        VideoField& spare = ring_.spare();
         unpack_422(data + static_cast<std::size_t>(rows.first_row) * stride_,
                    stride_ * static_cast<std::size_t>(rows.row_step), format_.width, format_.field_height(),
-                   settings_.pixelformat, spare_.image);
-        spare_.index = index;
-        spare_.parity = format_.interlaced() ? rows.parity : 0;
-        spare_.interlaced = format_.interlaced();
-        spare_.capture = frame_start + Duration{field_period.ns * in_frame};
-        Slot& slot = *ring_[static_cast<std::size_t>(((index % kRing) + kRing) % kRing)];
-        {
-            // Swap, not copy: the slot's old buffers become the next spare.
-            const std::lock_guard lock(slot.m);
-            std::swap(slot.field, spare_);
-            slot.index = index;
-        }
+                   settings_.pixelformat, spare.image);
+        spare.index = index;
+        spare.parity = format_.interlaced() ? rows.parity : 0;
+        spare.interlaced = format_.interlaced();
+        spare.capture = frame_start + Duration{field_period.ns * in_frame};
+        ring_.publish(index);
         latest_.store(index);
         captured_.fetch_add(1, std::memory_order_relaxed);
     }
@@ -657,7 +643,7 @@ void V4l2CaptureInput::run() {
     const Duration status_every = Duration::from_ms(200.0);
     const int poll_ms = static_cast<int>(std::max<std::int64_t>(1, 2 * field_ns / 1'000'000));
     Duration backoff = Duration::from_ms(250.0);
-    std::uint64_t attempts = 0;  // since the device went away
+    std::uint64_t attempts = fd_ < 0 ? 1 : 0;  // since the device went away (start() tried once, and said so)
     MonoInstant last_buffer = now_monotonic();
     MonoInstant next_status = last_buffer;
     bool no_signal = false;
@@ -735,17 +721,8 @@ void V4l2CaptureInput::run() {
 }
 
 bool V4l2CaptureInput::take_field(std::int64_t index, VideoField& out) {
-    if (index >= 0) {
-        Slot& slot = *ring_[static_cast<std::size_t>(index % kRing)];
-        const std::lock_guard lock(slot.m);
-        if (slot.index == index) {
-            out.index = slot.field.index;
-            out.parity = slot.field.parity;
-            out.interlaced = slot.field.interlaced;
-            out.capture = slot.field.capture;
-            slot.field.image.copy_to(out.image);
-            return true;
-        }
+    if (ring_.take(index, out)) {
+        return true;
     }
     missing_.fetch_add(1, std::memory_order_relaxed);
     if (settings_.on_loss == OnLoss::slate && lost_.load() && !slate_.empty()) {

@@ -10,8 +10,8 @@
 // A capture thread polls the device (never the field loop), dequeues each buffer, splits it into
 // fields by its field order (woven INTERLACED_*, sequential SEQ_*, one field per buffer
 // ALTERNATE, or a progressive frame NONE), unpacks each to planar 4:2:2 into a small ring and
-// queues the buffer again; take_field() copies from the ring under a per-slot lock, as the
-// simulated camera's does. Each field's capture instant is the kernel's buffer timestamp
+// queues the buffer again; take_field() copies from the ring (drivers/field_ring.hpp, which the
+// simulated camera uses too). Each field's capture instant is the kernel's buffer timestamp
 // (CLOCK_MONOTONIC where the driver says V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC; with an end-of-frame
 // stamp, minus the buffer's duration) plus a field period for the second field of a frame. Fields
 // are numbered like the simulated camera's: the first frame after a (re)start is the one of the
@@ -40,6 +40,7 @@
 #include "core/image.hpp"
 #include "core/time.hpp"
 #include "core/video_format.hpp"
+#include "drivers/field_ring.hpp"
 #include "drivers/video_input.hpp"
 
 namespace vset::config {
@@ -160,11 +161,6 @@ public:
     const V4l2CaptureSettings& settings() const { return settings_; }
 
 private:
-    struct Slot {
-        std::mutex m;
-        VideoField field;
-        std::int64_t index = -1;
-    };
     struct Mapping {
         void* data = nullptr;
         std::size_t length = 0;
@@ -196,8 +192,7 @@ private:
     int buffer_height_ = 0;
     std::vector<Mapping> mapped_;
     std::unique_ptr<CaptureNumbering> numbering_;
-    std::vector<std::unique_ptr<Slot>> ring_;
-    VideoField spare_;
+    FieldRing ring_{kRing};
     Image422 slate_;
     std::thread thread_;
     std::atomic<bool> stop_{false};

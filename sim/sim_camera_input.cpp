@@ -3,6 +3,7 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <utility>
@@ -52,7 +53,8 @@ SimCameraInput::SimCameraInput(std::string name, CameraScript script, SceneSetti
       script_(std::move(script)),
       scene_(scene),
       keep_alpha_(keep_alpha),
-      clock_error_(clock_error) {
+      clock_error_(clock_error),
+      ring_(std::max(ring_size, 2)) {
     try {
         // Validates the error now, not on the render thread.
         static_cast<void>(CameraFieldClock(Rational{50, 1}, clock_error_));
@@ -61,9 +63,6 @@ SimCameraInput::SimCameraInput(std::string name, CameraScript script, SceneSetti
     }
     if (ring_size < 2) {
         throw drivers::DeviceError(name_ + ": the field ring needs at least 2 slots");
-    }
-    for (int i = 0; i < ring_size; ++i) {
-        ring_.push_back(std::make_unique<Slot>());
     }
 }
 
@@ -82,19 +81,7 @@ void SimCameraInput::start(const VideoFormat& format) {
     camera_ = std::make_unique<SyntheticCamera>(format_, scene_);
     camera_->set_parallel(false);
     // Allocate every buffer now so the render thread never allocates.
-    const int rows = format_.field_height();
-    for (auto& s : ring_) {
-        std::lock_guard lock(s->m);
-        s->index = -1;
-        s->field.image.create(format_.width, rows);
-        if (keep_alpha_) {
-            s->alpha.create(rows, format_.width, CV_32FC1);
-        }
-    }
-    spare_.image.create(format_.width, rows);
-    if (keep_alpha_) {
-        spare_alpha_.create(rows, format_.width, CV_32FC1);
-    }
+    ring_.allocate(format_.width, format_.field_height(), keep_alpha_);
     const CameraFieldClock clock(format_.field_rate(), clock_error_);
     const std::int64_t first = clock.first_field_at_or_after(now_monotonic());
     stop_.store(false);
@@ -123,17 +110,8 @@ void SimCameraInput::run(std::int64_t n) {
         if (stop_.load(std::memory_order_relaxed)) {
             break;
         }
-        camera_->render_field(script_, n, t, spare_, keep_alpha_ ? &spare_alpha_ : nullptr);
-        Slot& slot = *ring_[static_cast<std::size_t>(n % static_cast<std::int64_t>(ring_.size()))];
-        {
-            // Swap, not copy: the slot's old buffers become the next spare.
-            std::lock_guard lock(slot.m);
-            std::swap(slot.field, spare_);
-            if (keep_alpha_) {
-                std::swap(slot.alpha, spare_alpha_);
-            }
-            slot.index = n;
-        }
+        camera_->render_field(script_, n, t, ring_.spare(), keep_alpha_ ? &ring_.spare_alpha() : nullptr);
+        ring_.publish(n);
         latest_.store(n);
         captured_.fetch_add(1, std::memory_order_relaxed);
         // A camera does not replay the past: if rendering fell behind, resume at the newest field.
@@ -148,33 +126,15 @@ void SimCameraInput::run(std::int64_t n) {
 }
 
 bool SimCameraInput::take_field(std::int64_t index, VideoField& out) {
-    if (index >= 0 && !ring_.empty()) {
-        Slot& slot = *ring_[static_cast<std::size_t>(index % static_cast<std::int64_t>(ring_.size()))];
-        std::lock_guard lock(slot.m);
-        if (slot.index == index) {
-            out.index = slot.field.index;
-            out.parity = slot.field.parity;
-            out.interlaced = slot.field.interlaced;
-            out.capture = slot.field.capture;
-            slot.field.image.copy_to(out.image);
-            return true;
-        }
+    if (ring_.take(index, out)) {
+        return true;
     }
     missing_.fetch_add(1, std::memory_order_relaxed);
     return false;
 }
 
 bool SimCameraInput::take_alpha(std::int64_t index, cv::Mat& out) {
-    if (!keep_alpha_ || index < 0) {
-        return false;
-    }
-    Slot& slot = *ring_[static_cast<std::size_t>(index % static_cast<std::int64_t>(ring_.size()))];
-    std::lock_guard lock(slot.m);
-    if (slot.index != index) {
-        return false;
-    }
-    slot.alpha.copyTo(out);
-    return true;
+    return keep_alpha_ && ring_.take_alpha(index, out);
 }
 
 drivers::VideoInputHealth SimCameraInput::health() const {

@@ -3,9 +3,8 @@
 // A thread waits until each field's capture instant t_n (by default instant_ns(n) of
 // TickClock(format.field_rate()) on CLOCK_MONOTONIC, epoch 0; with a CameraClock error, the
 // camera's own clock: see CameraFieldClock), renders field n with the camera
-// of the ground truth at t_n into a spare buffer and publishes it into a small ring. take_field()
-// copies from the ring under a per-slot lock that is only ever held for a copy or a buffer swap,
-// so it never waits for a render.
+// of the ground truth at t_n into the ring's spare buffer and publishes it (drivers/field_ring.hpp,
+// shared with the V4L2 capture input): take_field() never waits for a render.
 #pragma once
 
 #include <atomic>
@@ -18,6 +17,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "drivers/field_ring.hpp"
 #include "drivers/video_input.hpp"
 #include "sim/camera_script.hpp"
 #include "sim/synthetic_camera.hpp"
@@ -78,12 +78,6 @@ public:
     std::int64_t latest_index() const override { return latest_.load(); }
 
 private:
-    struct Slot {
-        std::mutex m;
-        VideoField field;
-        cv::Mat alpha;
-        std::int64_t index = -1;  // -1: empty
-    };
     void run(std::int64_t first);
 
     std::string name_;
@@ -93,9 +87,7 @@ private:
     CameraClockError clock_error_;
     VideoFormat format_;
     std::unique_ptr<SyntheticCamera> camera_;
-    std::vector<std::unique_ptr<Slot>> ring_;
-    VideoField spare_;
-    cv::Mat spare_alpha_;
+    drivers::FieldRing ring_;
     std::thread thread_;
     std::atomic<bool> stop_{false};
     std::atomic<bool> running_{false};
