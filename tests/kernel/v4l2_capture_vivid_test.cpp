@@ -5,6 +5,7 @@
 // card name, and the daemon's own wiring (load_studio) through the compositor's key. Skipped
 // without vivid; tests/kernel/run_guest.sh runs these in the guest.
 #include <linux/v4l2-dv-timings.h>
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 
@@ -425,6 +426,34 @@ TEST(VividCapture, NoSignalIsDetectedShownAsTheSlateAndRecovered) {
     ASSERT_EQ(got.size(), 4u) << in.health().state;
     EXPECT_EQ(not_solid(got, codes_of(Matrix::bt601, 1, 1, 1)), "") << "after the signal came back";
     EXPECT_EQ(in.health().signal_losses, 1u);
+}
+
+// A device that is not there at start is waited for and opened from the capture thread when it
+// appears (here: a name for vivid's node made after the start), each attempt counted.
+TEST(VividCapture, ADeviceThatAppearsLaterIsOpenedByTheCaptureThread) {
+    REQUIRE_VIVID(node);
+    {
+        const Fd ctl(node);
+        ASSERT_EQ(select_signal(ctl.fd, "S-Video", "100% White"), "");
+    }
+    const std::string later = "/dev/vset-capture-later";
+    ::unlink(later.c_str());
+    V4l2CaptureSettings s;
+    s.device = later;
+    V4l2CaptureInput in("vivid", s);
+    ASSERT_NO_THROW(in.start(*find_format("576i50")));
+    EXPECT_TRUE(in.health().signal_lost);
+    EXPECT_NE(in.health().state.find("waiting"), std::string::npos) << in.health().state;
+    ASSERT_TRUE(wait_until([&] { return in.health().reopens >= 1; }, 30.0)) << in.health().state;
+    EXPECT_EQ(in.latest_index(), -1);
+    ASSERT_EQ(::symlink(node.c_str(), later.c_str()), 0) << std::strerror(errno);
+    const bool opened = wait_until([&] { return in.latest_index() >= 0 && !in.health().signal_lost; }, 30.0);
+    ::unlink(later.c_str());
+    ASSERT_TRUE(opened) << in.health().state;
+    EXPECT_GE(in.health().reopens, 2u);
+    const std::vector<VideoField> got = collect(in, 2);
+    ASSERT_EQ(got.size(), 2u);
+    EXPECT_EQ(not_solid(got, codes_of(Matrix::bt601, 1, 1, 1)), "");
 }
 
 // The daemon's wiring: [input] type = "v4l2" as load_studio builds it, through the compositor the
