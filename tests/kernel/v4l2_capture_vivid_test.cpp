@@ -463,8 +463,11 @@ TEST(VividCapture, EndToEndThroughTheKeyInTheDaemonsCompositor) {
     REQUIRE_VIVID(node);
     const Fd ctl(node);
     ASSERT_EQ(select_signal(ctl.fd, "S-Video", "100% Green"), "");
-    auto doc = config::Document::parse_string(
-        "[video]\nformat = \"576i50\"\n[input]\ntype = \"v4l2\"\ndevice = \"" + node + "\"\n", "vivid.toml");
+    // The smallest built-in panorama: the 4096-wide default takes half a minute to build under
+    // software emulation.
+    const std::string config = "[video]\nformat = \"576i50\"\n[input]\ntype = \"v4l2\"\ndevice = \"" + node +
+                               "\"\n[render.background]\nwidth = 1024\n";
+    auto doc = config::Document::parse_string(config, "vivid.toml");
     daemon::Studio studio = daemon::load_studio(*doc);
     ASSERT_NE(dynamic_cast<V4l2CaptureInput*>(studio.input.get()), nullptr);
     ASSERT_NO_THROW(studio.input->start(studio.format));
