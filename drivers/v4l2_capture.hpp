@@ -156,7 +156,9 @@ public:
     void start(const VideoFormat& format) override;
     void stop() override;
     bool take_field(std::int64_t index, VideoField& out) override;
-    std::int64_t latest_index() const override { return latest_.load(); }
+    // -1 while the signal is lost: the ring's old fields are not the live picture (a genlocked
+    // loop must not take them for new stamps, nor show them over the slate).
+    std::int64_t latest_index() const override { return lost_.load() ? -1 : latest_.load(); }
     VideoInputHealth health() const override;
     const V4l2CaptureSettings& settings() const { return settings_; }
 

@@ -31,7 +31,8 @@ public:
     // While its signal is lost an input may put a stand-in picture (a slate) into out.image and
     // still return false: the loop shows whatever `out` holds, but feeds no stamp to the genlock.
     virtual bool take_field(std::int64_t index, VideoField& out) = 0;
-    // Index of the newest captured field; -1 before the first. Never blocks.
+    // Index of the newest captured field; -1 before the first (and while the signal is lost).
+    // Never blocks.
     virtual std::int64_t latest_index() const = 0;
     virtual VideoInputHealth health() const = 0;
 };
