@@ -8,9 +8,9 @@
 
 namespace vset {
 
-// Fills `out` (allocated to width x height if needed; width even) with eight vertical bars of
-// equal width (the last takes the remainder). Bar edges fall on even pixels where the width
-// allows, so every chroma sample lies inside one bar and the codes are exact.
+// Fills `out` (allocated to width x height if needed; width even) with eight vertical bars, bar i
+// over pixel pairs [pairs * i / 8, pairs * (i + 1) / 8): equal where width / 2 divides by 8, and
+// every chroma sample inside one bar, so the codes are exact. Very narrow pictures lose bars.
 void colour_bars_75(Matrix matrix, int width, int height, Image422& out);
 
 // One field of the slate at the format's raster (width x field_height).
