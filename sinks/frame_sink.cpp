@@ -1,5 +1,7 @@
 #include "sinks/frame_sink.hpp"
 
+#include "core/slate.hpp"
+
 #include <sys/eventfd.h>
 #include <unistd.h>
 
@@ -95,9 +97,11 @@ void FrameSink::open(const VideoFormat& format) {
         blank(f);
     }
     if (options_.fill != IdleFill::none) {
-        // SEAM(core/slate): black (a transparent key for matte sinks) until core/slate.{hpp,cpp}
-        // offers the colour-bar slate; fill slate_ from it here, once per open().
+        // The slate: 75 % colour bars on a program sink, a transparent key on a matte sink.
         blank(slate_);
+        if (options_.content == SinkContent::program) {
+            colour_bars_75(format_.matrix, format_.width, format_.height, slate_.picture);
+        }
         slate_.fields = 3;
         blank(last_);
         last_.fields = 3;

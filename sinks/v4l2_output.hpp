@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "core/video_format.hpp"
+#include "drivers/v4l2_common.hpp"
 #include "sinks/frame_sink.hpp"
 #include "sinks/packing.hpp"
 #include "sinks/sink.hpp"
@@ -62,7 +63,7 @@ std::string check_io(const v4l2_capability& caps, V4l2Io io);
 std::string check_pixel_format_offered(const std::vector<std::uint32_t>& offered, PackedFormat pixel_format);
 // Empty when the driver kept size, pixel format and field; else what it changed.
 std::string check_output_format(const v4l2_format& wanted, const v4l2_format& got);
-std::string v4l2_field_name(std::uint32_t field);  // "NONE", "INTERLACED_TB", ...
+using drivers::v4l2_field_name;  // "NONE", "INTERLACED_TB", ... (shared with the capture input)
 
 // Frames per second of DV timings, from the pixel clock and the total (blanking included) raster.
 double dv_frame_rate(const v4l2_bt_timings& bt);

@@ -7,6 +7,7 @@
 #include <mutex>
 #include <vector>
 
+#include "core/slate.hpp"
 #include "pattern.hpp"
 #include "tests/support/wait_until.hpp"
 
@@ -292,8 +293,12 @@ void feed_at(Rig& rig, std::int64_t index, MonoInstant at) {
     rig.sink->consume(v, make_matte(rig.format, index));
 }
 
-bool is_black(const Image422& p) {
-    return cv::countNonZero(p.y != 16) == 0 && cv::countNonZero(p.cb != 128) == 0 && cv::countNonZero(p.cr != 128) == 0;
+// The slate: core/slate's 75 % colour bars at the frame raster.
+bool is_slate(const VideoFormat& f, const Image422& p) {
+    Image422 bars;
+    colour_bars_75(f.matrix, f.width, f.height, bars);
+    return cv::countNonZero(p.y != bars.y) == 0 && cv::countNonZero(p.cb != bars.cb) == 0 &&
+           cv::countNonZero(p.cr != bars.cr) == 0;
 }
 
 TEST(FrameSinkCadence, RepeatStandsInForFramesTheCompositorMissed) {
@@ -331,8 +336,8 @@ TEST(FrameSinkCadence, SlateStandsInForMissedInterlacedFrames) {
     ASSERT_EQ(fr.size(), 4u);
     EXPECT_EQ(fr[1].number, 1);
     EXPECT_EQ(fr[2].number, 2);
-    EXPECT_TRUE(is_black(fr[1].picture));
-    EXPECT_TRUE(is_black(fr[2].picture));
+    EXPECT_TRUE(is_slate(rig.format, fr[1].picture));
+    EXPECT_TRUE(is_slate(rig.format, fr[2].picture));
     expect_picture(fr[0].picture, expected_frame(rig.format, 0).picture, "frame 0");
     expect_picture(fr[3].picture, expected_frame(rig.format, 3).picture, "frame 3");
     EXPECT_EQ(rig.sink->health().frames_filled, 2u);
@@ -386,7 +391,7 @@ TEST(FrameSinkCadence, SlateAtTheFrameRateBeforeTheFirstComposite) {
     rig.sink->close();
     const auto& fr = rig.shared->frames;
     for (std::size_t k = 0; k < 3; ++k) {
-        EXPECT_TRUE(is_black(fr[k].picture)) << "slate " << k;
+        EXPECT_TRUE(is_slate(rig.format, fr[k].picture)) << "slate " << k;
     }
     const SinkHealth h = rig.sink->health();
     EXPECT_GE(h.frames_filled, 3u);
@@ -394,7 +399,7 @@ TEST(FrameSinkCadence, SlateAtTheFrameRateBeforeTheFirstComposite) {
     // Frame 0 went out after the slates, as itself.
     bool found = false;
     for (std::size_t k = 3; k < fr.size(); ++k) {
-        found = found || (!is_black(fr[k].picture) && fr[k].number == 0);
+        found = found || (!is_slate(rig.format, fr[k].picture) && fr[k].number == 0);
     }
     EXPECT_TRUE(found);
 }

@@ -25,6 +25,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/slate.hpp"
 #include "core/time.hpp"
 #include "pattern.hpp"
 #include "sinks/v4l2_output.hpp"
@@ -220,8 +221,8 @@ INSTANTIATE_TEST_SUITE_P(
                      false}),
     [](const auto& p) { return std::string(p.param.name); });
 
-// Before the first composite the sink keeps the cadence with the slate (black until
-// core/slate lands): a consumer that opens the device gets frames, and they are the slate.
+// Before the first composite the sink keeps the cadence with the slate (core/slate's colour
+// bars): a consumer that opens the device gets frames, and they are the slate.
 TEST(V4l2Loopback, SlateAtTheCadenceBeforeTheFirstComposite) {
     const std::string node = loopback_node();
     if (node.empty()) {
@@ -239,11 +240,21 @@ TEST(V4l2Loopback, SlateAtTheCadenceBeforeTheFirstComposite) {
     ASSERT_TRUE(r.capture_ready) << node << " never offered capture: no slate was queued; sink: " << h.state;
     ASSERT_TRUE(r.ok) << "the capture side failed reading " << node << ": " << r.said;
     ASSERT_EQ(r.out.size(), 2u * 320u * 240u * 2u) << r.said;
-    std::size_t not_black = 0;
+    // YUYV of the bars: Y0 Cb Y1 Cr per pixel pair, every frame the same.
+    Image422 bars;
+    colour_bars_75(f.matrix, 320, 240, bars);
+    std::size_t not_slate = 0;
     for (std::size_t b = 0; b < r.out.size(); ++b) {
-        not_black += static_cast<std::uint8_t>(r.out[b]) != (b % 2 == 0 ? 16 : 128);
+        const std::size_t i = b % (320u * 240u * 2u);
+        const int row = static_cast<int>(i / (320u * 2u));
+        const int col = static_cast<int>(i % (320u * 2u));
+        const int x = col / 2;
+        const std::uint8_t want = col % 2 == 0   ? bars.y.at<std::uint8_t>(row, x)
+                                  : col % 4 == 1 ? bars.cb.at<std::uint8_t>(row, x / 2)
+                                                 : bars.cr.at<std::uint8_t>(row, x / 2);
+        not_slate += static_cast<std::uint8_t>(r.out[b]) != want;
     }
-    EXPECT_EQ(not_black, 0u) << "the frames before the first composite are not the (black) slate";
+    EXPECT_EQ(not_slate, 0u) << "the frames before the first composite are not the slate (75 % bars)";
     EXPECT_GE(h.frames_filled, 2u);
     EXPECT_EQ(h.frames_written, 0u);
 }
