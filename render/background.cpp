@@ -49,6 +49,13 @@ void render_background_planar(Background& background, const tracking::CameraStat
     });
 }
 
+void Background::set_lens_distortion(const LensDistortionSettings& settings) {
+    if (!takes_lens_distortion()) {
+        throw std::logic_error(std::string(name()) + ": the background cannot take the lens distortion");
+    }
+    distortion_.emplace(settings);
+}
+
 cv::Mat padded_rgba16(const cv::Mat& linear_rgb, const char* what) {
     cv::Mat rgba;
     cv::cvtColor(linear_rgb16_of(linear_rgb, what), rgba, cv::COLOR_RGB2RGBA);

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -12,6 +13,8 @@
 #include <opencv2/core.hpp>
 
 #include "core/video_format.hpp"
+#include "render/field_lens.hpp"
+#include "render/lens_grid.hpp"
 #include "tracking/camera.hpp"
 
 namespace vset::render {
@@ -44,6 +47,33 @@ public:
     // The field budget's level for knobs of its own beyond map_step (the ray-traced set's
     // samples); between fields. Default: none.
     virtual void set_quality(const QualityLevel&) {}
+
+    // Whether the background casts its lookup grid's rays through the live lens's distortion
+    // (render/lens_grid.hpp), so a scene asking for lens_distortion needs no remap pass over its
+    // render. Those that do (the panorama, the light field, the still image) take their node rays
+    // from grid_node() in prepare(); the others (the glTF set traces every pixel, its render cache
+    // reprojects through the pinhole) leave it to render/lens_distortion.hpp's pass.
+    virtual bool takes_lens_distortion() const { return false; }
+    // Before the first field; std::logic_error when !takes_lens_distortion().
+    void set_lens_distortion(const LensDistortionSettings& settings);
+    const GridDistortion* lens_distortion() const { return distortion_ ? &*distortion_ : nullptr; }
+
+protected:
+    // In prepare(), before the grid's nodes are read: the distortion at this field's nodes.
+    void prepare_grid_nodes(const FieldLens& l, double hfov, int step, int cols, int rows) {
+        if (distortion_) {
+            distortion_->prepare(l, hfov, step, cols, rows);
+        }
+    }
+    // Node (row i, column j)'s view ray (x, 1, z) on camera axes, through the distortion when set.
+    glm::dvec2 grid_node(const FieldLens& l, int step, int i, int j) const {
+        return distortion_ && !distortion_->identity() ? distortion_->node(i, j) : pinhole_node(l, step, i, j);
+    }
+    // The distortion's status line, for status().
+    std::string lens_status() const { return distortion_ ? distortion_->status() : std::string(); }
+
+private:
+    std::optional<GridDistortion> distortion_;
 };
 
 // prepare() then every row in parallel bands into `out` (CV_32FC1, field_height rows of
@@ -52,20 +82,6 @@ public:
 // rows of width floats, allocated only when its size changes.
 void render_background_planar(Background& background, const tracking::CameraState& camera, const VideoFormat& format,
                               int parity, cv::Mat& out, std::vector<float>& scratch, cv::Mat* depth = nullptr);
-
-// The pinhole of one output field: intrinsics of the frame raster, and which frame rows the
-// field's rows are.
-struct FieldLens {
-    tracking::Intrinsics k;
-    bool interlaced = false;
-    int parity = 0;
-    int width = 0;
-    int rows = 0;
-
-    // Frame v coordinate of the centre of field row `row` (continuous, so grid nodes past the
-    // last row extrapolate consistently).
-    double frame_v(double row) const { return interlaced ? 2.0 * row + parity + 0.5 : row + 0.5; }
-};
 
 // The lookup grids (nodes every `step` output pixels, exact there, interpolated between): the two
 // node rows around field row `row` of a grid of `rows` node rows, and the weight of the lower one.
@@ -111,8 +127,5 @@ inline glm::dmat3 pixel_matrix(const tracking::Intrinsics& k) {
 // (render/texture16.hpp): CV_16UC4 with one replicated column and row of padding right and below,
 // for the bilinear lookup at the edges. std::invalid_argument naming `what` for another type.
 cv::Mat padded_rgba16(const cv::Mat& linear_rgb, const char* what);
-
-// Throws std::invalid_argument (naming `who`) for an empty format or an hfov outside (0, 180) deg.
-FieldLens field_lens(const tracking::CameraState& camera, const VideoFormat& format, int parity, const char* who);
 
 }  // namespace vset::render

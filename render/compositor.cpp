@@ -88,7 +88,7 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
       keyer_(settings.keyer, format.matrix),
       codec_(format.matrix),
       passes_(std::move(passes)),
-      set_passes_(build_set_passes(settings.scene, format)) {
+      set_passes_(build_set_passes(settings.scene, format, source_ && source_->takes_lens_distortion())) {
     if (settings.keyer.type != KeyerType::linear) {
         row_keyer_ = make_keyer(settings.keyer, format.matrix,
                                 clean_plate != nullptr ? clean_plate : settings.clean_plate.get());
@@ -100,6 +100,13 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
         throw std::invalid_argument("compositor: no background");
     }
     source_->set_map_step(settings.scene.background.map_step);
+    if (settings.scene.wants(Effect::lens_distortion) && source_->takes_lens_distortion()) {
+        if (!settings.scene.lens_distortion) {
+            throw std::invalid_argument("scene " + settings.scene.name +
+                                        ": lens_distortion needs the [lens_distortion] lens");
+        }
+        source_->set_lens_distortion(*settings.scene.lens_distortion);  // in its grid: no remap pass
+    }
     const auto w = static_cast<std::size_t>(format.width);
     band_floats_ = (general_path() ? 14 : 9) * w;
     scratch_.assign(band_floats_ * kBands, 0.f);

@@ -1,10 +1,10 @@
 #include "render/lens_distortion.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 
-#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "render/background.hpp"
@@ -13,7 +13,7 @@
 namespace vset::render {
 
 LensDistortionPass::LensDistortionPass(const LensDistortionSettings& settings, const VideoFormat& format)
-    : settings_(settings), format_(format), width_(format.width), rows_(format.field_height()) {
+    : settings_(settings), format_(format), width_(format.width), rows_(format.field_height()), grid_(settings) {
     if (width_ <= 0 || rows_ <= 0) {
         throw std::invalid_argument("lens_distortion: empty video format");
     }
@@ -24,8 +24,8 @@ LensDistortionPass::LensDistortionPass(const LensDistortionSettings& settings, c
     nodes_y_ = (rows_ - 1 + step - 1) / step + 1;
     nodes_x_ = std::max(nodes_x_, 2);
     nodes_y_ = std::max(nodes_y_, 2);
-    nodes_in_.create(1, nodes_x_ * nodes_y_, CV_64FC2);
-    nodes_out_.create(1, nodes_x_ * nodes_y_, CV_64FC2);
+    node_x_.resize(static_cast<std::size_t>(nodes_x_) * static_cast<std::size_t>(nodes_y_));
+    node_y_.resize(node_x_.size());
     for (int p = 0; p < (format.interlaced() ? 2 : 1); ++p) {
         maps_[p].x.create(rows_, width_, CV_32FC1);
         maps_[p].y.create(rows_, width_, CV_32FC1);
@@ -50,57 +50,41 @@ std::string LensDistortionPass::describe() const {
     return buf;
 }
 
-void LensDistortionPass::build(Map& map, double hfov, int parity) {
+void LensDistortionPass::build(Map& map, const FieldLens& lens) {
     ++maps_built_;
-    map.hfov = hfov;
-    const auto [k1, k2] = settings_.coefficients(hfov);
-    map.identity = k1 == 0.0 && k2 == 0.0;
+    map.grid_build = grid_.build_id();
+    map.identity = grid_.identity();
     map.outside = 0;
     if (map.identity) {
         return;
     }
-    tracking::CameraState cam;
-    cam.hfov = hfov;
-    const FieldLens lens = field_lens(cam, format_, parity, "lens_distortion");
-    const double aspect = static_cast<double>(format_.height) / (width_ * format_.pixel_aspect.value());
-    map.folded = !distortion_is_fold_free(k1, k2, corner_radius(hfov, aspect));
-    if (map.folded) {
-        return;
-    }
+    // The nodes' pinhole points in field raster coordinates (pixel centres at integers) for cv::remap.
     const int step = settings_.map_step;
-    auto* in = nodes_in_.ptr<cv::Vec2d>();
-    for (int j = 0; j < nodes_y_; ++j) {
-        for (int i = 0; i < nodes_x_; ++i) {
-            in[j * nodes_x_ + i] = cv::Vec2d(i * step + 0.5, lens.frame_v(j * step));
+    for (int i = 0; i < nodes_y_; ++i) {
+        for (int j = 0; j < nodes_x_; ++j) {
+            const glm::dvec2 c = grid_.node(i, j);
+            const double u = lens.k.cx + lens.k.fx * c.x;
+            const double v = lens.k.cy - lens.k.fy * c.y;
+            const std::size_t n = static_cast<std::size_t>(i) * static_cast<std::size_t>(nodes_x_) + j;
+            node_x_[n] = static_cast<float>(u - 0.5);
+            node_y_[n] = static_cast<float>(lens.interlaced ? (v - lens.parity - 0.5) / 2.0 : v - 0.5);
         }
     }
-    const cv::Matx33d k(lens.k.fx, 0.0, lens.k.cx, 0.0, lens.k.fy, lens.k.cy, 0.0, 0.0, 1.0);
-    const cv::Vec4d d(k1, k2, 0.0, 0.0);
-    cv::undistortPoints(nodes_in_, nodes_out_, k, d, cv::noArray(), k,
-                        cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 100, 1e-12));
-    // Back to field raster coordinates (pixel centres at integers) for cv::remap.
-    auto* out = nodes_out_.ptr<cv::Vec2d>();
-    for (int n = 0; n < nodes_x_ * nodes_y_; ++n) {
-        const double v = out[n][1];
-        out[n] = cv::Vec2d(out[n][0] - 0.5, lens.interlaced ? (v - lens.parity - 0.5) / 2.0 : v - 0.5);
-    }
-    std::int64_t outside = 0;
-    for (int r = 0; r < rows_; ++r) {
-        const GridRows g = grid_rows_around(r, step, nodes_y_);
-        const cv::Vec2d* top = out + g.top * nodes_x_;
-        const cv::Vec2d* bottom = out + g.bottom * nodes_x_;
-        float* mx = map.x.ptr<float>(r);
-        float* my = map.y.ptr<float>(r);
-        for (int x = 0; x < width_; ++x) {
-            const GridRows c = grid_rows_around(x, step, nodes_x_);
-            const cv::Vec2d a = top[c.top] + (top[c.bottom] - top[c.top]) * c.weight;
-            const cv::Vec2d b = bottom[c.top] + (bottom[c.bottom] - bottom[c.top]) * c.weight;
-            const cv::Vec2d p = a + (b - a) * g.weight;
-            mx[x] = static_cast<float>(p[0]);
-            my[x] = static_cast<float>(p[1]);
-            outside += p[0] < -0.5 || p[0] > width_ - 0.5 || p[1] < -0.5 || p[1] > rows_ - 0.5;
+    std::atomic<std::int64_t> outside{0};
+    cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& band) {
+        std::int64_t here = 0;
+        for (int r = band.start; r < band.end; ++r) {
+            const GridRows g = grid_rows_around(r, step, nodes_y_);
+            float* mx = map.x.ptr<float>(r);
+            float* my = map.y.ptr<float>(r);
+            grid_row_values(node_x_.data(), nodes_x_, g, step, width_, mx);
+            grid_row_values(node_y_.data(), nodes_x_, g, step, width_, my);
+            for (int x = 0; x < width_; ++x) {
+                here += mx[x] < -0.5f || mx[x] > width_ - 0.5f || my[x] < -0.5f || my[x] > rows_ - 0.5f;
+            }
         }
-    }
+        outside += here;
+    });
     map.outside = outside;
 }
 
@@ -111,15 +95,13 @@ void LensDistortionPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking
         return;
     }
     Map& map = maps_[p];
-    if (map.hfov < 0.0 || std::abs(camera.hfov - map.hfov) > tracking::deg_to_rad(settings_.hfov_tolerance_deg)) {
-        build(map, camera.hfov, p);
+    const FieldLens lens = field_lens(camera, format_, p, "lens_distortion");
+    grid_.prepare(lens, camera.hfov, settings_.map_step, nodes_x_, nodes_y_);
+    if (map.grid_build != grid_.build_id()) {
+        build(map, lens);
     }
     pixels_outside_ = map.outside;
     if (map.identity) {
-        return;
-    }
-    if (map.folded) {
-        ++fields_folded_;
         return;
     }
     for (int c = 0; c < 3; ++c) {

@@ -272,15 +272,15 @@ void LightField::prepare(const tracking::CameraState& camera, const VideoFormat&
         row_clamped_.resize(static_cast<std::size_t>(grid_rows_));
         row_parallel_.resize(static_cast<std::size_t>(grid_rows_));
     }
+    prepare_grid_nodes(l, camera.hfov, step, grid_cols_, grid_rows_);
     cv::parallel_for_(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
         for (int i = range.start; i < range.end; ++i) {
-            const double cz = -(l.frame_v(static_cast<double>(i) * step) - l.k.cy) / l.k.fy;
             const std::size_t at = static_cast<std::size_t>(i) * static_cast<std::size_t>(grid_cols_);
             int clamped_here = 0;
             int parallel_here = 0;
             for (int j = 0; j < grid_cols_; ++j) {
-                const double cx = (static_cast<double>(j) * step + 0.5 - l.k.cx) / l.k.fx;
-                const glm::dvec3 d = rot[0] * cx + rot[1] + rot[2] * cz;
+                const glm::dvec2 ray = grid_node(l, step, i, j);
+                const glm::dvec3 d = rot[0] * ray.x + rot[1] + rot[2] * ray.y;
                 bool clamped = false;
                 bool parallel = false;
                 grid_f_[at + static_cast<std::size_t>(j)] =
@@ -328,7 +328,8 @@ std::string LightField::status() const {
     std::snprintf(last, sizeof last, "%.1f", 100.0 * stats_.clamped / std::max(1, stats_.nodes));
     return "light field: " + std::to_string(counts_.clamped) + " of " + std::to_string(counts_.fields) +
            " fields reached past the track's ends (last field " + last + " % of rays), " +
-           std::to_string(counts_.parallel) + " had rays parallel to the track";
+           std::to_string(counts_.parallel) + " had rays parallel to the track" +
+           (lens_status().empty() ? "" : "; " + lens_status());
 }
 
 cv::v_float32x4 LightField::sample(int i, float cx, float cy, float cz) const {

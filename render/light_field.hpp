@@ -63,6 +63,7 @@ struct LightFieldStats {
 
 class LightField final : public Background {
 public:
+    bool takes_lens_distortion() const override { return true; }
     // Two or more images, in track order (see the header comment for what is checked); throws
     // std::invalid_argument naming the image.
     LightField(const std::vector<LightFieldImage>& images, LightFieldInterpolation interpolation, int map_step = 8,

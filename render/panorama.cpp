@@ -179,15 +179,15 @@ void Panorama::build_grid(const tracking::CameraState& camera, const VideoFormat
     }
     const double w = width_;
     const double h = height_;
+    prepare_grid_nodes(l, camera.hfov, step, grid_cols_, grid_rows_);
     cv::parallel_for_(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
         for (int i = range.start; i < range.end; ++i) {
-            const double cz = -(l.frame_v(static_cast<double>(i) * step) - l.k.cy) / l.k.fy;
             float* gx = grid_x_.data() + static_cast<std::size_t>(i) * grid_cols_;
             float* gy = grid_y_.data() + static_cast<std::size_t>(i) * grid_cols_;
             for (int j = 0; j < grid_cols_; ++j) {
-                const double cx = (static_cast<double>(j) * step + 0.5 - l.k.cx) / l.k.fx;
+                const glm::dvec2 c = grid_node(l, step, i, j);
                 // rot * (cx, 1, cz); the direction needs no normalising for atan2.
-                const glm::dvec3 d = rot[0] * cx + rot[1] + rot[2] * cz;
+                const glm::dvec3 d = rot[0] * c.x + rot[1] + rot[2] * c.y;
                 const double lon = std::atan2(d.x, d.y);
                 const double lat = std::atan2(d.z, std::hypot(d.x, d.y));
                 gx[j] = static_cast<float>((lon / kTwoPi + 0.5) * w - 0.5);
@@ -313,11 +313,16 @@ void Panorama::render_planar(const tracking::CameraState& camera, const VideoFor
 }
 
 LookupError measure_lookup_error(Panorama& p, const tracking::CameraState& camera, const VideoFormat& format,
-                                 int parity, int map_step) {
+                                 int parity, int map_step, const cv::Mat* exact_x, const cv::Mat* exact_y) {
     if (map_step < 1 || map_step > 64) {
         throw std::invalid_argument("measure_lookup_error: map_step must be in 1..64");
     }
     const FieldLens l = field_lens(camera, format, parity, "panorama render");
+    const bool exact = exact_x != nullptr && exact_y != nullptr;
+    if (exact && (exact_x->size() != cv::Size(l.width, l.rows) || exact_y->size() != exact_x->size() ||
+                  exact_x->type() != CV_32FC1 || exact_y->type() != CV_32FC1)) {
+        throw std::invalid_argument("measure_lookup_error: the exact maps must be CV_32FC1 field rasters");
+    }
     p.build_grid(camera, format, parity, map_step);
     std::vector<float> xs(static_cast<std::size_t>(l.width));
     std::vector<float> ys(static_cast<std::size_t>(l.width));
@@ -332,8 +337,13 @@ LookupError measure_lookup_error(Panorama& p, const tracking::CameraState& camer
             const double lon = ((xs[static_cast<std::size_t>(c)] + 0.5) / p.width_ - 0.5) * kTwoPi;
             const double lat = (0.5 - (ys[static_cast<std::size_t>(c)] + 0.5) / p.height_) * kPi;
             const auto uv = tracking::project_direction(l.k, q, direction_of(lon, lat));
+            double want_u = c + 0.5, want_v = v;
+            if (exact) {
+                want_u = exact_x->at<float>(r, c) + 0.5;
+                want_v = l.frame_v(exact_y->at<float>(r, c));
+            }
             // A lookup behind the camera is as wrong as it gets: count it as a raster diagonal.
-            const double err = uv ? std::hypot(uv->x - (c + 0.5), uv->y - v)
+            const double err = uv ? std::hypot(uv->x - want_u, uv->y - want_v)
                                   : std::hypot(static_cast<double>(format.width), static_cast<double>(format.height));
             max_err = std::max(max_err, err);
             sum_sq += err * err;

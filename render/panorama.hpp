@@ -33,6 +33,8 @@ struct LookupError {
 class Panorama final : public Background {
 public:
     std::string_view name() const override { return "panorama"; }
+    bool takes_lens_distortion() const override { return true; }
+    std::string status() const override { return lens_status(); }
     // `linear_rgb`: an equirectangular image, CV_16UC3 (65535 = 1.0) or CV_32FC3 (1.0 = white,
     // clamped to [0, 1]), channels in R, G, B order; width >= 8, height >= 4.
     explicit Panorama(const cv::Mat& linear_rgb, int map_step = 8);
@@ -69,7 +71,8 @@ public:
     glm::dvec3 sample(double x, double y) const;
 
 private:
-    friend LookupError measure_lookup_error(Panorama&, const tracking::CameraState&, const VideoFormat&, int, int);
+    friend LookupError measure_lookup_error(Panorama&, const tracking::CameraState&, const VideoFormat&, int, int,
+                                            const cv::Mat*, const cv::Mat*);
     void build_grid(const tracking::CameraState& camera, const VideoFormat& format, int parity, int step);
     // Interpolated texture coordinates of the pixels of field row `row` (x wrapped to [0, W),
     // y in [0, H - 1]) from the current grid.
@@ -103,9 +106,13 @@ cv::Mat linear_rgb16_from_bgr8(const cv::Mat& bgr, Transfer transfer);
 
 // How far the interpolated lookup of `map_step` is from the exact one, in output pixels: for
 // every pixel, the distance between its centre and the projection of the direction it actually
-// samples (what map_step = 1 samples exactly).
+// samples (what map_step = 1 samples exactly). With `exact_x`, `exact_y` (CV_32FC1 field rasters,
+// LensDistortionPass::map_x/map_y of map_step 1 for a panorama given the same distortion): the
+// distance, in the pinhole raster (frame pixels), between the pinhole point each pixel must show
+// and the projection of the direction it samples.
 LookupError measure_lookup_error(Panorama& panorama, const tracking::CameraState& camera, const VideoFormat& format,
-                                 int parity, int map_step);
+                                 int parity, int map_step, const cv::Mat* exact_x = nullptr,
+                                 const cv::Mat* exact_y = nullptr);
 
 // The built-in studio: coloured wall panels above a horizon strip, a gridded floor, a dim
 // ceiling, soft gradients, and the calibration markers. `width` >= 1024 (height = width / 2).

@@ -170,10 +170,10 @@ RowPasses build_row_passes(const Scene& scene, const VideoFormat& format) {
     return passes;
 }
 
-SetPasses build_set_passes(const Scene& scene, const VideoFormat& format) {
+SetPasses build_set_passes(const Scene& scene, const VideoFormat& format, bool lens_in_background) {
     SetPasses passes;
     for (const RegisteredSet& r : kSetPasses) {
-        if (scene.wants(r.effect)) {
+        if (scene.wants(r.effect) && !(lens_in_background && r.effect == Effect::lens_distortion)) {
             passes.push_back(r.make(scene, format));
         }
     }

@@ -135,7 +135,10 @@ void store_foreground_row(const KeyedRow& row, int step, float* out);
 // The passes `scene` asks for, in pipeline order; none for a scene without effects. Throws
 // std::invalid_argument when an effect cannot be built from what the scene gives it.
 RowPasses build_row_passes(const Scene& scene, const VideoFormat& format);
-// Likewise the set passes (render/depth_of_field.hpp, render/lens_distortion.hpp).
-SetPasses build_set_passes(const Scene& scene, const VideoFormat& format);
+// Likewise the set passes (render/depth_of_field.hpp, render/lens_distortion.hpp). With
+// `lens_in_background` (the background casts its grid through the distortion,
+// Background::takes_lens_distortion) the scene's lens_distortion builds no remap pass: one or the
+// other, never both.
+SetPasses build_set_passes(const Scene& scene, const VideoFormat& format, bool lens_in_background = false);
 
 }  // namespace vset::render

@@ -178,15 +178,15 @@ void StillImage::prepare(const tracking::CameraState& camera, const VideoFormat&
     }
     // Homogeneous coordinates keep float precision best at a common scale near 1.
     const double scale = 1.0 / std::max(1e-300, std::abs(map[1][2]) + std::abs(map[0][2]) + std::abs(map[2][2]));
+    prepare_grid_nodes(l, camera.hfov, step, grid_cols_, grid_rows_);
     cv::parallel_for_(cv::Range(0, grid_rows_), [&](const cv::Range& range) {
         for (int i = range.start; i < range.end; ++i) {
-            const double cz = -(l.frame_v(static_cast<double>(i) * step) - l.k.cy) / l.k.fy;
             const std::size_t at = static_cast<std::size_t>(i) * static_cast<std::size_t>(grid_cols_);
             int border_here = 0;
             int inside_here = 0;
             for (int j = 0; j < grid_cols_; ++j) {
-                const double cx = (static_cast<double>(j) * step + 0.5 - l.k.cx) / l.k.fx;
-                const glm::dvec3 h = scale * (map * (rot[0] * cx + rot[1] + rot[2] * cz));
+                const glm::dvec2 c = grid_node(l, step, i, j);
+                const glm::dvec3 h = scale * (map * (rot[0] * c.x + rot[1] + rot[2] * c.y));
                 grid_x_[at + static_cast<std::size_t>(j)] = static_cast<float>(h.x);
                 grid_y_[at + static_cast<std::size_t>(j)] = static_cast<float>(h.y);
                 grid_w_[at + static_cast<std::size_t>(j)] = static_cast<float>(h.z);
@@ -215,7 +215,8 @@ std::string StillImage::status() const {
     char last[32];
     std::snprintf(last, sizeof last, "%.1f", 100.0 * stats_.border / std::max(1, stats_.nodes));
     return "still image: " + std::to_string(fields_with_border_) + " of " + std::to_string(fields_) +
-           " fields showed the border (last field " + last + " % of the picture)";
+           " fields showed the border (last field " + last + " % of the picture)" +
+           (lens_status().empty() ? "" : "; " + lens_status());
 }
 
 void StillImage::render_row(int row, float* __restrict r, float* __restrict g, float* __restrict b,

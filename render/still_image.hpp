@@ -65,6 +65,7 @@ struct StillStats {
 
 class StillImage final : public Background {
 public:
+    bool takes_lens_distortion() const override { return true; }
     // Throws std::invalid_argument for an empty photo, a non-finite pose, an hfov outside
     // (0, 179) degrees, a depth outside 0 or 0.1 .. 1000 m, a map_step outside 1..64.
     explicit StillImage(const StillPhoto& photo, int map_step = 8, double depth_m = 0.0,

@@ -11,6 +11,7 @@
 #include "polygon_test_util.hpp"
 #include "render/compositor.hpp"
 #include "render/scene.hpp"
+#include "view_helpers.hpp"
 
 namespace vset::render {
 namespace {
@@ -274,7 +275,8 @@ TEST(DepthOfField, TheCompositorRunsTheSetPassesOnTheRenderedSet) {
     r.scene.depth_of_field.focus_m = 0.5;
     r.scene.lens_distortion = LensDistortionSettings{};
     r.scene.lens_distortion->points[0].k1 = -0.1;
-    FieldCompositor comp(r, f, Panorama(tex));
+    // A background that cannot take the distortion in its grid: the remap pass runs after the blur.
+    FieldCompositor comp(r, f, std::make_unique<testing::PinholeOnlyBackground>(Panorama(tex)));
     ASSERT_EQ(comp.set_pass_names(), (std::vector<std::string>{"depth_of_field", "lens_distortion"}));
     VideoField live;
     live.image.create(f.width, f.field_height());

@@ -205,14 +205,18 @@ TEST(LensDistortion, AFoldingLensIsRefusedAtConfigTimeAndLeftAloneAtRunTime) {
     } catch (const config::ConfigError& e) {
         EXPECT_NE(std::string(e.what()).find("fold"), std::string::npos) << e.what();
     }
-    // A field wider than the table was checked for: left undistorted and counted.
+    // A field wider than the table was checked for: the corners past the fold are held there and
+    // counted (render/lens_grid.hpp), the rest distorted.
     const VideoFormat f = test::test_format(160, 90, false);
     LensDistortionPass pass(constant(-0.3, 0.0), f);
     const cv::Mat original = stripe_field(f, 0, 30.0, 0.0);
     cv::Mat set = original.clone(), no_depth;
     pass.run(set, no_depth, camera_with(tracking::deg_to_rad(150.0)), 0);
-    EXPECT_EQ(pass.fields_folded(), 1u);
-    EXPECT_EQ(cv::norm(set, original, cv::NORM_INF), 0.0);
+    EXPECT_EQ(pass.grid().fields_clamped(), 1u);
+    EXPECT_GT(pass.grid().nodes_clamped(), 0);
+    EXPECT_NE(pass.status().find("fold"), std::string::npos) << pass.status();
+    EXPECT_GT(cv::norm(set, original, cv::NORM_INF), 0.01);
+    EXPECT_TRUE(cv::checkRange(set));
 }
 
 TEST(LensDistortion, ASceneWithATableBuildsThePass) {
