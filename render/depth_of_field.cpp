@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <limits>
 
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "render/scene.hpp"
@@ -63,6 +64,118 @@ float BlurGeometry::sigma(float z) const {
     const double sigma = std::min(cap, std::abs(a - b / static_cast<double>(z)));
     return sigma < kSharpSigma ? 0.f : static_cast<float>(sigma);  // in focus: exactly the set
 }
+
+namespace {
+
+// One row of the per-pixel blur (BlurGeometry::sigma), four pixels at a time: |a - b / z| capped,
+// 0 for no depth (z NaN or <= 0) and under kSharpSigma.
+void sigma_row(const BlurGeometry& g, const float* __restrict z, float* __restrict s, int width) {
+    const cv::v_float32x4 va = cv::v_setall_f32(static_cast<float>(g.a)),
+                          vb = cv::v_setall_f32(static_cast<float>(g.b));
+    const cv::v_float32x4 cap = cv::v_setall_f32(static_cast<float>(g.cap)), sharp = cv::v_setall_f32(kSharpSigma);
+    const cv::v_float32x4 zero = cv::v_setzero_f32();
+    int x = 0;
+    for (; x + 4 <= width; x += 4) {
+        const cv::v_float32x4 d = cv::v_load(z + x);
+        const cv::v_float32x4 sg = cv::v_min(cap, cv::v_abs(va - vb / d));
+        cv::v_store(s + x, cv::v_select((d > zero) & (sg >= sharp), sg, zero));  // NaN fails d > 0
+    }
+    for (; x < width; ++x) {
+        s[x] = g.sigma(z[x]);
+    }
+}
+
+// One row of a level's weights (edge_weight) and weighted R, G, B.
+void weight_row(const float* __restrict s, const float* __restrict set, float level, int width, float* __restrict pr,
+                float* __restrict pg, float* __restrict pb, float* __restrict w) {
+    const float h = 0.25f * level;
+    const cv::v_float32x4 vh = cv::v_setall_f32(h), zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.f);
+    int x = 0;
+    for (; h > 0.f && x + 4 <= width; x += 4) {
+        const cv::v_float32x4 wx = cv::v_min(one, cv::v_max(zero, (cv::v_load(s + x) - vh) / vh));
+        cv::v_store(w + x, wx);
+        cv::v_store(pr + x, wx * cv::v_load(set + x));
+        cv::v_store(pg + x, wx * cv::v_load(set + width + x));
+        cv::v_store(pb + x, wx * cv::v_load(set + 2 * width + x));
+    }
+    for (; x < width; ++x) {
+        w[x] = edge_weight(s[x], level);
+        pr[x] = w[x] * set[x];
+        pg[x] = w[x] * set[width + x];
+        pb[x] = w[x] * set[2 * width + x];
+    }
+}
+
+// The tent of knot `knot` of `last + 1` knots `first + i * step` apart: a pixel's share of the knot.
+struct Tent {
+    float first;
+    float step;
+    float last;
+    float knot;
+    float operator()(float sg) const {
+        const float u = std::clamp((sg - first) / step, 0.f, last);
+        return std::max(0.f, 1.f - std::abs(u - knot));
+    }
+};
+
+// One row of a knot's share into the accumulated set: the level's normalised blur (the set itself
+// where the level has no weight, or at the sharp knot) times the pixel's tent; `first` starts it.
+void accumulate_row(const float* __restrict s, const float* __restrict set, const float* const planes[4],
+                    const Tent& tent, bool sharp, bool first, int width, float* __restrict acc) {
+    const float* __restrict pr = planes[0];
+    const float* __restrict pg = planes[1];
+    const float* __restrict pb = planes[2];
+    const float* __restrict w = planes[3];
+    const cv::v_float32x4 vfirst = cv::v_setall_f32(tent.first), vstep = cv::v_setall_f32(tent.step);
+    const cv::v_float32x4 vlast = cv::v_setall_f32(tent.last), vknot = cv::v_setall_f32(tent.knot);
+    const cv::v_float32x4 zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.f), tiny = cv::v_setall_f32(1e-4f);
+    int x = 0;
+    for (; x + 4 <= width; x += 4) {
+        const cv::v_float32x4 u = cv::v_min(vlast, cv::v_max(zero, (cv::v_load(s + x) - vfirst) / vstep));
+        const cv::v_float32x4 t = cv::v_max(zero, one - cv::v_abs(u - vknot));
+        cv::v_float32x4 vr = cv::v_load(set + x), vg = cv::v_load(set + width + x),
+                        vb = cv::v_load(set + 2 * width + x);
+        if (!sharp) {
+            // A level no neighbour is blurred enough for (a sharp pixel among sharp ones): the set itself.
+            const cv::v_float32x4 wx = cv::v_load(w + x);
+            const cv::v_float32x4 has = wx > tiny;
+            const cv::v_float32x4 inv = one / wx;
+            vr = cv::v_select(has, cv::v_load(pr + x) * inv, vr);
+            vg = cv::v_select(has, cv::v_load(pg + x) * inv, vg);
+            vb = cv::v_select(has, cv::v_load(pb + x) * inv, vb);
+        }
+        if (first) {
+            cv::v_store(acc + x, t * vr);
+            cv::v_store(acc + width + x, t * vg);
+            cv::v_store(acc + 2 * width + x, t * vb);
+        } else {
+            cv::v_store(acc + x, cv::v_load(acc + x) + t * vr);
+            cv::v_store(acc + width + x, cv::v_load(acc + width + x) + t * vg);
+            cv::v_store(acc + 2 * width + x, cv::v_load(acc + 2 * width + x) + t * vb);
+        }
+    }
+    for (; x < width; ++x) {
+        const float t = tent(s[x]);
+        float vr = set[x], vg = set[width + x], vb = set[2 * width + x];
+        if (!sharp && w[x] > 1e-4f) {
+            const float inv = 1.f / w[x];
+            vr = pr[x] * inv;
+            vg = pg[x] * inv;
+            vb = pb[x] * inv;
+        }
+        if (first) {
+            acc[x] = t * vr;
+            acc[width + x] = t * vg;
+            acc[2 * width + x] = t * vb;
+        } else {
+            acc[x] += t * vr;
+            acc[width + x] += t * vg;
+            acc[2 * width + x] += t * vb;
+        }
+    }
+}
+
+}  // namespace
 
 BlurGeometry blur_geometry(const DepthOfFieldSettings& s, const tracking::CameraState& camera,
                            const VideoFormat& format) {
@@ -138,11 +251,7 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
     }
     cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
         for (int r = rr.start; r < rr.end; ++r) {
-            float* s = sigma_.ptr<float>(r);
-            const float* z = depth.ptr<float>(r);
-            for (int x = 0; x < width_; ++x) {
-                s[x] = g.sigma(z[x]);
-            }
+            sigma_row(g, depth.ptr<float>(r), sigma_.ptr<float>(r), width_);
         }
     });
     double lo = 0.0, hi = 0.0;
@@ -172,10 +281,6 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
         step = (max_sigma_ - min_sigma_) / static_cast<float>(n - 1);
         knots = n;
     }
-    const auto tent = [first, step, knots](float sg, int knot) {
-        const float u = std::clamp((sg - first) / step, 0.f, static_cast<float>(knots - 1));
-        return std::max(0.f, 1.f - std::abs(u - static_cast<float>(knot)));
-    };
     for (int knot = 0; knot < knots; ++knot) {
         const bool sharp = sharp_knot && knot == 0;
         const float level = first + step * static_cast<float>(knot);
@@ -184,18 +289,8 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
             // what the reduction and the bilinear read-back have not already blurred, and back up.
             cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
                 for (int r = rr.start; r < rr.end; ++r) {
-                    const float* s = sigma_.ptr<float>(r);
-                    const float* set = planar_set.ptr<float>(r);
-                    float* pr = full_[0].ptr<float>(r);
-                    float* pg = full_[1].ptr<float>(r);
-                    float* pb = full_[2].ptr<float>(r);
-                    float* w = full_[3].ptr<float>(r);
-                    for (int x = 0; x < width_; ++x) {
-                        w[x] = edge_weight(s[x], level);
-                        pr[x] = w[x] * set[x];
-                        pg[x] = w[x] * set[width_ + x];
-                        pb[x] = w[x] * set[2 * width_ + x];
-                    }
+                    weight_row(sigma_.ptr<float>(r), planar_set.ptr<float>(r), level, width_, full_[0].ptr<float>(r),
+                               full_[1].ptr<float>(r), full_[2].ptr<float>(r), full_[3].ptr<float>(r));
                 }
             });
             // The coarsest raster whose reduction (a box) and bilinear read-back (a tent), variance
@@ -222,36 +317,13 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
             }
             ++levels_used_;
         }
+        const Tent tent{first, step, static_cast<float>(knots - 1), static_cast<float>(knot)};
         cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
             for (int r = rr.start; r < rr.end; ++r) {
-                const float* s = sigma_.ptr<float>(r);
-                const float* set = planar_set.ptr<float>(r);
-                float* acc = accum_.ptr<float>(r);
-                const float* pr = full_[0].ptr<float>(r);
-                const float* pg = full_[1].ptr<float>(r);
-                const float* pb = full_[2].ptr<float>(r);
-                const float* w = full_[3].ptr<float>(r);
-                for (int x = 0; x < width_; ++x) {
-                    const float t = tent(s[x], knot);
-                    float vr = set[x], vg = set[width_ + x], vb = set[2 * width_ + x];
-                    // A level no neighbour is blurred enough for (a sharp pixel among sharp ones):
-                    // the set itself.
-                    if (!sharp && w[x] > 1e-4f) {
-                        const float inv = 1.f / w[x];
-                        vr = pr[x] * inv;
-                        vg = pg[x] * inv;
-                        vb = pb[x] * inv;
-                    }
-                    if (knot == 0) {
-                        acc[x] = t * vr;
-                        acc[width_ + x] = t * vg;
-                        acc[2 * width_ + x] = t * vb;
-                    } else {
-                        acc[x] += t * vr;
-                        acc[width_ + x] += t * vg;
-                        acc[2 * width_ + x] += t * vb;
-                    }
-                }
+                const float* planes[4] = {full_[0].ptr<float>(r), full_[1].ptr<float>(r), full_[2].ptr<float>(r),
+                                          full_[3].ptr<float>(r)};
+                accumulate_row(sigma_.ptr<float>(r), planar_set.ptr<float>(r), planes, tent, sharp, knot == 0, width_,
+                               accum_.ptr<float>(r));
             }
         });
     }

@@ -37,8 +37,8 @@ struct LensDistortionSettings {
     // view, strictly increasing, interpolated linearly and held beyond its ends.
     std::vector<DistortionPoint> points{DistortionPoint{}};
     double max_hfov_deg = 90.0;         // constant coefficients are checked to be fold-free up to it
-    int map_step = 8;                   // the remap's grid of exact inversions, output pixels (1: every pixel)
-    double hfov_tolerance_deg = 0.001;  // the remap is rebuilt when the hfov moves more than this
+    int map_step = 8;                   // the remap pass's grid (a background's own grid: its map_step)
+    double hfov_tolerance_deg = 0.001;  // the inversions are redone when the hfov moves more than this
 
     // k1, k2 at a field of view (radians).
     std::pair<double, double> coefficients(double hfov) const;

@@ -1,9 +1,11 @@
 // Section 12 of the accuracy table: the live lens's effects on the rendered set. The depth of
 // field (`[depth_of_field] levels`, `resolution`): the pass against the same blur computed per
 // pixel with each pixel's own Gaussian (render::reference_depth_of_field), and its time per field.
-// The lens distortion (`[lens_distortion] map_step`): the remap's grid against the exact per-pixel
-// inversion, the round trip through cv::projectPoints, and the time to rebuild (every field of a
-// zoom) and to apply it.
+// The lens distortion (`[lens_distortion] map_step`): cast through the panorama's lookup grid
+// (render/lens_grid.hpp) against the exact per-pixel inversion, with the time of the background's
+// render while zooming and steady; then the remap pass, the fallback for the glTF set: its grid
+// against the exact map, the round trip through cv::projectPoints, and the time to rebuild
+// (every field of a zoom) and to apply it.
 #include <cmath>
 #include <limits>
 #include <ostream>
@@ -16,6 +18,7 @@
 #include "core/video_format.hpp"
 #include "render/depth_of_field.hpp"
 #include "render/lens_distortion.hpp"
+#include "render/panorama.hpp"
 #include "sim/look_at.hpp"
 #include "tracking/camera.hpp"
 
@@ -119,6 +122,58 @@ void depth_of_field_rows(std::ostream& md, const VideoFormat& format) {
        << " on average.\n\n";
 }
 
+// The distortion in the panorama's lookup grid: each node's ray through the inverse distortion,
+// the pixels between nodes interpolated as without it.
+template <class SettingsAt>
+void grid_distortion_rows(std::ostream& md, const VideoFormat& format, const tracking::CameraState& lens,
+                          const SettingsAt& settings_at, const render::LensDistortionPass& exact) {
+    progress("lens: distortion in the panorama's grid");
+    const tracking::CameraState camera =
+        camera_at({0.0, 0.0, 0.0}, 30.0, 4.0, tracking::rad_to_deg(lens.hfov));  // the studio's walls and floor
+    const render::Panorama studio = render::make_builtin_panorama(4096);
+    md << "### Lens distortion (`[lens_distortion] map_step`) in the background's lookup grid\n\n"
+       << "The panorama, the light field and the still image cast the rays of their lookup grid (a node every "
+          "`[background] map_step` pixels, the same knob) through the inverse distortion: `cv::undistortPoints` at "
+          "the nodes only (a 1080i field at map_step 8: 241 x 69 nodes), rebuilt when the field of view moves, "
+          "and nothing per pixel. The lens of the remap rows below (k1 = -0.10, k2 = 0.02, 55 deg), the built-in "
+          "studio (4096 px "
+          "wide) panned 30 deg, tilted 4 deg, field parity 1. Error: for every pixel, the pinhole point the exact "
+          "map (an inversion at every pixel) says it shows against the projection of the direction the panorama "
+          "samples there (frame pixels); the panorama's own error without distortion, the same measure against "
+          "the pixel centres, for scale. Time: the background's render of the field "
+          "(`render_background_planar`, all rows on OpenCV's pool): zooming (the field of view changing every "
+          "field: the nodes inverted again), steady, and steady without distortion; median of 30.\n\n"
+       << "| map_step | rms error (px) | max error (px) | without distortion: max error (px) | zooming median (ms) | "
+          "p99 (ms) | steady median (ms) | p99 (ms) | no distortion median (ms) | notes |\n"
+       << "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
+    for (const int step : {1, 4, 8, 16, 32}) {
+        progress("lens: distortion in the grid, map_step " + std::to_string(step));
+        render::Panorama plain = studio;
+        plain.set_map_step(step);
+        render::Panorama p = plain;
+        p.set_lens_distortion(settings_at(step));
+        const render::LookupError e =
+            render::measure_lookup_error(p, camera, format, 1, step, &exact.map_x(1), &exact.map_y(1));
+        const render::LookupError own = render::measure_lookup_error(plain, camera, format, 1, step);
+        cv::Mat out;
+        std::vector<float> scratch;
+        int field = 0;
+        const Stats zoom = time_fields([&] {
+            tracking::CameraState z = camera;
+            z.hfov = camera.hfov + tracking::deg_to_rad(0.01 * (++field % 2));
+            render::render_background_planar(p, z, format, 1, out, scratch);
+        });
+        const Stats steady = time_fields([&] { render::render_background_planar(p, camera, format, 1, out, scratch); });
+        const Stats none =
+            time_fields([&] { render::render_background_planar(plain, camera, format, 1, out, scratch); });
+        md << "| " << step << " | " << fixed(e.rms_px, 5) << " | " << fixed(e.max_px, 4) << " | "
+           << fixed(own.max_px, 4) << " | " << ms(zoom.median) << " | " << ms(zoom.p99) << " | " << ms(steady.median)
+           << " | " << ms(steady.p99) << " | " << ms(none.median) << " | "
+           << (step == render::LensDistortionSettings{}.map_step ? "the default" : "") << " |\n";
+    }
+    md << "\n";
+}
+
 void distortion_rows(std::ostream& md, const VideoFormat& format) {
     const double hfov = tracking::deg_to_rad(55.0);
     const double k1 = -0.1, k2 = 0.02;  // a broadcast zoom's wide end: barrel
@@ -155,7 +210,8 @@ void distortion_rows(std::ostream& md, const VideoFormat& format) {
     for (std::size_t i = 0; i < projected.size(); ++i) {
         round_trip = std::max(round_trip, cv::norm(projected[i] - targets[i]));
     }
-    md << "### Lens distortion (`[lens_distortion] map_step`)\n\n"
+    grid_distortion_rows(md, format, camera, settings_at, exact);
+    md << "### Lens distortion as a remap pass (the fallback: the glTF set)\n\n"
        << "One 1080i59.94 field (parity 1) at 55 deg with k1 = " << fixed(k1, 2) << ", k2 = " << fixed(k2, 2)
        << " (barrel: " << exact.pixels_outside()
        << " output pixels, at the corners, show points outside the pinhole render and repeat its edge). The exact "
