@@ -57,6 +57,9 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
     genlock_events_ = reference_->status().events;
     {
         std::string passes;
+        if (compositor_.background_source().lens_distortion() != nullptr) {
+            passes = "lens_distortion (in the background's lookup grid)";
+        }
         for (const std::string& n : compositor_.set_pass_names()) {
             passes += (passes.empty() ? "" : ", ") + n;
         }

@@ -85,24 +85,23 @@ void sigma_row(const BlurGeometry& g, const float* __restrict z, float* __restri
     }
 }
 
-// One row of a level's weights (edge_weight) and weighted R, G, B.
-void weight_row(const float* __restrict s, const float* __restrict set, float level, int width, float* __restrict pr,
-                float* __restrict pg, float* __restrict pb, float* __restrict w) {
+// One row of a level's weights (edge_weight) and weighted R, G, B, interleaved R, G, B, W.
+void weight_row(const float* __restrict s, const float* __restrict set, float level, int width,
+                float* __restrict rgbw) {
     const float h = 0.25f * level;
     const cv::v_float32x4 vh = cv::v_setall_f32(h), zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.f);
     int x = 0;
     for (; h > 0.f && x + 4 <= width; x += 4) {
         const cv::v_float32x4 wx = cv::v_min(one, cv::v_max(zero, (cv::v_load(s + x) - vh) / vh));
-        cv::v_store(w + x, wx);
-        cv::v_store(pr + x, wx * cv::v_load(set + x));
-        cv::v_store(pg + x, wx * cv::v_load(set + width + x));
-        cv::v_store(pb + x, wx * cv::v_load(set + 2 * width + x));
+        cv::v_store_interleave(rgbw + 4 * x, wx * cv::v_load(set + x), wx * cv::v_load(set + width + x),
+                               wx * cv::v_load(set + 2 * width + x), wx);
     }
     for (; x < width; ++x) {
-        w[x] = edge_weight(s[x], level);
-        pr[x] = w[x] * set[x];
-        pg[x] = w[x] * set[width + x];
-        pb[x] = w[x] * set[2 * width + x];
+        const float w = edge_weight(s[x], level);
+        rgbw[4 * x + 0] = w * set[x];
+        rgbw[4 * x + 1] = w * set[width + x];
+        rgbw[4 * x + 2] = w * set[2 * width + x];
+        rgbw[4 * x + 3] = w;
     }
 }
 
@@ -120,12 +119,8 @@ struct Tent {
 
 // One row of a knot's share into the accumulated set: the level's normalised blur (the set itself
 // where the level has no weight, or at the sharp knot) times the pixel's tent; `first` starts it.
-void accumulate_row(const float* __restrict s, const float* __restrict set, const float* const planes[4],
+void accumulate_row(const float* __restrict s, const float* __restrict set, const float* __restrict rgbw,
                     const Tent& tent, bool sharp, bool first, int width, float* __restrict acc) {
-    const float* __restrict pr = planes[0];
-    const float* __restrict pg = planes[1];
-    const float* __restrict pb = planes[2];
-    const float* __restrict w = planes[3];
     const cv::v_float32x4 vfirst = cv::v_setall_f32(tent.first), vstep = cv::v_setall_f32(tent.step);
     const cv::v_float32x4 vlast = cv::v_setall_f32(tent.last), vknot = cv::v_setall_f32(tent.knot);
     const cv::v_float32x4 zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.f), tiny = cv::v_setall_f32(1e-4f);
@@ -137,12 +132,13 @@ void accumulate_row(const float* __restrict s, const float* __restrict set, cons
                         vb = cv::v_load(set + 2 * width + x);
         if (!sharp) {
             // A level no neighbour is blurred enough for (a sharp pixel among sharp ones): the set itself.
-            const cv::v_float32x4 wx = cv::v_load(w + x);
+            cv::v_float32x4 pr, pg, pb, wx;
+            cv::v_load_deinterleave(rgbw + 4 * x, pr, pg, pb, wx);
             const cv::v_float32x4 has = wx > tiny;
             const cv::v_float32x4 inv = one / wx;
-            vr = cv::v_select(has, cv::v_load(pr + x) * inv, vr);
-            vg = cv::v_select(has, cv::v_load(pg + x) * inv, vg);
-            vb = cv::v_select(has, cv::v_load(pb + x) * inv, vb);
+            vr = cv::v_select(has, pr * inv, vr);
+            vg = cv::v_select(has, pg * inv, vg);
+            vb = cv::v_select(has, pb * inv, vb);
         }
         if (first) {
             cv::v_store(acc + x, t * vr);
@@ -157,11 +153,12 @@ void accumulate_row(const float* __restrict s, const float* __restrict set, cons
     for (; x < width; ++x) {
         const float t = tent(s[x]);
         float vr = set[x], vg = set[width + x], vb = set[2 * width + x];
-        if (!sharp && w[x] > 1e-4f) {
-            const float inv = 1.f / w[x];
-            vr = pr[x] * inv;
-            vg = pg[x] * inv;
-            vb = pb[x] * inv;
+        const float* p = rgbw + 4 * x;
+        if (!sharp && p[3] > 1e-4f) {
+            const float inv = 1.f / p[3];
+            vr = p[0] * inv;
+            vg = p[1] * inv;
+            vb = p[2] * inv;
         }
         if (first) {
             acc[x] = t * vr;
@@ -201,20 +198,17 @@ DepthOfFieldPass::DepthOfFieldPass(const DepthOfFieldSettings& settings, const V
     const int res = settings_.resolution;
     sigma_.create(rows_, width_, CV_32FC1);
     accum_.create(rows_, 3 * width_, CV_32FC1);
-    full_.resize(4);
-    for (cv::Mat& p : full_) {
-        p.create(rows_, width_, CV_32FC1);
-    }
+    full_.create(rows_, width_, CV_32FC4);
     // A level is blurred at the coarsest of 1/2, 1/4 (up to 1/resolution) whose own reduction and
     // read-back blur stays under the level's: buffers for each.
     for (int f = 2, i = 0; f <= res; f *= 2, ++i) {
         Reduced& r = reduced_[i];
         r.factor = f;
         const int lw = (width_ + f - 1) / f, lh = (rows_ + f - 1) / f;
-        r.scratch.create(lh, lw, CV_32FC1);
-        for (cv::Mat& p : r.planes) {
-            p.create(lh, lw, CV_32FC1);
-        }
+        r.scratch.create(lh, lw, CV_32FC4);
+        r.blurred.create(lh, lw, CV_32FC4);
+        r.scratch1.create(lh, lw, CV_32FC1);
+        r.blurred1.create(lh, lw, CV_32FC1);
     }
 }
 
@@ -289,8 +283,7 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
             // what the reduction and the bilinear read-back have not already blurred, and back up.
             cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
                 for (int r = rr.start; r < rr.end; ++r) {
-                    weight_row(sigma_.ptr<float>(r), planar_set.ptr<float>(r), level, width_, full_[0].ptr<float>(r),
-                               full_[1].ptr<float>(r), full_[2].ptr<float>(r), full_[3].ptr<float>(r));
+                    weight_row(sigma_.ptr<float>(r), planar_set.ptr<float>(r), level, width_, full_.ptr<float>(r));
                 }
             });
             // The coarsest raster whose reduction (a box) and bilinear read-back (a tent), variance
@@ -298,32 +291,27 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
             const Raster at = raster_for(level, g.sigma_scale_y);
             const int factor = at.factor;
             const double sx = at.sx, sy = at.sy;
-            for (int c = 0; c < 4; ++c) {
-                if (factor == 1) {
-                    if (sx > 0.0) {
-                        cv::GaussianBlur(full_[c], full_[c], cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
-                    }
-                    continue;
-                }
-                Reduced& low = reduced_[factor == 2 ? 0 : 1];
-                cv::Mat& plane = low.planes[static_cast<std::size_t>(c)];
-                cv::resize(full_[c], low.scratch, low.scratch.size(), 0.0, 0.0, cv::INTER_AREA);
+            if (factor == 1) {
                 if (sx > 0.0) {
-                    cv::GaussianBlur(low.scratch, plane, cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
-                } else {
-                    low.scratch.copyTo(plane);
+                    cv::GaussianBlur(full_, full_, cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
                 }
-                cv::resize(plane, full_[c], full_[c].size(), 0.0, 0.0, cv::INTER_LINEAR);
+            } else {
+                Reduced& low = reduced_[factor == 2 ? 0 : 1];
+                cv::resize(full_, low.scratch, low.scratch.size(), 0.0, 0.0, cv::INTER_AREA);
+                if (sx > 0.0) {
+                    cv::GaussianBlur(low.scratch, low.blurred, cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
+                } else {
+                    low.scratch.copyTo(low.blurred);
+                }
+                cv::resize(low.blurred, full_, full_.size(), 0.0, 0.0, cv::INTER_LINEAR);
             }
             ++levels_used_;
         }
         const Tent tent{first, step, static_cast<float>(knots - 1), static_cast<float>(knot)};
         cv::parallel_for_(cv::Range(0, rows_), [&](const cv::Range& rr) {
             for (int r = rr.start; r < rr.end; ++r) {
-                const float* planes[4] = {full_[0].ptr<float>(r), full_[1].ptr<float>(r), full_[2].ptr<float>(r),
-                                          full_[3].ptr<float>(r)};
-                accumulate_row(sigma_.ptr<float>(r), planar_set.ptr<float>(r), planes, tent, sharp, knot == 0, width_,
-                               accum_.ptr<float>(r));
+                accumulate_row(sigma_.ptr<float>(r), planar_set.ptr<float>(r), full_.ptr<float>(r), tent, sharp,
+                               knot == 0, width_, accum_.ptr<float>(r));
             }
         });
     }
@@ -355,13 +343,13 @@ void DepthOfFieldPass::blur_uniformly(cv::Mat& planar_set, float sigma, double s
             continue;
         }
         Reduced& low = reduced_[at.factor == 2 ? 0 : 1];
-        cv::resize(plane, low.scratch, low.scratch.size(), 0.0, 0.0, cv::INTER_AREA);
+        cv::resize(plane, low.scratch1, low.scratch1.size(), 0.0, 0.0, cv::INTER_AREA);
         if (at.sx > 0.0) {
-            cv::GaussianBlur(low.scratch, low.planes[0], cv::Size(0, 0), at.sx, at.sy, cv::BORDER_REPLICATE);
+            cv::GaussianBlur(low.scratch1, low.blurred1, cv::Size(0, 0), at.sx, at.sy, cv::BORDER_REPLICATE);
         } else {
-            low.scratch.copyTo(low.planes[0]);
+            low.scratch1.copyTo(low.blurred1);
         }
-        cv::resize(low.planes[0], plane, plane.size(), 0.0, 0.0, cv::INTER_LINEAR);
+        cv::resize(low.blurred1, plane, plane.size(), 0.0, 0.0, cv::INTER_LINEAR);
     }
     levels_used_ = 1;
 }

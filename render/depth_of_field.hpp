@@ -83,13 +83,16 @@ private:
     int rows_;
     cv::Mat sigma_;  // per pixel, columns (field raster)
     cv::Mat accum_;  // the blurred set, planar (swapped with the compositor's)
-    // One level at a time: weighted R, G, B and the weight at full resolution; reduced and blurred
-    // at 1/resolution.
-    std::vector<cv::Mat> full_;
+    // One level at a time: weighted R, G, B and the weight, interleaved (CV_32FC4: one OpenCV
+    // call reduces, blurs or enlarges all four) at full resolution; reduced and blurred at
+    // 1/resolution.
+    cv::Mat full_;
     struct Reduced {
         int factor = 0;
-        cv::Mat scratch;
-        std::array<cv::Mat, 4> planes;
+        cv::Mat scratch;  // CV_32FC4, as full_
+        cv::Mat blurred;
+        cv::Mat scratch1;  // CV_32FC1: one channel of a set without depth (blur_uniformly)
+        cv::Mat blurred1;
     };
     std::array<Reduced, 2> reduced_;  // at 1/2 and 1/4, as far as resolution goes
     float min_sigma_ = 0.f;

@@ -521,7 +521,7 @@ std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(co
     lens.scene.effects = {render::Effect::lens_distortion};
     lens.scene.lens_distortion = render::LensDistortionSettings{};
     lens.scene.lens_distortion->points[0].k1 = -0.05;  // the example scene's
-    out.emplace_back("+ lens_distortion (the example scene's k1)", lens);
+    out.emplace_back("+ lens_distortion (the example scene's k1, in the panorama's grid)", lens);
     render::RenderSettings binary = base;
     binary.keyer.type = render::KeyerType::binary;
     out.emplace_back("binary keyer", binary);

@@ -12,6 +12,7 @@
 #include "polygon_test_util.hpp"
 #include "render/compositor.hpp"
 #include "render/lens_distortion.hpp"
+#include "render/light_field.hpp"
 #include "render/panorama.hpp"
 #include "render/scene.hpp"
 #include "render/still_image.hpp"
@@ -207,47 +208,71 @@ TEST(LensGrid, TheSceneBuildsTheRemapPassOnlyForABackgroundThatCannotTakeIt) {
     EXPECT_THROW(testing::PinholeOnlyBackground(pano).set_lens_distortion(constant(-0.1, 0.0)), std::logic_error);
 }
 
-TEST(LensGrid, TheStillImageAtItsCapturePoseShowsThePhotoThroughTheExactMap) {
-    // A photo of ramps (R = its column, G = its row, bilinear-exact) seen from its own pose and
-    // lens: each output pixel shows the photo's texel the exact per-pixel map names.
-    const VideoFormat f = test::test_format(320, 180, false);
-    StillPhoto photo;
-    photo.pose.orientation = camera_with(60.0).pose.orientation;
-    photo.hfov = tracking::deg_to_rad(60.0);
-    photo.linear_rgb.create(f.height, f.width, CV_32FC3);
+// A picture of ramps (R = its column, G = its row: bilinear-exact) at the camera's own pose and
+// lens.
+cv::Mat ramp_picture(const VideoFormat& f) {
+    cv::Mat m(f.height, f.width, CV_32FC3);
     for (int r = 0; r < f.height; ++r) {
         for (int x = 0; x < f.width; ++x) {
-            photo.linear_rgb.at<cv::Vec3f>(r, x) = cv::Vec3f((x + 0.5f) / f.width, (r + 0.5f) / f.height, 0.5f);
+            m.at<cv::Vec3f>(r, x) = cv::Vec3f((x + 0.5f) / f.width, (r + 0.5f) / f.height, 0.5f);
         }
     }
+    return m;
+}
+
+// Each output pixel of `background` (rendering the ramps from their own pose) must show the
+// picture's texel the exact per-pixel map names; returns the worst distance (pixels).
+double worst_against_exact_map(Background& background, const VideoFormat& f, const tracking::CameraState& cam,
+                               const LensDistortionSettings& s) {
+    cv::Mat out;
+    std::vector<float> scratch;
+    render_background_planar(background, cam, f, 0, out, scratch);
+    LensDistortionPass exact(s, f);
+    cv::Mat set(f.field_height(), 3 * f.width, CV_32FC1, cv::Scalar(0.5)), no_depth;
+    exact.run(set, no_depth, cam, 0);
+    double worst = 0.0, moved = 0.0;
+    int checked = 0;
+    for (int r = 0; r < f.height; ++r) {
+        for (int x = 0; x < f.width; ++x) {
+            const double ex = exact.map_x(0).at<float>(r, x), ey = exact.map_y(0).at<float>(r, x);
+            if (ex < 0.0 || ex > f.width - 1.0 || ey < 0.0 || ey > f.height - 1.0) {
+                continue;  // barrel: past the picture's edge
+            }
+            const double u = out.at<float>(r, x) * f.width - 0.5, v = out.at<float>(r, f.width + x) * f.height - 0.5;
+            worst = std::max(worst, std::hypot(u - ex, v - ey));
+            moved = std::max(moved, std::hypot(ex - x, ey - r));
+            ++checked;
+        }
+    }
+    EXPECT_GT(checked, f.width * f.height / 2);
+    EXPECT_GT(moved, 3.0);  // the distortion is there to see
+    return worst;
+}
+
+TEST(LensGrid, TheStillImageAndTheLightFieldShowTheirPicturesThroughTheExactMap) {
+    const VideoFormat f = test::test_format(320, 180, false);
+    const tracking::CameraState cam = camera_with(60.0);
     const LensDistortionSettings s = constant(-0.1, 0.02, 1);
     for (const int step : {1, 8}) {
+        StillPhoto photo;
+        photo.pose = cam.pose;
+        photo.hfov = cam.hfov;
+        photo.linear_rgb = ramp_picture(f);
         StillImage still(photo, step);
         still.set_lens_distortion(s);
-        cv::Mat out;
-        const tracking::CameraState cam = camera_with(60.0);
-        still.render_planar(cam, f, 0, out);
-        LensDistortionPass exact(s, f);
-        cv::Mat set(f.field_height(), 3 * f.width, CV_32FC1, cv::Scalar(0.5)), no_depth;
-        exact.run(set, no_depth, cam, 0);
-        double worst = 0.0, moved = 0.0;
-        int checked = 0;
-        for (int r = 0; r < f.height; ++r) {
-            for (int x = 0; x < f.width; ++x) {
-                const double ex = exact.map_x(0).at<float>(r, x), ey = exact.map_y(0).at<float>(r, x);
-                if (ex < 0.0 || ex > f.width - 1.0 || ey < 0.0 || ey > f.height - 1.0) {
-                    continue;  // barrel: past the photo's edge
-                }
-                const double u = out.at<float>(r, x) * f.width - 0.5,
-                             v = out.at<float>(r, f.width + x) * f.height - 0.5;
-                worst = std::max(worst, std::hypot(u - ex, v - ey));
-                moved = std::max(moved, std::hypot(ex - x, ey - r));
-                ++checked;
-            }
+        EXPECT_LT(worst_against_exact_map(still, f, cam, s), step == 1 ? 0.02 : 0.05) << "still, map_step " << step;
+        // Two images of the ramps on a track through the camera; the camera at the first.
+        std::vector<LightFieldImage> images(2);
+        for (std::size_t i = 0; i < images.size(); ++i) {
+            images[i].linear_rgb = photo.linear_rgb;
+            images[i].pose = cam.pose;
+            images[i].pose.position.x = static_cast<double>(i);
+            images[i].hfov = cam.hfov;
         }
-        EXPECT_GT(checked, f.width * f.height / 2);
-        EXPECT_GT(moved, 3.0);  // the distortion is there to see
-        EXPECT_LT(worst, step == 1 ? 0.02 : 0.05) << "map_step " << step;
+        LightField field(images, LightFieldInterpolation::nearest, step);
+        field.set_lens_distortion(s);
+        EXPECT_LT(worst_against_exact_map(field, f, cam, s), step == 1 ? 0.02 : 0.05)
+            << "light field, map_step " << step;
     }
 }
 
