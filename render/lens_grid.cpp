@@ -87,6 +87,7 @@ void GridDistortion::build(Cache& c, const FieldLens& lens, double hfov, int ste
     const double rd_fold = std::isinf(r_fold) ? r_fold : distorted_radius(k1, k2, r_fold);
     const cv::Matx33d K(lens.k.fx, 0.0, lens.k.cx, 0.0, lens.k.fy, lens.k.cy, 0.0, 0.0, 1.0);
     const cv::Vec4d d(k1, k2, 0.0, 0.0);
+    const double tolerance = 1e-6 / lens.k.fx;  // normalised: 1e-6 px
     std::atomic<std::int64_t> clamped{0};
     cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& band) {
         const std::size_t first = static_cast<std::size_t>(band.start) * static_cast<std::size_t>(cols);
@@ -101,8 +102,9 @@ void GridDistortion::build(Cache& c, const FieldLens& lens, double hfov, int ste
             }
         }
         const cv::Mat src(1, count, CV_64FC2, in), dst(1, count, CV_64FC2, out);
+        // To 1e-9 px: far below what shows (1e-12 costs 45 % more).
         cv::undistortPoints(src, dst, K, d, cv::noArray(), cv::noArray(),
-                            cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 100, 1e-12));
+                            cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 100, 1e-9));
         std::int64_t here = 0;
         for (int m = 0; m < count; ++m) {
             const double xd = (in[2 * m] - lens.k.cx) / lens.k.fx;
@@ -112,7 +114,7 @@ void GridDistortion::build(Cache& c, const FieldLens& lens, double hfov, int ste
             if (rd >= rd_fold) {
                 ru = r_fold;  // no undistorted point images here: held at the fold
                 ++here;
-            } else if (!(std::abs(distorted_radius(k1, k2, ru) - rd) <= 1e-9) || ru > r_fold) {
+            } else if (!(std::abs(distorted_radius(k1, k2, ru) - rd) <= tolerance) || ru > r_fold) {
                 // Not converged, or onto the branch past the fold.
                 double hi = std::isinf(r_fold) ? std::max(rd, 1e-6) : r_fold;
                 while (std::isinf(r_fold) && distorted_radius(k1, k2, hi) < rd) {

@@ -4,11 +4,11 @@
 // nothing per pixel; the remap pass (render/lens_distortion.hpp) interpolates its map from it.
 //
 // Brown's radial model (render/lens_settings.hpp) in the frame raster's normalised coordinates,
-// inverted by cv::undistortPoints at the nodes only (iterated to 1e-12), in parallel bands of
+// inverted by cv::undistortPoints at the nodes only (to 1e-9 px), in parallel bands of
 // node rows. Barrel coefficients strong enough that the distorted radius stops growing before the
 // corner (the fold: d r_d / d r_u = 0 at r_u = r_fold) leave the nodes past the fold's distorted
 // radius without an inverse: those are held at the fold (their direction kept, r_u = r_fold) and
-// counted (nodes_clamped()). A node the iteration does not bring within 1e-9 of its distorted
+// counted (nodes_clamped()). A node the iteration does not bring within 1e-6 px of its distorted
 // point (near the fold it converges slowly) is solved by bisection on its radius instead.
 //
 // Rebuilt only when the grid changes or the field of view moves more than hfov_tolerance_deg

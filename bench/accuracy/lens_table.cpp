@@ -215,8 +215,8 @@ void distortion_rows(std::ostream& md, const VideoFormat& format) {
        << "One 1080i59.94 field (parity 1) at 55 deg with k1 = " << fixed(k1, 2) << ", k2 = " << fixed(k2, 2)
        << " (barrel: " << exact.pixels_outside()
        << " output pixels, at the corners, show points outside the pinhole render and repeat its edge). The exact "
-          "map inverts the distortion at every pixel (`cv::undistortPoints`, 100 iterations to 1e-12); its round "
-          "trip through `cv::projectPoints` lands within "
+          "map inverts the distortion at every pixel (`cv::undistortPoints`, at most 100 iterations, to 1e-9 px); its "
+          "round trip through `cv::projectPoints` lands within "
        << fixed(round_trip, 5)
        << " px of the output pixel (every 4th pixel and row checked). Error: the map of a grid every map_step "
           "pixels, bilinear between nodes, against the exact map (field pixels: columns, and frame rows). "
