@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <limits>
 
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/parallel.hpp"
@@ -65,6 +66,115 @@ float BlurGeometry::sigma(float z) const {
     return sigma < kSharpSigma ? 0.f : static_cast<float>(sigma);  // in focus: exactly the set
 }
 
+namespace {
+
+// One row of the per-pixel blur (BlurGeometry::sigma), four pixels at a time: |a - b / z| capped,
+// 0 for no depth (z NaN or <= 0) and under kSharpSigma.
+void sigma_row(const BlurGeometry& g, const float* __restrict z, float* __restrict s, int width) {
+    const cv::v_float32x4 va = cv::v_setall_f32(static_cast<float>(g.a)),
+                          vb = cv::v_setall_f32(static_cast<float>(g.b));
+    const cv::v_float32x4 cap = cv::v_setall_f32(static_cast<float>(g.cap)), sharp = cv::v_setall_f32(kSharpSigma);
+    const cv::v_float32x4 zero = cv::v_setzero_f32();
+    int x = 0;
+    for (; x + 4 <= width; x += 4) {
+        const cv::v_float32x4 d = cv::v_load(z + x);
+        const cv::v_float32x4 sg = cv::v_min(cap, cv::v_abs(va - vb / d));
+        cv::v_store(s + x, cv::v_select((d > zero) & (sg >= sharp), sg, zero));  // NaN fails d > 0
+    }
+    for (; x < width; ++x) {
+        s[x] = g.sigma(z[x]);
+    }
+}
+
+// One row of a level's weights (edge_weight) and weighted R, G, B, interleaved R, G, B, W.
+void weight_row(const float* __restrict s, const float* __restrict set, float level, int width,
+                float* __restrict rgbw) {
+    const float h = 0.25f * level;
+    const cv::v_float32x4 vh = cv::v_setall_f32(h), zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.f);
+    int x = 0;
+    for (; h > 0.f && x + 4 <= width; x += 4) {
+        const cv::v_float32x4 wx = cv::v_min(one, cv::v_max(zero, (cv::v_load(s + x) - vh) / vh));
+        cv::v_store_interleave(rgbw + 4 * x, wx * cv::v_load(set + x), wx * cv::v_load(set + width + x),
+                               wx * cv::v_load(set + 2 * width + x), wx);
+    }
+    for (; x < width; ++x) {
+        const float w = edge_weight(s[x], level);
+        rgbw[4 * x + 0] = w * set[x];
+        rgbw[4 * x + 1] = w * set[width + x];
+        rgbw[4 * x + 2] = w * set[2 * width + x];
+        rgbw[4 * x + 3] = w;
+    }
+}
+
+// The tent of knot `knot` of `last + 1` knots `first + i * step` apart: a pixel's share of the knot.
+struct Tent {
+    float first;
+    float step;
+    float last;
+    float knot;
+    float operator()(float sg) const {
+        const float u = std::clamp((sg - first) / step, 0.f, last);
+        return std::max(0.f, 1.f - std::abs(u - knot));
+    }
+};
+
+// One row of a knot's share into the accumulated set: the level's normalised blur (the set itself
+// where the level has no weight, or at the sharp knot) times the pixel's tent; `first` starts it.
+void accumulate_row(const float* __restrict s, const float* __restrict set, const float* __restrict rgbw,
+                    const Tent& tent, bool sharp, bool first, int width, float* __restrict acc) {
+    const cv::v_float32x4 vfirst = cv::v_setall_f32(tent.first), vstep = cv::v_setall_f32(tent.step);
+    const cv::v_float32x4 vlast = cv::v_setall_f32(tent.last), vknot = cv::v_setall_f32(tent.knot);
+    const cv::v_float32x4 zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.f), tiny = cv::v_setall_f32(1e-4f);
+    int x = 0;
+    for (; x + 4 <= width; x += 4) {
+        const cv::v_float32x4 u = cv::v_min(vlast, cv::v_max(zero, (cv::v_load(s + x) - vfirst) / vstep));
+        const cv::v_float32x4 t = cv::v_max(zero, one - cv::v_abs(u - vknot));
+        cv::v_float32x4 vr = cv::v_load(set + x), vg = cv::v_load(set + width + x),
+                        vb = cv::v_load(set + 2 * width + x);
+        if (!sharp) {
+            // A level no neighbour is blurred enough for (a sharp pixel among sharp ones): the set itself.
+            cv::v_float32x4 pr, pg, pb, wx;
+            cv::v_load_deinterleave(rgbw + 4 * x, pr, pg, pb, wx);
+            const cv::v_float32x4 has = wx > tiny;
+            const cv::v_float32x4 inv = one / wx;
+            vr = cv::v_select(has, pr * inv, vr);
+            vg = cv::v_select(has, pg * inv, vg);
+            vb = cv::v_select(has, pb * inv, vb);
+        }
+        if (first) {
+            cv::v_store(acc + x, t * vr);
+            cv::v_store(acc + width + x, t * vg);
+            cv::v_store(acc + 2 * width + x, t * vb);
+        } else {
+            cv::v_store(acc + x, cv::v_load(acc + x) + t * vr);
+            cv::v_store(acc + width + x, cv::v_load(acc + width + x) + t * vg);
+            cv::v_store(acc + 2 * width + x, cv::v_load(acc + 2 * width + x) + t * vb);
+        }
+    }
+    for (; x < width; ++x) {
+        const float t = tent(s[x]);
+        float vr = set[x], vg = set[width + x], vb = set[2 * width + x];
+        const float* p = rgbw + 4 * x;
+        if (!sharp && p[3] > 1e-4f) {
+            const float inv = 1.f / p[3];
+            vr = p[0] * inv;
+            vg = p[1] * inv;
+            vb = p[2] * inv;
+        }
+        if (first) {
+            acc[x] = t * vr;
+            acc[width + x] = t * vg;
+            acc[2 * width + x] = t * vb;
+        } else {
+            acc[x] += t * vr;
+            acc[width + x] += t * vg;
+            acc[2 * width + x] += t * vb;
+        }
+    }
+}
+
+}  // namespace
+
 BlurGeometry blur_geometry(const DepthOfFieldSettings& s, const tracking::CameraState& camera,
                            const VideoFormat& format) {
     BlurGeometry g;
@@ -89,20 +199,17 @@ DepthOfFieldPass::DepthOfFieldPass(const DepthOfFieldSettings& settings, const V
     const int res = settings_.resolution;
     sigma_.create(rows_, width_, CV_32FC1);
     accum_.create(rows_, 3 * width_, CV_32FC1);
-    full_.resize(4);
-    for (cv::Mat& p : full_) {
-        p.create(rows_, width_, CV_32FC1);
-    }
+    full_.create(rows_, width_, CV_32FC4);
     // A level is blurred at the coarsest of 1/2, 1/4 (up to 1/resolution) whose own reduction and
     // read-back blur stays under the level's: buffers for each.
     for (int f = 2, i = 0; f <= res; f *= 2, ++i) {
         Reduced& r = reduced_[i];
         r.factor = f;
         const int lw = (width_ + f - 1) / f, lh = (rows_ + f - 1) / f;
-        r.scratch.create(lh, lw, CV_32FC1);
-        for (cv::Mat& p : r.planes) {
-            p.create(lh, lw, CV_32FC1);
-        }
+        r.scratch.create(lh, lw, CV_32FC4);
+        r.blurred.create(lh, lw, CV_32FC4);
+        r.scratch1.create(lh, lw, CV_32FC1);
+        r.blurred1.create(lh, lw, CV_32FC1);
     }
 }
 
@@ -139,11 +246,7 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
     }
     vset::parallel_for(cv::Range(0, rows_), [&](const cv::Range& rr) {
         for (int r = rr.start; r < rr.end; ++r) {
-            float* s = sigma_.ptr<float>(r);
-            const float* z = depth.ptr<float>(r);
-            for (int x = 0; x < width_; ++x) {
-                s[x] = g.sigma(z[x]);
-            }
+            sigma_row(g, depth.ptr<float>(r), sigma_.ptr<float>(r), width_);
         }
     });
     double lo = 0.0, hi = 0.0;
@@ -173,10 +276,6 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
         step = (max_sigma_ - min_sigma_) / static_cast<float>(n - 1);
         knots = n;
     }
-    const auto tent = [first, step, knots](float sg, int knot) {
-        const float u = std::clamp((sg - first) / step, 0.f, static_cast<float>(knots - 1));
-        return std::max(0.f, 1.f - std::abs(u - static_cast<float>(knot)));
-    };
     for (int knot = 0; knot < knots; ++knot) {
         const bool sharp = sharp_knot && knot == 0;
         const float level = first + step * static_cast<float>(knot);
@@ -185,18 +284,7 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
             // what the reduction and the bilinear read-back have not already blurred, and back up.
             vset::parallel_for(cv::Range(0, rows_), [&](const cv::Range& rr) {
                 for (int r = rr.start; r < rr.end; ++r) {
-                    const float* s = sigma_.ptr<float>(r);
-                    const float* set = planar_set.ptr<float>(r);
-                    float* pr = full_[0].ptr<float>(r);
-                    float* pg = full_[1].ptr<float>(r);
-                    float* pb = full_[2].ptr<float>(r);
-                    float* w = full_[3].ptr<float>(r);
-                    for (int x = 0; x < width_; ++x) {
-                        w[x] = edge_weight(s[x], level);
-                        pr[x] = w[x] * set[x];
-                        pg[x] = w[x] * set[width_ + x];
-                        pb[x] = w[x] * set[2 * width_ + x];
-                    }
+                    weight_row(sigma_.ptr<float>(r), planar_set.ptr<float>(r), level, width_, full_.ptr<float>(r));
                 }
             });
             // The coarsest raster whose reduction (a box) and bilinear read-back (a tent), variance
@@ -204,55 +292,27 @@ void DepthOfFieldPass::run(cv::Mat& planar_set, cv::Mat& depth, const tracking::
             const Raster at = raster_for(level, g.sigma_scale_y);
             const int factor = at.factor;
             const double sx = at.sx, sy = at.sy;
-            for (int c = 0; c < 4; ++c) {
-                if (factor == 1) {
-                    if (sx > 0.0) {
-                        cv::GaussianBlur(full_[c], full_[c], cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
-                    }
-                    continue;
-                }
-                Reduced& low = reduced_[factor == 2 ? 0 : 1];
-                cv::Mat& plane = low.planes[static_cast<std::size_t>(c)];
-                cv::resize(full_[c], low.scratch, low.scratch.size(), 0.0, 0.0, cv::INTER_AREA);
+            if (factor == 1) {
                 if (sx > 0.0) {
-                    cv::GaussianBlur(low.scratch, plane, cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
-                } else {
-                    low.scratch.copyTo(plane);
+                    cv::GaussianBlur(full_, full_, cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
                 }
-                cv::resize(plane, full_[c], full_[c].size(), 0.0, 0.0, cv::INTER_LINEAR);
+            } else {
+                Reduced& low = reduced_[factor == 2 ? 0 : 1];
+                cv::resize(full_, low.scratch, low.scratch.size(), 0.0, 0.0, cv::INTER_AREA);
+                if (sx > 0.0) {
+                    cv::GaussianBlur(low.scratch, low.blurred, cv::Size(0, 0), sx, sy, cv::BORDER_REPLICATE);
+                } else {
+                    low.scratch.copyTo(low.blurred);
+                }
+                cv::resize(low.blurred, full_, full_.size(), 0.0, 0.0, cv::INTER_LINEAR);
             }
             ++levels_used_;
         }
+        const Tent tent{first, step, static_cast<float>(knots - 1), static_cast<float>(knot)};
         vset::parallel_for(cv::Range(0, rows_), [&](const cv::Range& rr) {
             for (int r = rr.start; r < rr.end; ++r) {
-                const float* s = sigma_.ptr<float>(r);
-                const float* set = planar_set.ptr<float>(r);
-                float* acc = accum_.ptr<float>(r);
-                const float* pr = full_[0].ptr<float>(r);
-                const float* pg = full_[1].ptr<float>(r);
-                const float* pb = full_[2].ptr<float>(r);
-                const float* w = full_[3].ptr<float>(r);
-                for (int x = 0; x < width_; ++x) {
-                    const float t = tent(s[x], knot);
-                    float vr = set[x], vg = set[width_ + x], vb = set[2 * width_ + x];
-                    // A level no neighbour is blurred enough for (a sharp pixel among sharp ones):
-                    // the set itself.
-                    if (!sharp && w[x] > 1e-4f) {
-                        const float inv = 1.f / w[x];
-                        vr = pr[x] * inv;
-                        vg = pg[x] * inv;
-                        vb = pb[x] * inv;
-                    }
-                    if (knot == 0) {
-                        acc[x] = t * vr;
-                        acc[width_ + x] = t * vg;
-                        acc[2 * width_ + x] = t * vb;
-                    } else {
-                        acc[x] += t * vr;
-                        acc[width_ + x] += t * vg;
-                        acc[2 * width_ + x] += t * vb;
-                    }
-                }
+                accumulate_row(sigma_.ptr<float>(r), planar_set.ptr<float>(r), full_.ptr<float>(r), tent, sharp,
+                               knot == 0, width_, accum_.ptr<float>(r));
             }
         });
     }
@@ -284,13 +344,13 @@ void DepthOfFieldPass::blur_uniformly(cv::Mat& planar_set, float sigma, double s
             continue;
         }
         Reduced& low = reduced_[at.factor == 2 ? 0 : 1];
-        cv::resize(plane, low.scratch, low.scratch.size(), 0.0, 0.0, cv::INTER_AREA);
+        cv::resize(plane, low.scratch1, low.scratch1.size(), 0.0, 0.0, cv::INTER_AREA);
         if (at.sx > 0.0) {
-            cv::GaussianBlur(low.scratch, low.planes[0], cv::Size(0, 0), at.sx, at.sy, cv::BORDER_REPLICATE);
+            cv::GaussianBlur(low.scratch1, low.blurred1, cv::Size(0, 0), at.sx, at.sy, cv::BORDER_REPLICATE);
         } else {
-            low.scratch.copyTo(low.planes[0]);
+            low.scratch1.copyTo(low.blurred1);
         }
-        cv::resize(low.planes[0], plane, plane.size(), 0.0, 0.0, cv::INTER_LINEAR);
+        cv::resize(low.blurred1, plane, plane.size(), 0.0, 0.0, cv::INTER_LINEAR);
     }
     levels_used_ = 1;
 }

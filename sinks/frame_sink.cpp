@@ -1,7 +1,5 @@
 #include "sinks/frame_sink.hpp"
 
-#include "core/slate.hpp"
-
 #include <sys/eventfd.h>
 #include <unistd.h>
 
@@ -12,6 +10,8 @@
 #include <csignal>
 #include <cstring>
 #include <exception>
+
+#include "core/slate.hpp"
 
 namespace vset::sinks {
 
