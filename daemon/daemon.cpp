@@ -84,9 +84,10 @@ void print_summary(const Studio& studio, const FieldStats& st, Duration elapsed)
     }
     for (const auto& k : studio.sinks) {
         const auto h = k->health();
-        std::printf("  sink \"%s\": %llu frames written, %llu dropped\n", k->name().c_str(),
-                    static_cast<unsigned long long>(h.frames_written),
-                    static_cast<unsigned long long>(h.frames_dropped));
+        std::printf("  sink \"%s\": %llu frames written, %llu dropped, %llu filled (slate or repeat)\n",
+                    k->name().c_str(), static_cast<unsigned long long>(h.frames_written),
+                    static_cast<unsigned long long>(h.frames_dropped),
+                    static_cast<unsigned long long>(h.frames_filled));
     }
     for (const auto& o : studio.tracking_outputs) {
         const auto h = o->health();

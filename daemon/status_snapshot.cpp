@@ -212,6 +212,7 @@ json sink_json(const SinkView& s) {
             {"frames_written", h.frames_written},
             {"frames_dropped", h.frames_dropped},
             {"frames_field_filled", h.frames_field_filled},
+            {"frames_filled", h.frames_filled},
             {"fields_missing", h.fields_missing},
             {"fields_rejected", h.fields_rejected},
             {"frames_discarded", h.frames_discarded},
@@ -272,7 +273,11 @@ nlohmann::ordered_json status_json(const StatusSnapshot& s) {
     j["input"] = s.input ? json{{"name", s.input->name},
                                 {"state", s.input->health.state},
                                 {"fields_captured", s.input->health.fields_captured},
-                                {"fields_missing", s.input->health.fields_missing}}
+                                {"fields_missing", s.input->health.fields_missing},
+                                {"frames_dropped", s.input->health.frames_dropped},
+                                {"signal_lost", s.input->health.signal_lost},
+                                {"signal_losses", s.input->health.signal_losses},
+                                {"reopens", s.input->health.reopens}}
                          : json(nullptr);
     json sinks = json::array();
     for (const SinkView& v : s.sinks) {
@@ -546,6 +551,15 @@ std::string prometheus_text(const StatusSnapshot& s) {
         Family(o, "vset_input_fields_total", "counter", "Live video fields, by outcome.")
             .sample(u(s.input->health.fields_captured), {{"input", s.input->name}, {"outcome", "captured"}})
             .sample(u(s.input->health.fields_missing), {{"input", s.input->name}, {"outcome", "missing"}});
+        Family(o, "vset_input_frames_dropped_total", "counter", "Frames lost between the device and the input.")
+            .sample(u(s.input->health.frames_dropped), {{"input", s.input->name}});
+        Family(o, "vset_input_signal_lost", "gauge",
+               "1 while the input has no signal (the last field or a slate is shown).")
+            .sample(s.input->health.signal_lost ? 1.0 : 0.0, {{"input", s.input->name}});
+        Family(o, "vset_input_signal_losses_total", "counter", "Times the signal or the device went away.")
+            .sample(u(s.input->health.signal_losses), {{"input", s.input->name}});
+        Family(o, "vset_input_reopens_total", "counter", "Attempts to open the device again after it went away.")
+            .sample(u(s.input->health.reopens), {{"input", s.input->name}});
     }
     if (!s.sinks.empty()) {
         Family frames(o, "vset_sink_frames_total", "counter", "Sink frames and fields, by outcome.");
@@ -553,7 +567,8 @@ std::string prometheus_text(const StatusSnapshot& s) {
             const sinks::SinkHealth& h = v.health;
             for (const auto& [what, n] :
                  {std::pair{"written", h.frames_written}, std::pair{"dropped", h.frames_dropped},
-                  std::pair{"field_filled", h.frames_field_filled}, std::pair{"discarded", h.frames_discarded}}) {
+                  std::pair{"field_filled", h.frames_field_filled}, std::pair{"filled", h.frames_filled},
+                  std::pair{"discarded", h.frames_discarded}}) {
                 frames.sample(u(n), {{"sink", v.name}, {"outcome", what}});
             }
         }

@@ -111,10 +111,19 @@ StatusSnapshot known() {
     g.health.state = "waiting for video";
     g.verdict = "down";
     s.sources = {h, g};
-    s.input = InputView{"sim-camera", {1300, 2, "running"}};
+    drivers::VideoInputHealth in;
+    in.fields_captured = 1300;
+    in.fields_missing = 2;
+    in.frames_dropped = 3;
+    in.signal_losses = 1;
+    in.reopens = 4;
+    in.signal_lost = true;
+    in.state = "running";
+    s.input = InputView{"sim-camera", in};
     SinkView k{"program", {}};
     k.health.frames_written = 600;
     k.health.frames_dropped = 1;
+    k.health.frames_filled = 5;
     k.health.state = "writing out.y4m";
     s.sinks = {k};
     TrackingOutputView o{"freed-out", {}};
@@ -175,6 +184,11 @@ TEST(PrometheusText, KnownSnapshotLines) {
     EXPECT_TRUE(contains(t, "\nvset_source_latency_seconds{source=\"head\",kind=\"configured\"} 0.002\n"));
     EXPECT_TRUE(contains(t, "\nvset_source_latency_seconds{source=\"head\",kind=\"estimate\"} 0.00025\n"));
     EXPECT_TRUE(contains(t, "\nvset_input_fields_total{input=\"sim-camera\",outcome=\"missing\"} 2\n"));
+    EXPECT_TRUE(contains(t, "\nvset_input_frames_dropped_total{input=\"sim-camera\"} 3\n"));
+    EXPECT_TRUE(contains(t, "\nvset_input_signal_lost{input=\"sim-camera\"} 1\n"));
+    EXPECT_TRUE(contains(t, "\nvset_input_signal_losses_total{input=\"sim-camera\"} 1\n"));
+    EXPECT_TRUE(contains(t, "\nvset_input_reopens_total{input=\"sim-camera\"} 4\n"));
+    EXPECT_TRUE(contains(t, "\nvset_sink_frames_total{sink=\"program\",outcome=\"filled\"} 5\n"));
     EXPECT_TRUE(contains(t, "\nvset_sink_frames_total{sink=\"program\",outcome=\"dropped\"} 1\n"));
     EXPECT_TRUE(contains(t, "\nvset_tracking_output_dropped_total{output=\"freed-out\",reason=\"queue full\"} 4\n"));
 }
@@ -309,7 +323,11 @@ TEST(StatusJson, KnownSnapshotParsesBack) {
     EXPECT_TRUE(j["sources"][1]["last_sample_age_ms"].is_null());
     EXPECT_TRUE(j["sources"][1]["latency"].is_null());
     EXPECT_EQ(j["input"]["fields_captured"], 1300);
+    EXPECT_EQ(j["input"]["frames_dropped"], 3);
+    EXPECT_EQ(j["input"]["signal_lost"], true);
+    EXPECT_EQ(j["input"]["reopens"], 4);
     EXPECT_EQ(j["sinks"][0]["frames_written"], 600);
+    EXPECT_EQ(j["sinks"][0]["frames_filled"], 5);
     EXPECT_EQ(j["sinks"][0]["state"], "writing out.y4m");
     EXPECT_EQ(j["tracking_outputs"][0]["dropped"]["queue full"], 4);
 }
