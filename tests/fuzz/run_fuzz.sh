@@ -50,7 +50,7 @@ case $target in
         ;;
     config)
         sources=(tests/fuzz/config_fuzz.cpp config/reader.cpp
-                 drivers/freed_udp.cpp drivers/freed_sample.cpp drivers/freed.cpp drivers/udp_socket.cpp
+                 drivers/freed_udp.cpp drivers/udp_listener.cpp drivers/freed_sample.cpp drivers/freed.cpp drivers/udp_socket.cpp
                  drivers/freed_profile.cpp drivers/sample_publisher.cpp drivers/source_settings.cpp
                  drivers/named_counters.cpp drivers/serial_port.cpp
                  tracking/lens.cpp tracking/camera.cpp tracking/arrival_dejitter.cpp tracking/mount.cpp core/time.cpp)

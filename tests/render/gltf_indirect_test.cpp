@@ -10,6 +10,7 @@
 #include "gltf_builder.hpp"
 #include "render/gltf_set.hpp"
 #include "render/scene.hpp"
+#include "tests/support/temp_dir.hpp"
 #include "view_helpers.hpp"
 
 namespace vset::render {
@@ -116,7 +117,7 @@ testing::GltfBuilder lone_floor() {
 }
 
 SetGeometry built(testing::GltfBuilder& b, const std::string& name) {
-    const auto dir = std::filesystem::temp_directory_path() / "vset_gltf_indirect";
+    const auto dir = test_support::process_temp_dir("vset_gltf_indirect");
     std::filesystem::create_directories(dir);
     const std::string path = (dir / name).string();
     b.write_gltf(path);

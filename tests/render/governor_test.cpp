@@ -11,6 +11,7 @@
 #include "render/gltf_background.hpp"
 #include "render/settings.hpp"
 #include "render/shadow.hpp"
+#include "tests/support/temp_dir.hpp"
 #include "view_helpers.hpp"
 
 namespace vset::render {
@@ -181,7 +182,7 @@ TEST(QualityLadder, ARayTracedSetGivesUpItsOwnSamplesInOrderAndNotTheGridItHasNo
 
 TEST(QualityLadder, ALevelAppliedToTheRayTracedSetRendersAsThatManySamples) {
     testing::GltfBuilder b = testing::studio_set();
-    const auto dir = std::filesystem::temp_directory_path() / "vset_governor_gltf";
+    const auto dir = test_support::process_temp_dir("vset_governor_gltf");
     std::filesystem::create_directories(dir);
     const std::string path = (dir / "studio.gltf").string();
     b.write_gltf(path);

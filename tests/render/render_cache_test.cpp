@@ -7,6 +7,7 @@
 #include <string>
 
 #include "gltf_builder.hpp"
+#include "tests/support/temp_dir.hpp"
 #include "view_helpers.hpp"
 
 namespace vset::render {
@@ -28,7 +29,7 @@ CameraState camera(double pan_deg, double x = 0.3) {
 // The example studio (floor mirror off: reprojection carries only view-independent light).
 GltfSet studio(bool mirror) {
     testing::GltfBuilder b = testing::studio_set();
-    const auto dir = std::filesystem::temp_directory_path() / "vset_render_cache";
+    const auto dir = test_support::process_temp_dir("vset_render_cache");
     std::filesystem::create_directories(dir);
     const std::string path = (dir / "studio.gltf").string();
     b.write_gltf(path);

@@ -17,6 +17,7 @@
 #include "render/scene.hpp"
 #include "render/shadow.hpp"
 #include "sim/synthetic_set.hpp"
+#include "tests/support/temp_dir.hpp"
 
 namespace vset::render {
 namespace {
@@ -85,7 +86,7 @@ TEST(ShadowModes, TheCaptureWritesFilesTheSceneReads) {
     sim::StillCapture capture;
     capture.width = 320;
     capture.height = 180;
-    const std::filesystem::path dir = std::filesystem::temp_directory_path() / "vset_still_capture_test";
+    const std::filesystem::path dir = test_support::process_temp_dir("vset_still_capture_test");
     std::filesystem::remove_all(dir);
     const std::vector<ShadowModeEstimate> estimates = sim::capture_still(sim::SyntheticSet{}, capture, dir.string());
     expect_matches_truth(estimates, capture, "8-bit files");
@@ -136,7 +137,7 @@ TEST(ShadowModes, IdenticalImagesShowNoShadowAndNoNaN) {
     EXPECT_EQ(lo, 1.0);  // all 1
     EXPECT_EQ(hi, 1.0);
     // Written: a comment saying why, and a modes file with nothing in it is refused by the reader.
-    const std::filesystem::path dir = std::filesystem::temp_directory_path() / "vset_no_shadow_test";
+    const std::filesystem::path dir = test_support::process_temp_dir("vset_no_shadow_test");
     std::filesystem::create_directories(dir);
     write_shadow_modes((dir / "modes.toml").string(), {e});
     try {
@@ -186,7 +187,7 @@ TEST(ShadowModes, EstimatingFromFilesNamesTheImageThatDoesNotFit) {
     sim::StillCapture capture;
     capture.width = 64;
     capture.height = 36;
-    const std::filesystem::path dir = std::filesystem::temp_directory_path() / "vset_modes_files_test";
+    const std::filesystem::path dir = test_support::process_temp_dir("vset_modes_files_test");
     std::filesystem::remove_all(dir);
     sim::capture_still(sim::SyntheticSet{}, capture, dir.string());
     cv::imwrite((dir / "small.png").string(), cv::Mat(10, 10, CV_8UC3, cv::Scalar(0, 0, 0)));
@@ -207,7 +208,7 @@ TEST(ShadowModes, EstimatingFromFilesNamesTheImageThatDoesNotFit) {
 }
 
 TEST(ShadowModes, ABrokenModesFileNamesFileAndKey) {
-    const std::filesystem::path dir = std::filesystem::temp_directory_path() / "vset_modes_file_test";
+    const std::filesystem::path dir = test_support::process_temp_dir("vset_modes_file_test");
     std::filesystem::create_directories(dir);
     const auto key = [&](const std::string& text) {
         std::ofstream(dir / "modes.toml") << text;
@@ -242,7 +243,7 @@ TEST(ShadowModes, ABrokenModesFileNamesFileAndKey) {
 }
 
 TEST(ShadowModes, OneModeIsThePlainShadowPassAndTwoAreAppliedInTurn) {
-    const std::filesystem::path dir = std::filesystem::temp_directory_path() / "vset_modes_pass_test";
+    const std::filesystem::path dir = test_support::process_temp_dir("vset_modes_pass_test");
     std::filesystem::create_directories(dir);
     std::ofstream(dir / "one.toml") << "[[mode]]\nlight_direction = [0.3, -1, -1.2]\nstrength = 0.6\n";
     std::ofstream(dir / "two.toml") << "[[mode]]\nlight_direction = [0.3, -1, -1.2]\nstrength = 0.6\n"

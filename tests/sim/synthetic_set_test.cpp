@@ -7,6 +7,7 @@
 
 #include "config/reader.hpp"
 #include "render/light_field.hpp"
+#include "tests/support/temp_dir.hpp"
 
 namespace vset::sim {
 namespace {
@@ -124,7 +125,7 @@ TEST(SyntheticSet, TheTestObjectHidesWhatIsBehindItAndShadowsWhereItsLightIsBloc
 }
 
 TEST(SyntheticSet, ACaptureWritesImagesAndAnIndexThatLoadsBack) {
-    const auto dir = std::filesystem::temp_directory_path() / "vset-synthetic-set-capture";
+    const auto dir = test_support::process_temp_dir("vset-synthetic-set-capture");
     std::filesystem::remove_all(dir);
     LightFieldCapture c;
     c.width = 32;
