@@ -3,11 +3,12 @@
 // Markdown (stdout, and --output FILE). Nothing in the tables is hard-coded: rerun to refresh.
 //
 //   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only
-//   fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]
+//   pipeline|fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]
 //
 // --config: the studio config whose [render] section is measured (default: the built-in
 // simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000);
-// --only fusion: section 6 alone (default: every section).
+// --only fusion: section 6 alone, --only pipeline: sections 3 and 4 (4 keys section 3's fields)
+// (default: every section).
 #include <sys/resource.h>
 #include <sys/utsname.h>
 #include <unistd.h>
@@ -509,6 +510,11 @@ std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(co
     reflection.scene.effects = {render::Effect::reflection};
     reflection.scene.reflection.fade_m = 1.5;  // the example scene's
     out.emplace_back("+ reflection (the example scene's)", reflection);
+    // The goal: the image-based set with soft shadow, reflection and colour matching.
+    render::RenderSettings goal = both;
+    goal.scene.effects = {render::Effect::shadow, render::Effect::reflection, render::Effect::colour_match};
+    goal.scene.reflection = reflection.scene.reflection;
+    out.emplace_back("+ shadow + reflection + colour_match (the goal's configuration)", goal);
     render::RenderSettings occlusion = base;
     occlusion.scene.effects = {render::Effect::occlusion};
     occlusion.scene.occlusion.occluders = {{{glm::dvec3(-0.8, 2.5, 0.0), glm::dvec3(0.8, 2.5, 0.0),
@@ -731,14 +737,15 @@ Options parse_options(int argc, char** argv) {
             }
         } else if (a == "--only") {
             o.only = value();
-            if (o.only != "fusion" && o.only != "keyers" && o.only != "effects" && o.only != "lightfield" &&
-                o.only != "raytrace" && o.only != "still" && o.only != "lens" && o.only != "occlusion") {
+            if (o.only != "pipeline" && o.only != "fusion" && o.only != "keyers" && o.only != "effects" &&
+                o.only != "lightfield" && o.only != "raytrace" && o.only != "still" && o.only != "lens" &&
+                o.only != "occlusion") {
                 throw std::invalid_argument(
-                    "--only takes: fusion, keyers, effects, lightfield, raytrace, still, lens, occlusion");
+                    "--only takes: pipeline, fusion, keyers, effects, lightfield, raytrace, still, lens, occlusion");
             }
         } else if (a == "--help" || a == "-h") {
             std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] "
-                         "[--only fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]\n";
+                         "[--only pipeline|fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]\n";
             std::exit(0);
         } else {
             throw std::invalid_argument("unknown argument '" + a + "' (try --help)");
@@ -778,6 +785,11 @@ int run(int argc, char** argv) {
         panorama_table(body, settings, pano);
         pipeline_and_keyer_tables(body, settings, scene, pano, config_name, opt.fields);
         grid_table(body);
+    }
+    if (opt.only == "pipeline") {
+        progress("building the background");
+        pipeline_and_keyer_tables(body, settings, scene, render::make_panorama(settings.scene.background), config_name,
+                                  opt.fields);
     }
     if (opt.only.empty() || opt.only == "fusion") {
         fusion_table(body);
