@@ -110,7 +110,23 @@ void store_foreground_row(const KeyedRow& row, int step, float* out) {
         }
         return;
     }
-    for (int x0 = 0, c = 0; x0 < row.width; x0 += step, ++c) {
+    int start = 0;
+    if (step == 2) {
+        // The reflection's default: pairs of pixels deinterleaved into their two members, four
+        // outputs a step; the same sums and scale as the general loop below, so the same bits.
+        const cv::v_float32x4 zero = cv::v_setzero_f32(), one = cv::v_setall_f32(1.f), half = cv::v_setall_f32(0.5f);
+        const auto pair_mean = [&](const float* p) __attribute__((always_inline)) {
+            cv::v_float32x4 even, odd;
+            cv::v_load_deinterleave(p, even, odd);
+            return (even + odd) * half;
+        };
+        for (; start + 8 <= row.width; start += 8) {
+            cv::v_store_interleave(out + 2 * start, pair_mean(row.fg_r + start), pair_mean(row.fg_g + start),
+                                   pair_mean(row.fg_b + start),
+                                   cv::v_min(one, cv::v_max(zero, pair_mean(row.alpha + start))));
+        }
+    }
+    for (int x0 = start, c = start / step; x0 < row.width; x0 += step, ++c) {
         const int x1 = std::min(row.width, x0 + step);
         float r = 0.f, g = 0.f, b = 0.f, a = 0.f;
         int x = x0;
