@@ -101,7 +101,9 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
     }
     source_->set_map_step(settings.scene.background.map_step);
     const auto w = static_cast<std::size_t>(format.width);
-    band_floats_ = (general_path() ? 14 : 9) * w;
+    // Per band: 9 rows of the fused loop, 5 more for the general path, then the set's R, G, B and
+    // depth rows when the background is sampled row by row (no set pass).
+    band_floats_ = (general_path() ? 14 : 9) * w + (set_passes_.empty() ? 4 * w : 0);
     scratch_.assign(band_floats_ * kBands, 0.f);
     background_.create(format.field_height(), 3 * format.width, CV_32FC1);
     background_scratch_.resize(source_->scratch_floats(format.width) * kBands);
@@ -145,8 +147,17 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
     const int parity = format_.interlaced() ? (live.parity != 0 ? 1 : 0) : 0;
 
     const MonoInstant t0 = now_monotonic();
-    render_background_planar(*source_, camera, format_, parity, background_, background_scratch_,
-                             want_depth_ ? &set_depth_ : nullptr);
+    // Without a set pass nothing needs the whole set before the rows: each band samples its rows
+    // of the set into its own scratch just before keying them, so the set never goes through
+    // memory as a field-sized plane (background() renders that plane only when asked).
+    const bool set_by_rows = set_passes_.empty();
+    background_stale_ = set_by_rows;
+    if (set_by_rows) {
+        source_->prepare(camera, format_, parity);
+    } else {
+        render_background_planar(*source_, camera, format_, parity, background_, background_scratch_,
+                                 want_depth_ ? &set_depth_ : nullptr);
+    }
     for (const auto& pass : set_passes_) {
         pass->run(background_, want_depth_ ? set_depth_ : no_depth_, camera, parity);
     }
@@ -177,16 +188,29 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
             float* __restrict og = s + 4 * w;
             float* __restrict ob = s + 5 * w;
             float* encode_scratch = s + 6 * w;
+            float* set_row = s + band_floats_ - 4 * w;  // R, G, B, depth (set_by_rows only)
+            float* background_band_scratch =
+                background_scratch_.data() + source_->scratch_floats(width) * static_cast<std::size_t>(band);
             // A local copy: its constants stay in registers (stores to the rows cannot alias it).
             const LinearKeyer keyer = keyer_;
             for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
                 codec_.decode(live.image.y.ptr<std::uint8_t>(r), live.image.cb.ptr<std::uint8_t>(r),
                               live.image.cr.ptr<std::uint8_t>(r), width, lr, lg, lb);
-                float* __restrict bg = background_.ptr<float>(r);
+                float* __restrict bg = set_by_rows ? set_row : background_.ptr<float>(r);
+                const float* depth = nullptr;
+                if (set_by_rows) {
+                    source_->render_row(r, bg, bg + w, bg + 2 * w, background_band_scratch);
+                    if (want_depth_) {
+                        source_->depth_row(r, width, set_row + 3 * w);
+                        depth = set_row + 3 * w;
+                    }
+                } else if (want_depth_) {
+                    depth = set_depth_.ptr<float>(r);
+                }
                 std::uint8_t* __restrict m = matte.ptr<std::uint8_t>(r);
                 if (general) {
                     KeyedRow row{r, width, s + 9 * w, s + 10 * w, s + 11 * w, s + 12 * w, bg, bg + w, bg + 2 * w};
-                    row.set_depth = want_depth_ ? set_depth_.ptr<float>(r) : nullptr;
+                    row.set_depth = depth;
                     if (row_keyer_) {
                         row.shadow = row_keyer_->has_shadow_matte() ? s + 13 * w : nullptr;
                         row_keyer_->key_planar_row(parity, r, lr, lg, lb, width, row.fg_r, row.fg_g, row.fg_b,
@@ -262,6 +286,22 @@ void FieldCompositor::set_quality(const QualityLevel& level) {
         }
     }
     update_foreground_step();
+}
+
+const cv::Mat& FieldCompositor::background() const {
+    if (background_stale_) {
+        // The rows the last field sampled band by band, again: the background is still prepared
+        // for that field and render_row() depends on nothing else.
+        const int width = format_.width;
+        const auto w = static_cast<std::size_t>(width);
+        std::vector<float> scratch(source_->scratch_floats(width));
+        for (int r = 0; r < background_.rows; ++r) {
+            float* o = background_.ptr<float>(r);
+            source_->render_row(r, o, o + w, o + 2 * w, scratch.data());
+        }
+        background_stale_ = false;
+    }
+    return background_;
 }
 
 std::vector<std::string> FieldCompositor::set_pass_names() const {

@@ -52,7 +52,10 @@ public:
     StageTimes last_times() const { return times_; }
 
     // Last rendered background after the set passes, row-planar (see Panorama::render_planar).
-    const cv::Mat& background() const { return background_; }
+    // Without set passes the field loop samples the set row by row and never keeps it whole, so
+    // this renders the last field's set on demand (the same rows; allocates: not for the field
+    // loop).
+    const cv::Mat& background() const;
     Background& background_source() { return *source_; }
     const Background& background_source() const { return *source_; }
     const LinearKeyer& keyer() const { return keyer_; }
@@ -79,7 +82,8 @@ private:
     std::unique_ptr<Keyer> row_keyer_;  // binary or clean plate; null: the linear keyer_ (fused)
     RowPasses passes_;
     SetPasses set_passes_;
-    cv::Mat background_;
+    mutable cv::Mat background_;
+    mutable bool background_stale_ = false;  // the last field's set was sampled by rows only
     cv::Mat set_depth_;                      // the background's depth, kept only when a pass reads it
     bool want_depth_ = false;                // some row or set pass wants_set_depth()
     std::vector<float> background_scratch_;  // the background's per-band rows
