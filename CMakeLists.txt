@@ -37,6 +37,14 @@ function(vset_library name folder)
   add_library(${name} STATIC ${sources})
   target_include_directories(${name} PUBLIC ${CMAKE_SOURCE_DIR})
   target_link_libraries(${name} PRIVATE vset_warnings)
+  # The AVX2 versions of the hot row kernels (core/simd.hpp): only these files get -mavx2, and
+  # the code picks them at run time where the CPU has AVX2.
+  set(avx2_sources ${sources})
+  list(FILTER avx2_sources INCLUDE REGEX ".*_avx2\\.cpp$")
+  if(avx2_sources AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
+    set_source_files_properties(${avx2_sources} PROPERTIES COMPILE_OPTIONS "-mavx2")
+    target_compile_definitions(${name} PRIVATE VSET_AVX2_KERNELS=1)
+  endif()
 endfunction()
 
 foreach(folder core config tracking drivers render sinks sim daemon)

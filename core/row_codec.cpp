@@ -5,6 +5,9 @@
 
 #include <opencv2/core/hal/intrin.hpp>
 
+#include "core/row_codec_avx2.hpp"
+#include "core/simd.hpp"
+
 namespace vset {
 
 namespace {
@@ -74,6 +77,11 @@ void RowCodec::decode(const std::uint8_t* __restrict y, const std::uint8_t* __re
         cv::v_store(b + i, linear(cv::v_fma(pb, vbcb, yl)));
     };
     int c = 0;
+#if defined(VSET_AVX2_KERNELS)
+    if (simd::avx2()) {
+        c = avx2::decode_row(y, cb, cr, half, {lin, top, luma_, r_cr_, g_cb_, g_cr_, b_cb_}, r, g, b);
+    }
+#endif
     // Eight pixels (four chroma samples) per step; odd pixels take the mean of the co-sited
     // chroma on either side, so the step also reads the next group's first chroma sample.
     for (; c + 5 <= half; c += 4) {
@@ -142,6 +150,13 @@ void RowCodec::encode(const float* __restrict r, const float* __restrict g, cons
         return cv::v_trunc(cv::v_fma(yl, vyscale, vyoff));  // in [16, 235.5]: no clamp needed
     };
     int i = 0;
+#if defined(VSET_AVX2_KERNELS)
+    const bool wide = simd::avx2();
+    if (wide) {
+        i = avx2::encode_luma(r, g, b, width, {sig, steps, kr_, kg_, kb_, cb_scale, cr_scale, kYScale, kCScale}, y, pb,
+                              pr);
+    }
+#endif
     for (; i + 8 <= width; i += 8) {
         const cv::v_int32x4 lo = half_group(i);
         const cv::v_int32x4 hi = half_group(i + 4);
@@ -184,6 +199,13 @@ void RowCodec::encode(const float* __restrict r, const float* __restrict g, cons
         c = 1;
     }
     // The last chroma sample may need the repeated edge: leave it to the scalar tail.
+#if defined(VSET_AVX2_KERNELS)
+    if (wide && c < half) {
+        const int first = c;
+        c = avx2::encode_chroma(pb, first, half, kCScale, cb);
+        avx2::encode_chroma(pr, first, half, kCScale, cr);
+    }
+#endif
     for (; c + 8 <= half - 1; c += 8) {
         cv::v_pack_u_store(cb + c, cv::v_pack(chroma4(pb, c), chroma4(pb, c + 4)));
         cv::v_pack_u_store(cr + c, cv::v_pack(chroma4(pr, c), chroma4(pr, c + 4)));

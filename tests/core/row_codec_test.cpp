@@ -4,8 +4,11 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <random>
 #include <vector>
+
+#include "tests/support/simd_paths.hpp"
 
 namespace vset {
 namespace {
@@ -73,6 +76,64 @@ TEST(RowCodec, NonFiniteLightEncodesAsBlack) {
     fast.encode(r.data(), g.data(), b.data(), 8, y.data(), cb.data(), cr.data(), scratch.data());
     for (int i = 0; i < 8; ++i) {
         EXPECT_EQ(y[i], 16);
+    }
+}
+
+// The AVX2 kernels (core/simd.hpp) give the SSE2 path's bits: every width from 2 to 80 (every
+// split between the 16-pixel AVX2 steps, the 8-pixel SSE2 steps and the scalar tails, odd chroma
+// counts) and a 1080 line, random codes; on encode also light below 0, above 1, NaN and
+// infinities.
+TEST(RowCodec, Avx2AndSse2PathsGiveTheSameBits) {
+    if (!simd::avx2_available()) {
+        GTEST_SKIP() << "this CPU or build has no AVX2 kernels: only the SSE2 path runs";
+    }
+    const RowCodec codec(Matrix::bt709);
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<float> light(-0.2f, 1.3f);
+    std::vector<int> widths;
+    for (int w = 2; w <= 80; w += 2) {
+        widths.push_back(w);
+    }
+    widths.push_back(1920);
+    for (const int w : widths) {
+        std::vector<std::uint8_t> y(w), cb(w / 2), cr(w / 2);
+        for (auto& v : y)
+            v = static_cast<std::uint8_t>(rng());
+        for (auto& v : cb)
+            v = static_cast<std::uint8_t>(rng());
+        for (auto& v : cr)
+            v = static_cast<std::uint8_t>(rng());
+        const auto decoded = test::on_both_paths([&] {
+            std::vector<float> rgb(3 * w);
+            codec.decode(y.data(), cb.data(), cr.data(), w, rgb.data(), rgb.data() + w, rgb.data() + 2 * w);
+            return rgb;
+        });
+        for (int i = 0; i < 3 * w; ++i) {
+            ASSERT_EQ(decoded.baseline[i], decoded.avx2[i]) << "width " << w << " value " << i;
+        }
+        std::vector<float> rgb(3 * w);
+        for (int i = 0; i < 3 * w; ++i) {
+            rgb[i] = light(rng);
+        }
+        const float specials[] = {std::numeric_limits<float>::quiet_NaN(),
+                                  std::numeric_limits<float>::infinity(),
+                                  -std::numeric_limits<float>::infinity(),
+                                  1.f,
+                                  0.f,
+                                  2.f};
+        for (int i = 0; i < 3 * w; i += 7) {
+            rgb[i] = specials[(i / 7) % 6];
+        }
+        const auto encoded = test::on_both_paths([&] {
+            std::vector<std::uint8_t> out(2 * w);
+            std::vector<float> scratch(3 * w);
+            codec.encode(rgb.data(), rgb.data() + w, rgb.data() + 2 * w, w, out.data(), out.data() + w,
+                         out.data() + w + w / 2, scratch.data());
+            return out;
+        });
+        for (int i = 0; i < 2 * w; ++i) {
+            ASSERT_EQ(encoded.baseline[i], encoded.avx2[i]) << "width " << w << " code " << i;
+        }
     }
 }
 
