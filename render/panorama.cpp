@@ -14,7 +14,9 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/colour.hpp"
+#include "core/simd.hpp"
 #include "render/texture16.hpp"
+#include "render/texture16_avx2.hpp"
 
 namespace vset::render {
 
@@ -269,10 +271,16 @@ void Panorama::render_row(int row, float* __restrict r, float* __restrict g, flo
     lookup_row(row, xs, ys);
     const std::size_t tex_step = texture_.step1();
     const std::uint16_t* __restrict tex = texture_.ptr<std::uint16_t>(0);
+    int done = 0;
+#if defined(VSET_AVX2_KERNELS)
+    if (simd::avx2()) {
+        done = avx2::bilinear_rgba16_row(tex, tex_step, xs, ys, width, r, g, b);
+    }
+#endif
     const auto pixel = [&](int c) __attribute__((always_inline)) {
         return bilinear_rgba16(tex, tex_step, xs[c], ys[c]);
     };
-    store_planar_row(width, pixel, r, g, b);
+    store_planar_row(width, pixel, r, g, b, done);
 }
 
 void Panorama::render(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out) {

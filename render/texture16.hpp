@@ -31,9 +31,11 @@ inline cv::v_float32x4 bilinear_rgba16(const std::uint16_t* __restrict tex, std:
 
 // A row of `width` pixels, each `pixel(c)` an (R, G, B, unused) vector, into planar R, G, B rows:
 // four pixels' vectors transpose into R, G, B vectors of four pixels.
+// `first`: columns before it are left alone (a caller's wider kernel did them).
 template <class Pixel>
-inline void store_planar_row(int width, Pixel&& pixel, float* __restrict r, float* __restrict g, float* __restrict b) {
-    int c = 0;
+inline void store_planar_row(int width, Pixel&& pixel, float* __restrict r, float* __restrict g, float* __restrict b,
+                             int first = 0) {
+    int c = first;
     for (; c + 4 <= width; c += 4) {
         cv::v_float32x4 p0 = pixel(c), p1 = pixel(c + 1), p2 = pixel(c + 2), p3 = pixel(c + 3);
         cv::v_float32x4 vr, vg, vb, unused;

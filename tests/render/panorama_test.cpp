@@ -5,6 +5,8 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/colour.hpp"
+#include "tests/render/polygon_test_util.hpp"
+#include "tests/support/simd_paths.hpp"
 
 #include <cmath>
 #include <numbers>
@@ -202,6 +204,33 @@ TEST(Panorama, OutputIsFiniteAtThePoles) {
             cv::Mat field;
             p.render(camera(37.0, tilt, 3.0, 70.0), f, 1, field);
             EXPECT_TRUE(cv::checkRange(field, true, nullptr, 0.0, 1.0)) << "tilt " << tilt << " step " << step;
+        }
+    }
+    p.set_map_step(8);
+}
+
+// The AVX2 sampling loop (core/simd.hpp) gives the SSE2 loop's floats: a full 1080i field, a
+// width whose last 6 pixels are left to the 4-pixel and scalar tails, across the seam, near the
+// poles, rolled, and at map_step 1.
+TEST(Panorama, Avx2AndSse2SamplingGiveTheSameFloats) {
+    if (!simd::avx2_available()) {
+        GTEST_SKIP() << "this CPU or build has no AVX2 kernels: only the SSE2 path runs";
+    }
+    Panorama& p = studio();
+    for (const VideoFormat& f : {format("1080i59.94"), test::test_format(1918, 200, true)}) {
+        for (const auto& cam :
+             {camera(180.0, 0.0, 0.0, 40.0), camera(37.0, 89.9, 3.0, 70.0), camera(-20.0, -30.0, 25.0, 5.0)}) {
+            for (const int step : {8, 1}) {
+                p.set_map_step(step);
+                const auto both = vset::test::on_both_paths([&] {
+                    cv::Mat out;
+                    p.render_planar(cam, f, 1, out);
+                    return out;
+                });
+                ASSERT_EQ(both.baseline.size(), both.avx2.size());
+                EXPECT_EQ(cv::norm(both.baseline, both.avx2, cv::NORM_INF), 0.0) << f.name << " step " << step;
+                EXPECT_GT(cv::norm(both.avx2, cv::NORM_INF), 0.0);  // a real picture, not two empty ones
+            }
         }
     }
     p.set_map_step(8);
