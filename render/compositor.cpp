@@ -6,6 +6,9 @@
 
 #include <opencv2/core/hal/intrin.hpp>
 
+#include "core/simd.hpp"
+#include "render/key_over_avx2.hpp"
+
 namespace vset::render {
 
 namespace {
@@ -16,6 +19,11 @@ constexpr int kBands = 16;
 // The keyed live row into planar foreground and alpha rows (the general path, with passes).
 void key_row(const LinearKeyer& keyer, const float* lr, const float* lg, const float* lb, const KeyedRow& row) {
     int i = 0;
+#if defined(VSET_AVX2_KERNELS)
+    if (simd::avx2()) {
+        i = avx2::key_row(keyer.avx2_terms(), lr, lg, lb, row.width, row.fg_r, row.fg_g, row.fg_b, row.alpha);
+    }
+#endif
     for (; i + 4 <= row.width; i += 4) {
         cv::v_float32x4 fr, fg, fb;
         cv::v_store(row.alpha + i, keyer.key(cv::v_load(lr + i), cv::v_load(lg + i), cv::v_load(lb + i), fr, fg, fb));
@@ -50,6 +58,12 @@ void over_row(const KeyedRow& row, float* orr, float* og, float* ob, std::uint8_
         return cv::v_trunc(cv::v_fma(a, cv::v_setall_f32(255.f), cv::v_setall_f32(0.5f)));
     };
     int i = 0;
+#if defined(VSET_AVX2_KERNELS)
+    if (simd::avx2()) {
+        i = avx2::over_row(row.alpha, row.fg_r, row.fg_g, row.fg_b, row.bg_r, row.bg_g, row.bg_b, row.width, orr, og,
+                           ob, m);
+    }
+#endif
     for (; i + 8 <= row.width; i += 8) {
         cv::v_pack_u_store(m + i, cv::v_pack(over4(i), over4(i + 4)));
     }
@@ -193,6 +207,8 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
                 background_scratch_.data() + source_->scratch_floats(width) * static_cast<std::size_t>(band);
             // A local copy: its constants stay in registers (stores to the rows cannot alias it).
             const LinearKeyer keyer = keyer_;
+            [[maybe_unused]] const bool wide = simd::avx2();
+            [[maybe_unused]] const avx2::KeyTerms key_terms = keyer.avx2_terms();
             for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
                 codec_.decode(live.image.y.ptr<std::uint8_t>(r), live.image.cb.ptr<std::uint8_t>(r),
                               live.image.cr.ptr<std::uint8_t>(r), width, lr, lg, lb);
@@ -244,6 +260,11 @@ void FieldCompositor::process(const VideoField& live, const tracking::CameraStat
                     return cv::v_trunc(cv::v_fma(a, cv::v_setall_f32(255.f), cv::v_setall_f32(0.5f)));
                 };
                 int i = 0;
+#if defined(VSET_AVX2_KERNELS)
+                if (wide) {
+                    i = avx2::key_over_row(key_terms, lr, lg, lb, bg, bg + w, bg + 2 * w, width, orr, og, ob, m);
+                }
+#endif
                 for (; i + 8 <= width; i += 8) {
                     cv::v_pack_u_store(m + i, cv::v_pack(over4(i), over4(i + 4)));
                 }

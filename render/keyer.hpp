@@ -25,6 +25,7 @@
 #include "config/reader.hpp"
 #include "core/colour.hpp"
 #include "core/video_format.hpp"
+#include "render/key_over_avx2.hpp"
 #include "tracking/grid_tracker.hpp"
 
 namespace vset::render {
@@ -170,6 +171,12 @@ public:
 
     const KeyerSettings& settings() const { return settings_; }
     float screen_level() const { return screen_level_; }
+    // The per-pixel constants of key(), for the compositor's AVX2 loops (render/key_over_avx2.hpp).
+    avx2::KeyTerms avx2_terms() const {
+        return {
+            backing_.r,   backing_.g,          backing_.b, gain_over_screen_, terms_.white_clip, terms_.inv_clip_range,
+            terms_.spill, terms_.desaturation, terms_.kr,  terms_.kg,         terms_.kb};
+    }
 
 private:
     template <class V>
