@@ -1,6 +1,7 @@
 #include "core/simd.hpp"
 
 #include <atomic>
+#include <cstdlib>
 
 namespace vset::simd {
 
@@ -15,7 +16,9 @@ bool detect() {
 }
 
 const bool kAvailable = detect();
-std::atomic<bool> enabled{kAvailable};
+// VSET_NO_AVX2 (set, any value) starts a process on the SSE2 path: to measure it, or to rule the
+// AVX2 kernels out.
+std::atomic<bool> enabled{kAvailable && std::getenv("VSET_NO_AVX2") == nullptr};
 
 }  // namespace
 

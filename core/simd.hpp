@@ -8,7 +8,8 @@
 
 namespace vset::simd {
 
-// Whether the AVX2 kernels run: the CPU has AVX2 and they have not been switched off.
+// Whether the AVX2 kernels run: the CPU has AVX2 and they have not been switched off (set_avx2,
+// or the environment variable VSET_NO_AVX2 at start).
 bool avx2();
 // Switches the AVX2 kernels off (false) or back on (true: only where the CPU has them, and the
 // build has them); returns the previous avx2(). For tests and benchmarks that compare the two

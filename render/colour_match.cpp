@@ -1,5 +1,8 @@
 #include "render/colour_match.hpp"
 
+#include "core/simd.hpp"
+#include "render/row_passes_avx2.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -131,6 +134,11 @@ std::optional<ColourMatch> ColourMatch::try_make(const ColourReferences& refs, R
 
 void ColourMatch::apply(float* r, float* g, float* b, const float* alpha, int width) const {
     int i = 0;
+#if defined(VSET_AVX2_KERNELS)
+    if (simd::avx2()) {
+        i = avx2::gain_offset_row(r, g, b, alpha, width, gain_, offset_);
+    }
+#endif
     for (; i + 4 <= width; i += 4) {
         cv::v_float32x4 vr = cv::v_load(r + i);
         cv::v_float32x4 vg = cv::v_load(g + i);

@@ -6,12 +6,14 @@
 
 #include <opencv2/core/hal/intrin.hpp>
 
+#include "core/simd.hpp"
 #include "render/colour_match_pass.hpp"
 #include "render/depth_of_field.hpp"
 #include "render/garbage_matte.hpp"
 #include "render/lens_distortion.hpp"
 #include "render/occlusion.hpp"
 #include "render/reflection.hpp"
+#include "render/row_passes_avx2.hpp"
 #include "render/shadow.hpp"
 
 namespace vset::render {
@@ -120,6 +122,11 @@ void store_foreground_row(const KeyedRow& row, int step, float* out) {
             cv::v_load_deinterleave(p, even, odd);
             return (even + odd) * half;
         };
+#if defined(VSET_AVX2_KERNELS)
+        if (simd::avx2()) {
+            start = avx2::pair_means_row(row.fg_r, row.fg_g, row.fg_b, row.alpha, row.width, out);
+        }
+#endif
         for (; start + 8 <= row.width; start += 8) {
             cv::v_store_interleave(out + 2 * start, pair_mean(row.fg_r + start), pair_mean(row.fg_g + start),
                                    pair_mean(row.fg_b + start),

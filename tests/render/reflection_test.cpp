@@ -19,6 +19,7 @@
 #include "render/scene.hpp"
 #include "sim/synthetic_camera.hpp"
 #include "tests/render/polygon_test_util.hpp"
+#include "tests/support/simd_paths.hpp"
 
 namespace vset::render {
 namespace {
@@ -461,30 +462,34 @@ TEST(ReflectionPass, PackedForegroundIsTheMeanOfStepColumns) {
     EXPECT_NEAR(p.at<cv::Vec4f>(1, 2)[3], 0.5f, 1e-6f);
 }
 
-// Step 2 (the default) has a vector path of eight columns a step: every output, including the
-// scalar tail of an odd width (21: two vector steps, then two pairs and a single column), is the
-// mean of its columns computed here independently, to the bit, with alpha clamped both ways.
+// Step 2 (the default) has vector paths (SSE2: eight columns a step; AVX2: sixteen): every
+// output on both paths, including the tails of an odd width (37: two AVX2 steps, then four pairs
+// and a single column), is the mean of its columns computed here independently, to the bit, with
+// alpha clamped both ways.
 TEST(ReflectionPass, PackedForegroundAtStepTwoIsThePairMeanToTheBit) {
-    const int width = 21;
+    const int width = 37;
     cv::Mat fg(1, width, CV_32FC3), alpha(1, width, CV_32FC1);
     for (int c = 0; c < width; ++c) {
         fg.at<cv::Vec3f>(0, c) = cv::Vec3f(0.013f * static_cast<float>(c), 0.7f - 0.021f * static_cast<float>(c),
                                            static_cast<float>(c % 3) * 0.25f);
         alpha.at<float>(0, c) = c % 5 == 0 ? 1.4f : (c % 7 == 0 ? -0.3f : 0.037f * static_cast<float>(c));
     }
-    const cv::Mat p = pack_foreground(fg, alpha, 2);
-    ASSERT_EQ(p.cols, 11);
-    for (int o = 0; o < p.cols; ++o) {
-        const int x0 = 2 * o;
-        const int n = std::min(2, width - x0);
-        for (int k = 0; k < 4; ++k) {
-            float sum = 0.f;
-            for (int x = x0; x < x0 + n; ++x) {
-                sum += k < 3 ? fg.at<cv::Vec3f>(0, x)[k] : alpha.at<float>(0, x);
+    for (const bool avx2 : {false, true}) {
+        vset::test::Avx2Switch path(avx2);
+        const cv::Mat p = pack_foreground(fg, alpha, 2);
+        ASSERT_EQ(p.cols, 19);
+        for (int o = 0; o < p.cols; ++o) {
+            const int x0 = 2 * o;
+            const int n = std::min(2, width - x0);
+            for (int k = 0; k < 4; ++k) {
+                float sum = 0.f;
+                for (int x = x0; x < x0 + n; ++x) {
+                    sum += k < 3 ? fg.at<cv::Vec3f>(0, x)[k] : alpha.at<float>(0, x);
+                }
+                float want = sum * (1.f / static_cast<float>(n));
+                want = k < 3 ? want : std::clamp(want, 0.f, 1.f);
+                EXPECT_EQ(p.at<cv::Vec4f>(0, o)[k], want) << "output " << o << " channel " << k << " avx2 " << avx2;
             }
-            float want = sum * (1.f / static_cast<float>(n));
-            want = k < 3 ? want : std::clamp(want, 0.f, 1.f);
-            EXPECT_EQ(p.at<cv::Vec4f>(0, o)[k], want) << "output " << o << " channel " << k;
         }
     }
 }
