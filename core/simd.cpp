@@ -9,6 +9,9 @@ namespace {
 
 bool detect() {
 #if defined(VSET_AVX2_KERNELS) && (defined(__x86_64__) || defined(__i386__))
+    // This runs from a static initialiser, perhaps before libgcc's own; the check also asks
+    // whether the OS saves the YMM registers.
+    __builtin_cpu_init();
     return __builtin_cpu_supports("avx2") != 0;
 #else
     return false;

@@ -39,6 +39,7 @@
 #include "config/reader.hpp"
 #include "core/image.hpp"
 #include "core/row_codec.hpp"
+#include "core/simd.hpp"
 #include "core/time.hpp"
 #include "core/video_format.hpp"
 #include "drivers/freed.hpp"
@@ -616,7 +617,13 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
        << " threads, nothing else running in the process (in the daemon the simulated camera and the sinks "
           "also take CPU). Budget: one field period. Rows with an effect or another keyer after the format: the "
           "configured 1080i59.94 pipeline with only that change (a scene asking for the effect builds its pass; "
-          "without one the compositor runs its fused key-and-over loop).\n\n"
+          "without one the compositor runs its fused key-and-over loop). Background median: what runs before the "
+          "rows (the lookup grid, the set passes and rendering the set whole for them, the row passes' per-field "
+          "set-up); without a set pass the set's rows are sampled inside the row loop and counted in key+composite. "
+          "Vector path: "
+       << (simd::avx2() ? "AVX2 kernels for the row codec, key, over, panorama sampling and the passes' rows"
+                        : "SSE2 (no AVX2 on this CPU, or VSET_NO_AVX2 set)")
+       << " (`core/simd.hpp`; both give the same bits).\n\n"
        << "| format | map_step | fields | median (ms) | p90 (ms) | p99 (ms) | p99.9 (ms) | max (ms) | background "
           "median (ms) | key+composite median (ms) | median / budget | fields over budget | notes |\n"
        << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
