@@ -3,11 +3,12 @@
 // Markdown (stdout, and --output FILE). Nothing in the tables is hard-coded: rerun to refresh.
 //
 //   vset-accuracy [--output FILE] [--config FILE] [--fields N] [--only
-//   fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]
+//   pipeline|fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]
 //
 // --config: the studio config whose [render] section is measured (default: the built-in
 // simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000);
-// --only fusion: section 6 alone (default: every section).
+// --only fusion: section 6 alone, --only pipeline: sections 3 and 4 (4 keys section 3's fields)
+// (default: every section).
 #include <sys/resource.h>
 #include <sys/utsname.h>
 #include <unistd.h>
@@ -38,6 +39,7 @@
 #include "config/reader.hpp"
 #include "core/image.hpp"
 #include "core/row_codec.hpp"
+#include "core/simd.hpp"
 #include "core/time.hpp"
 #include "core/video_format.hpp"
 #include "drivers/freed.hpp"
@@ -509,6 +511,11 @@ std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(co
     reflection.scene.effects = {render::Effect::reflection};
     reflection.scene.reflection.fade_m = 1.5;  // the example scene's
     out.emplace_back("+ reflection (the example scene's)", reflection);
+    // The goal: the image-based set with soft shadow, reflection and colour matching.
+    render::RenderSettings goal = both;
+    goal.scene.effects = {render::Effect::shadow, render::Effect::reflection, render::Effect::colour_match};
+    goal.scene.reflection = reflection.scene.reflection;
+    out.emplace_back("+ shadow + reflection + colour_match (the goal's configuration)", goal);
     render::RenderSettings occlusion = base;
     occlusion.scene.effects = {render::Effect::occlusion};
     occlusion.scene.occlusion.occluders = {{{glm::dvec3(-0.8, 2.5, 0.0), glm::dvec3(0.8, 2.5, 0.0),
@@ -610,7 +617,13 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
        << " threads, nothing else running in the process (in the daemon the simulated camera and the sinks "
           "also take CPU). Budget: one field period. Rows with an effect or another keyer after the format: the "
           "configured 1080i59.94 pipeline with only that change (a scene asking for the effect builds its pass; "
-          "without one the compositor runs its fused key-and-over loop).\n\n"
+          "without one the compositor runs its fused key-and-over loop). Background median: what runs before the "
+          "rows (the lookup grid, the set passes and rendering the set whole for them, the row passes' per-field "
+          "set-up); without a set pass the set's rows are sampled inside the row loop and counted in key+composite. "
+          "Vector path: "
+       << (simd::avx2() ? "AVX2 kernels for the row codec, key, over, panorama sampling and the passes' rows"
+                        : "SSE2 (no AVX2 on this CPU, or VSET_NO_AVX2 set)")
+       << " (`core/simd.hpp`; both give the same bits).\n\n"
        << "| format | map_step | fields | median (ms) | p90 (ms) | p99 (ms) | p99.9 (ms) | max (ms) | background "
           "median (ms) | key+composite median (ms) | median / budget | fields over budget | notes |\n"
        << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
@@ -731,14 +744,15 @@ Options parse_options(int argc, char** argv) {
             }
         } else if (a == "--only") {
             o.only = value();
-            if (o.only != "fusion" && o.only != "keyers" && o.only != "effects" && o.only != "lightfield" &&
-                o.only != "raytrace" && o.only != "still" && o.only != "lens" && o.only != "occlusion") {
+            if (o.only != "pipeline" && o.only != "fusion" && o.only != "keyers" && o.only != "effects" &&
+                o.only != "lightfield" && o.only != "raytrace" && o.only != "still" && o.only != "lens" &&
+                o.only != "occlusion") {
                 throw std::invalid_argument(
-                    "--only takes: fusion, keyers, effects, lightfield, raytrace, still, lens, occlusion");
+                    "--only takes: pipeline, fusion, keyers, effects, lightfield, raytrace, still, lens, occlusion");
             }
         } else if (a == "--help" || a == "-h") {
             std::cout << "usage: vset-accuracy [--output FILE] [--config FILE] [--fields N] "
-                         "[--only fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]\n";
+                         "[--only pipeline|fusion|keyers|effects|lightfield|raytrace|still|lens|occlusion]\n";
             std::exit(0);
         } else {
             throw std::invalid_argument("unknown argument '" + a + "' (try --help)");
@@ -778,6 +792,11 @@ int run(int argc, char** argv) {
         panorama_table(body, settings, pano);
         pipeline_and_keyer_tables(body, settings, scene, pano, config_name, opt.fields);
         grid_table(body);
+    }
+    if (opt.only == "pipeline") {
+        progress("building the background");
+        pipeline_and_keyer_tables(body, settings, scene, render::make_panorama(settings.scene.background), config_name,
+                                  opt.fields);
     }
     if (opt.only.empty() || opt.only == "fusion") {
         fusion_table(body);
