@@ -395,14 +395,7 @@ void V4l2CaptureInput::open_device() {
         if (const std::string why = check_capture_caps(caps); !why.empty()) {
             throw DeviceError(who + " " + why);
         }
-        // The whole picture, unscaled: a crop left behind by another program would scale it.
-        v4l2_selection crop{};
-        crop.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
-        crop.target = V4L2_SEL_TGT_CROP_DEFAULT;
-        if (xioctl(fd_, VIDIOC_G_SELECTION, &crop) == 0) {
-            crop.target = V4L2_SEL_TGT_CROP;
-            static_cast<void>(xioctl(fd_, VIDIOC_S_SELECTION, &crop));
-        }
+        reset_capture_crop(fd_);
         const v4l2_format wanted =
             make_capture_format(format_, settings_.pixelformat, capture_field_code(format_, settings_.field_order));
         v4l2_format got = wanted;
@@ -418,7 +411,9 @@ void V4l2CaptureInput::open_device() {
         field_ = got.fmt.pix.field;
         stride_ = got.fmt.pix.bytesperline;
         buffer_height_ = static_cast<int>(got.fmt.pix.height);
-        if (const std::string why = fill_whole_buffer(); !why.empty()) {
+        if (const std::string why = compose_whole_buffer(fd_, static_cast<std::uint32_t>(format_.width),
+                                                         static_cast<std::uint32_t>(buffer_height_));
+            !why.empty()) {
             throw DeviceError(who + ": " + why);
         }
         // A hint only: most capture cards take the rate from the signal.
@@ -471,31 +466,6 @@ void V4l2CaptureInput::open_device() {
               v4l2_field_name(field_) + "; waiting for the first frame");
     log::notice("input \"" + name_ + "\": capturing from " + path_ + " (" + card_ + ") as " + format_.name + " " +
                 fourcc(settings_.pixelformat) + " field " + v4l2_field_name(field_));
-}
-
-std::string V4l2CaptureInput::fill_whole_buffer() {
-    // Drivers that compose (vivid, scalers) may keep a smaller target from an earlier format and
-    // leave the rest of each buffer unwritten: the picture must cover the whole buffer.
-    const v4l2_rect full{0, 0, static_cast<std::uint32_t>(format_.width), static_cast<std::uint32_t>(buffer_height_)};
-    v4l2_selection c{};
-    c.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
-    c.target = V4L2_SEL_TGT_COMPOSE;
-    if (xioctl(fd_, VIDIOC_G_SELECTION, &c) < 0) {
-        return {};  // no composing: the picture is the buffer
-    }
-    const auto is_full = [&](const v4l2_rect& r) {
-        return r.left == 0 && r.top == 0 && r.width == full.width && r.height == full.height;
-    };
-    if (is_full(c.r)) {
-        return {};
-    }
-    c.r = full;
-    if (xioctl(fd_, VIDIOC_S_SELECTION, &c) < 0 || !is_full(c.r)) {
-        return "composes the picture into " + std::to_string(c.r.width) + "x" + std::to_string(c.r.height) + " at " +
-               std::to_string(c.r.left) + "," + std::to_string(c.r.top) + " of the " + std::to_string(full.width) +
-               "x" + std::to_string(full.height) + " buffer and will not fill it";
-    }
-    return {};
 }
 
 void V4l2CaptureInput::close_device() {

@@ -171,7 +171,6 @@ private:
     void open_device();
     void close_device();
     // Makes the picture cover the whole buffer (VIDIOC_S_SELECTION compose); else why not.
-    std::string fill_whole_buffer();
     void run();
     // One dequeued buffer into the ring.
     void publish(const v4l2_buffer& b);

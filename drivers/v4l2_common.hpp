@@ -20,6 +20,14 @@ inline int xioctl(int fd, unsigned long request, void* arg) {
     return r;
 }
 
+// A capture node's crop back to its default: one left behind by another program would scale the
+// picture. Drivers without selection ignore it.
+void reset_capture_crop(int fd);
+// A capture node's compose target over the whole width x height buffer: drivers that compose
+// (vivid, scalers) may keep a smaller one from an earlier format and leave the rest of each
+// buffer unwritten. Empty when it covers the buffer (or the driver does not compose), else why not.
+std::string compose_whole_buffer(int fd, std::uint32_t width, std::uint32_t height);
+
 std::string fourcc(std::uint32_t pixelformat);     // "UYVY", "YUYV", ...
 std::string v4l2_field_name(std::uint32_t field);  // "NONE", "INTERLACED_TB", ...
 

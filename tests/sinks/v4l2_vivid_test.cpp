@@ -20,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include "drivers/v4l2_common.hpp"
 #include "pattern.hpp"
 #include "sinks/v4l2_output.hpp"
 #include "v4l2_nodes.hpp"
@@ -169,9 +170,12 @@ TEST_P(VividLoop, CaptureReadsBackTheFramesTheSinkWrote) {
     // The capture side as the sink will set the output: vivid loops only identical formats.
     v4l2_format want = make_output_format(f, c.pixel_format, c.field);
     want.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+    drivers::reset_capture_crop(cap.fd);
     v4l2_format got = want;
     ASSERT_EQ(xioctl(cap.fd, VIDIOC_S_FMT, &got), 0) << std::strerror(errno);
     ASSERT_EQ(check_output_format(want, got), "") << "vivid's capture side";
+    // Whatever an earlier test (an ALTERNATE capture) left: the loop fills the whole buffer.
+    ASSERT_EQ(drivers::compose_whole_buffer(cap.fd, got.fmt.pix.width, got.fmt.pix.height), "");
     ASSERT_EQ(set_control(cap.fd, "Loop Video", 1), "");
     ASSERT_EQ(set_control(cap.fd, "OSD Text Mode", 0, "None"), "");
 
