@@ -58,7 +58,10 @@ gtest_discover_tests(test_e2e DISCOVERY_TIMEOUT 60 PROPERTIES LABELS e2e RUN_SER
 # host; the kernel_tier test below runs them in the guest.
 file(GLOB kernel_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/kernel/*.cpp)
 add_executable(test_kernel ${kernel_sources})
-target_link_libraries(test_kernel PRIVATE vset_daemon GTest::gtest_main vset_warnings)
+target_link_libraries(test_kernel PRIVATE vset_daemon vset_testing nlohmann_json::nlohmann_json GTest::gtest_main
+                                          vset_warnings)
+target_compile_definitions(test_kernel PRIVATE VSET_BINARY_DIR="${CMAKE_BINARY_DIR}")
+add_dependencies(test_kernel vsetd)
 gtest_discover_tests(test_kernel DISCOVERY_TIMEOUT 60 PROPERTIES LABELS kernel_guest)
 
 # The systemd unit, checked offline.

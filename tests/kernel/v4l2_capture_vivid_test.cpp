@@ -8,16 +8,20 @@
 #include <unistd.h>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <fstream>
 #include <string>
 #include <vector>
 
 #include "../sinks/v4l2_nodes.hpp"
 #include "../support/wait_until.hpp"
+#include "../e2e/process.hpp"
+#include "../e2e/y4m_reader.hpp"
 #include "config/reader.hpp"
 #include "core/colour.hpp"
 #include "core/slate.hpp"
@@ -32,35 +36,8 @@ namespace {
 
 using sinks::test::Fd;
 using sinks::test::find_node;
+using sinks::test::set_control;
 using test_support::wait_until;
-
-// Sets vivid's control `name` (its own controls have no public ids); for a menu, to `item`.
-std::string set_control(int fd, const std::string& name, std::int32_t value, const std::string& item = "") {
-    v4l2_queryctrl q{};
-    q.id = V4L2_CTRL_FLAG_NEXT_CTRL;
-    while (xioctl(fd, VIDIOC_QUERYCTRL, &q) == 0) {
-        if (name == reinterpret_cast<const char*>(q.name)) {
-            if (!item.empty()) {
-                value = -1;
-                for (std::int32_t i = q.minimum; i <= q.maximum; ++i) {
-                    v4l2_querymenu m{};
-                    m.id = q.id;
-                    m.index = static_cast<std::uint32_t>(i);
-                    if (xioctl(fd, VIDIOC_QUERYMENU, &m) == 0 && item == reinterpret_cast<const char*>(m.name)) {
-                        value = i;
-                    }
-                }
-                if (value < 0) {
-                    return "control '" + name + "' has no item '" + item + "'";
-                }
-            }
-            v4l2_control c{q.id, value};
-            return xioctl(fd, VIDIOC_S_CTRL, &c) == 0 ? "" : "VIDIOC_S_CTRL " + name + ": " + std::strerror(errno);
-        }
-        q.id |= V4L2_CTRL_FLAG_NEXT_CTRL;
-    }
-    return "no control named '" + name + "'";
-}
 
 // Points vivid's capture at an S-Video input on PAL or an HDMI input at 720p50, with a
 // solid pattern and no on-screen text. Returns what failed.
@@ -520,6 +497,74 @@ TEST(VividCapture, EndToEndThroughTheKeyInTheDaemonsCompositor) {
     EXPECT_GE(ymin, 127.0);
     EXPECT_LE(ymax, 129.0);
     studio.input->stop();
+}
+
+// The whole daemon as a studio runs it: vsetd with vivid's capture as [input] type = "v4l2", the
+// field loop, and Y4M sinks for the program and the matte. Every frame both of whose fields had
+// live video (the field log says which) is judged: vivid's solid green keys to a fully
+// transparent matte, solid white to a fully opaque one that passes through as white.
+struct DaemonRun {
+    testing::Y4mFile program;
+    testing::Y4mFile matte;
+    std::vector<bool> video;  // per field, in order
+    std::string err;
+};
+
+DaemonRun run_vsetd_on(const std::string& node, const std::string& tag) {
+    const std::string dir = testing::make_temp_dir("vivid-daemon-" + tag);
+    const std::string cfg = dir + "/vsetd.toml";
+    testing::write_file(cfg, "[video]\nformat = \"576i50\"\n[input]\ntype = \"v4l2\"\ndevice = \"" + node +
+                                 "\"\n[render.background]\nwidth = 1024\n"
+                                 "[[sink]]\ntype = \"y4m\"\nname = \"matte\"\ncontent = \"matte\"\npath = \"" +
+                                 dir + "/matte.y4m\"\n");
+    const auto r = testing::run({testing::binary("daemon/vsetd"), "--config", cfg, "--duration", "2", "--output",
+                                 dir + "/program.y4m", "--field-log", dir + "/fields.jsonl"},
+                                120);
+    DaemonRun out;
+    out.err = "exit " + std::to_string(r.exit_code) + ": " + r.err + r.out;
+    if (r.exit_code != 0) {
+        return out;
+    }
+    out.program = testing::read_y4m(dir + "/program.y4m");
+    out.matte = testing::read_y4m(dir + "/matte.y4m");
+    std::ifstream in(dir + "/fields.jsonl");
+    for (std::string line; std::getline(in, line);) {
+        out.video.push_back(nlohmann::json::parse(line)["video"].get<bool>());
+    }
+    return out;
+}
+
+TEST(VividCapture, TheDaemonKeysVividsCameraIntoItsOutputs) {
+    REQUIRE_VIVID(node);
+    for (const bool white : {false, true}) {
+        SCOPED_TRACE(white ? "100% White" : "100% Green");
+        {
+            const Fd ctl(node);
+            ASSERT_EQ(select_signal(ctl.fd, "S-Video", white ? "100% White" : "100% Green"), "");
+        }
+        const DaemonRun run = run_vsetd_on(node, white ? "white" : "green");
+        ASSERT_FALSE(run.program.y.empty()) << run.err;
+        ASSERT_EQ(run.program.y.size(), run.matte.y.size());
+        int judged = 0;
+        for (std::size_t f = 0; f < run.matte.y.size(); ++f) {
+            if (2 * f + 1 >= run.video.size() || !run.video[2 * f] || !run.video[2 * f + 1]) {
+                continue;
+            }
+            ++judged;
+            // Frame row 0 is the top field's first row: vivid's simulated WSS data (see solid()).
+            const cv::Rect below_wss(0, 1, run.matte.width, run.matte.height - 1);
+            const cv::Mat m = run.matte.y[f](below_wss);
+            if (white) {
+                EXPECT_EQ(cv::countNonZero(m != 255), 0) << "frame " << f << ": white is opaque talent";
+                double ymin = 0;
+                cv::minMaxLoc(run.program.y[f](below_wss), &ymin);
+                EXPECT_GE(ymin, 233.0) << "frame " << f << ": white (vivid's 234) passes through";
+            } else {
+                EXPECT_EQ(cv::countNonZero(m), 0) << "frame " << f << ": green keys to the set";
+            }
+        }
+        EXPECT_GE(judged, 5) << "too few frames with live video in both fields; " << run.err;
+    }
 }
 
 }  // namespace

@@ -166,4 +166,33 @@ inline V4l2Settings settings(const std::string& device, PackedFormat pf = Packed
     return s;
 }
 
+// Sets the control named `name` (vivid's own controls have no public ids); for a menu control,
+// to the item named `item`. Returns what went wrong, or "".
+inline std::string set_control(int fd, const std::string& name, std::int32_t value, const std::string& item = "") {
+    v4l2_queryctrl q{};
+    q.id = V4L2_CTRL_FLAG_NEXT_CTRL;
+    while (xioctl(fd, VIDIOC_QUERYCTRL, &q) == 0) {
+        if (name == reinterpret_cast<const char*>(q.name)) {
+            if (!item.empty()) {
+                value = -1;
+                for (std::int32_t i = q.minimum; i <= q.maximum; ++i) {
+                    v4l2_querymenu m{};
+                    m.id = q.id;
+                    m.index = static_cast<std::uint32_t>(i);
+                    if (xioctl(fd, VIDIOC_QUERYMENU, &m) == 0 && item == reinterpret_cast<const char*>(m.name)) {
+                        value = i;
+                    }
+                }
+                if (value < 0) {
+                    return "control '" + name + "' has no item '" + item + "'";
+                }
+            }
+            v4l2_control c{q.id, value};
+            return xioctl(fd, VIDIOC_S_CTRL, &c) == 0 ? "" : "VIDIOC_S_CTRL " + name + ": " + std::strerror(errno);
+        }
+        q.id |= V4L2_CTRL_FLAG_NEXT_CTRL;
+    }
+    return "no control named '" + name + "'";
+}
+
 }  // namespace vset::sinks::test
