@@ -18,10 +18,10 @@
 #include <string>
 #include <vector>
 
-#include "../sinks/v4l2_nodes.hpp"
-#include "../support/wait_until.hpp"
 #include "../e2e/process.hpp"
 #include "../e2e/y4m_reader.hpp"
+#include "../sinks/v4l2_nodes.hpp"
+#include "../support/wait_until.hpp"
 #include "config/reader.hpp"
 #include "core/colour.hpp"
 #include "core/slate.hpp"
