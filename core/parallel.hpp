@@ -6,7 +6,6 @@
 
 #include <opencv2/core/utility.hpp>
 
-
 namespace vset {
 
 namespace detail {
