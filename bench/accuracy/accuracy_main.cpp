@@ -9,6 +9,7 @@
 // simulated studio, config/examples/studio-sim.toml); --fields: fields per pipeline row (2000);
 // --only fusion: section 6 alone, --only pipeline: sections 3 and 4 (4 keys section 3's fields)
 // (default: every section).
+#include <malloc.h>
 #include <sys/resource.h>
 #include <sys/utsname.h>
 #include <unistd.h>
@@ -487,7 +488,15 @@ struct PipelineRow {
     Stats key_ns;
     double budget_ns = 0.0;
     std::size_t over_budget = 0;  // fields that took longer than one field period
+    double held_mb = 0.0;         // heap the compositor holds once warmed up (its buffers, grid, passes)
 };
+
+// Bytes the process holds from malloc now (small blocks and mmapped ones): the difference over a
+// compositor's construction and warm-up is the memory it keeps for the format.
+double heap_in_use_bytes() {
+    const struct mallinfo2 m = mallinfo2();
+    return static_cast<double>(m.uordblks) + static_cast<double>(m.hblkhd);
+}
 
 // The configured pipeline with one thing added or changed, labelled for the table.
 std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(const render::RenderSettings& base) {
@@ -539,13 +548,17 @@ PipelineRow run_pipeline(const VideoFormat& format, const LiveSet& live, const r
                          const render::Panorama& pano, int map_step, int n_fields) {
     render::RenderSettings settings = base;
     settings.scene.background.map_step = map_step;
-    // The texture is shared (cv::Mat), the lookup grid is the compositor's own.
-    render::FieldCompositor comp(settings, format, pano);
-    VideoField out;
-    cv::Mat matte;
     std::vector<double> total;
     std::vector<double> background;
     std::vector<double> key;
+    total.reserve(static_cast<std::size_t>(n_fields));
+    background.reserve(static_cast<std::size_t>(n_fields));
+    key.reserve(static_cast<std::size_t>(n_fields));
+    VideoField out;
+    cv::Mat matte;
+    const double heap_before = heap_in_use_bytes();
+    // The texture is shared (cv::Mat), the lookup grid is the compositor's own.
+    render::FieldCompositor comp(settings, format, pano);
     constexpr int kWarmup = 20;
     const double budget_ns = 1e9 / format.field_rate().value();
     PipelineRow row;
@@ -554,6 +567,9 @@ PipelineRow run_pipeline(const VideoFormat& format, const LiveSet& live, const r
         const auto t0 = SteadyClock::now();
         comp.process(live.fields[j], live.cameras[j], out, matte);
         const auto t1 = SteadyClock::now();
+        if (i + 1 == kWarmup) {
+            row.held_mb = (heap_in_use_bytes() - heap_before) / (1024.0 * 1024.0);
+        }
         if (i >= kWarmup) {
             total.push_back(elapsed_ns(t0, t1));
             row.over_budget += total.back() > budget_ns ? 1 : 0;
@@ -581,13 +597,15 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
 
     std::vector<PipelineRow> rows;
     LiveSet live_1080;
-    for (const char* name : {"1080i59.94", "720p59.94", "486i59.94"}) {
+    // Largest first; map_step 1 (every pixel traced) only where it is affordable to measure.
+    for (const char* name : {"2160p59.94", "1080p59.94", "1080i59.94", "720p59.94", "486i59.94"}) {
         const VideoFormat format = *find_format(name);
         const bool main_format = format.name == "1080i59.94";
+        const bool large = format.width * format.field_height() > 1920 * 540;
         progress(std::string("pipeline ") + name + ": rendering live fields");
         LiveSet live =
             render_live(format, scene, kLiveFields, gains, settings.keyer, main_format ? &keyer_scores : nullptr);
-        for (const int step : {8, 1}) {
+        for (const int step : large ? std::vector<int>{8} : std::vector<int>{8, 1}) {
             progress(std::string("pipeline ") + name + ", map_step " + std::to_string(step));
             rows.push_back(run_pipeline(format, live, settings, pano, step, n_fields));
         }
@@ -620,13 +638,14 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
           "without one the compositor runs its fused key-and-over loop). Background median: what runs before the "
           "rows (the lookup grid, the set passes and rendering the set whole for them, the row passes' per-field "
           "set-up); without a set pass the set's rows are sampled inside the row loop and counted in key+composite. "
-          "Vector path: "
+          "Memory: the heap the compositor holds after its warm-up (its field buffers, lookup grid, scratch and "
+          "passes; the panorama texture, shared, not counted; glibc's mallinfo2). Vector path: "
        << (simd::avx2() ? "AVX2 kernels for the row codec, key, over, panorama sampling and the passes' rows"
                         : "SSE2 (no AVX2 on this CPU, or VSET_NO_AVX2 set)")
        << " (`core/simd.hpp`; both give the same bits).\n\n"
        << "| format | map_step | fields | median (ms) | p90 (ms) | p99 (ms) | p99.9 (ms) | max (ms) | background "
-          "median (ms) | key+composite median (ms) | median / budget | fields over budget | notes |\n"
-       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
+          "median (ms) | key+composite median (ms) | median / budget | fields over budget | memory (MB) | notes |\n"
+       << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|\n";
     for (const PipelineRow& r : rows) {
         std::string notes = r.format == "1080i59.94" && r.map_step == 8 && r.variant.empty()
                                 ? "the daemon's default configuration"
@@ -639,7 +658,7 @@ void pipeline_and_keyer_tables(std::ostream& md, const render::RenderSettings& s
            << " | " << ms(r.total_ns.p90) << " | " << ms(r.total_ns.p99) << " | " << ms(r.total_ns.p999) << " | "
            << ms(r.total_ns.max) << " | " << ms(r.background_ns.median) << " | " << ms(r.key_ns.median) << " | "
            << fixed(100.0 * r.total_ns.median / r.budget_ns, 0) << "% of " << ms(r.budget_ns) << " ms | "
-           << r.over_budget << " | " << notes << " |\n";
+           << r.over_budget << " | " << fixed(r.held_mb, 1) << " | " << notes << " |\n";
     }
     md << "\n";
 
