@@ -23,7 +23,7 @@ vset_test(drivers)
 vset_test(render vset_sim)  # keyers are judged against the simulated camera's ground truth
 vset_test(sinks)
 vset_test(sim vset_render)  # the grid source tests mask the talent with the real keyer
-vset_test(daemon vset_testing PkgConfig::HTTPLIB)
+vset_test(daemon vset_testing PkgConfig::HTTPLIB vset_counting_malloc)
 
 # Helpers for tests that run the real programs (tests/e2e/process.hpp, y4m_reader.hpp).
 add_library(vset_testing STATIC e2e/process.cpp e2e/y4m_reader.cpp)
@@ -87,8 +87,12 @@ set_tests_properties(kernel_tier PROPERTIES LABELS kernel SKIP_RETURN_CODE 77 TI
 
 # Issue 10: the steady state allocates nothing per field (tests/alloc). The program replaces
 # malloc to count allocations, so it is a program of its own.
-file(GLOB alloc_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/alloc/*.cpp)
-add_executable(test_alloc ${alloc_sources})
-target_link_libraries(test_alloc PRIVATE vset_render vset_sim vset_config GTest::gtest_main vset_warnings)
+# The counter (a replaced malloc) is a library of its own, so test_daemon's no-allocation checks
+# use the same one.
+add_library(vset_counting_malloc STATIC alloc/counting_malloc.cpp)
+target_link_libraries(vset_counting_malloc PRIVATE vset_warnings ${CMAKE_DL_LIBS})
+add_executable(test_alloc alloc/steady_state_test.cpp)
+target_link_libraries(test_alloc PRIVATE vset_render vset_sim vset_config vset_counting_malloc GTest::gtest_main
+                                         vset_warnings)
 target_compile_definitions(test_alloc PRIVATE VSET_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 gtest_discover_tests(test_alloc DISCOVERY_TIMEOUT 60 PROPERTIES LABELS alloc)

@@ -13,9 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "process.hpp"
-
-// This thread's calls of operator new (tests/daemon/allocation_counter.cpp).
-extern thread_local std::uint64_t g_allocations;
+#include "tests/alloc/counting_malloc.hpp"
 
 namespace vset::daemon {
 namespace {
@@ -369,7 +367,7 @@ TEST(StatusBoard, SteadyStatePublicationDoesNotAllocate) {
     st.level_name.reserve(128);
     ASSERT_TRUE(board.try_publish());
     const std::string ladder[] = {"as configured", "fewer shadow levels", "map_step 16"};
-    const std::uint64_t before = g_allocations;
+    testing::CountingScope scope;
     for (int field = 0; field < 600; ++field) {
         st.delivered = static_cast<std::uint64_t>(field);
         st.cost.p99_ms = 5.0 + field * 0.01;
@@ -378,13 +376,13 @@ TEST(StatusBoard, SteadyStatePublicationDoesNotAllocate) {
         st.genlock.phase_error = Duration{field};
         ASSERT_TRUE(board.try_publish());
     }
-    EXPECT_EQ(g_allocations - before, 0u);
+    EXPECT_EQ(scope.allocations(), 0u);
     EXPECT_EQ(board.latest().delivered, 599u);
     EXPECT_EQ(board.latest().level_name, "map_step 16");  // field 599: ladder[599 % 3]
     // The counter sees allocations at all: a longer name than the capacity allocates.
     st.level_name = std::string(200, 'x');
     ASSERT_TRUE(board.try_publish());
-    EXPECT_GT(g_allocations - before, 0u);
+    EXPECT_GT(scope.allocations(), 0u);
 }
 
 TEST(StatusBoard, PublishesTheStagingCopy) {
