@@ -566,16 +566,20 @@ std::string V4l2CaptureInput::input_status() {
     return {};
 }
 
-void V4l2CaptureInput::publish(const v4l2_buffer& b) {
-    const Rational field_rate = format_.field_rate();
-    const Duration field_period{period_ns(field_rate)};
+Duration V4l2CaptureInput::buffer_duration() const {
     const int fields = fields_per_buffer(field_);
-    const Duration buffer_duration{field_period.ns * (fields == 1 && format_.interlaced() ? 1 : fields)};
+    return Duration{period_ns(format_.field_rate()) * (fields == 1 && format_.interlaced() ? 1 : fields)};
+}
+
+void V4l2CaptureInput::publish(const v4l2_buffer& b) {
+    const Duration field_period{period_ns(format_.field_rate())};
+    const int fields = fields_per_buffer(field_);
+    const Duration duration = buffer_duration();
     bool monotonic = false;
-    MonoInstant start = buffer_start_instant(b, buffer_duration, monotonic);
+    MonoInstant start = buffer_start_instant(b, duration, monotonic);
     if (!monotonic) {
         // Not on CLOCK_MONOTONIC (or unknown): the dequeue instant is the best there is.
-        start = now_monotonic() - buffer_duration;
+        start = now_monotonic() - duration;
         if (!warned_clock_) {
             warned_clock_ = true;
             log::warning("input \"" + name_ + "\": " + path_ +
@@ -617,6 +621,10 @@ void V4l2CaptureInput::run() {
     MonoInstant last_buffer = now_monotonic();
     MonoInstant next_status = last_buffer;
     bool no_signal = false;
+    // After a loss, buffers that began before the status query that saw the signal back were
+    // filled without it (the status is polled, the driver fills ahead): they are not pictures.
+    MonoInstant settled_from = last_buffer;
+    bool settling = false;  // until a buffer begins after settled_from
     while (!stop_.load()) {
         if (fd_ < 0) {
             try {
@@ -657,9 +665,19 @@ void V4l2CaptureInput::run() {
             b.memory = V4L2_MEMORY_MMAP;
             if (xioctl(fd_, VIDIOC_DQBUF, &b) == 0) {
                 // A buffer of noise from a device without a signal is not a picture.
+                bool drop = false;
+                if (settling) {
+                    bool monotonic = false;
+                    const MonoInstant began = buffer_start_instant(b, buffer_duration(), monotonic);
+                    // Without monotonic stamps there is no telling: the first buffer is dropped.
+                    drop = !monotonic || began < settled_from;
+                    settling = monotonic && drop;
+                }
                 if (!(b.flags & V4L2_BUF_FLAG_ERROR) && !no_signal && b.index < mapped_.size()) {
-                    last_buffer = now_monotonic();
-                    publish(b);
+                    last_buffer = now_monotonic();  // a settling buffer is a sign of life too
+                    if (!drop) {
+                        publish(b);
+                    }
                 }
                 if (xioctl(fd_, VIDIOC_QBUF, &b) < 0) {
                     gone = errno;
@@ -674,6 +692,10 @@ void V4l2CaptureInput::run() {
         if (gone == 0 && now >= next_status) {
             next_status = now + status_every;
             const std::string why = input_status();
+            if (no_signal && why.empty()) {
+                settled_from = now_monotonic();
+                settling = true;
+            }
             no_signal = !why.empty();
             if (no_signal) {
                 set_lost(why);

@@ -174,6 +174,8 @@ private:
     void run();
     // One dequeued buffer into the ring.
     void publish(const v4l2_buffer& b);
+    // How long one buffer's fields last.
+    Duration buffer_duration() const;
     // Polls the input's status; returns why there is no signal, or "".
     std::string input_status();
     void set_lost(const std::string& why);
