@@ -14,6 +14,7 @@ packages=(
   python3-prometheus-client
   ffmpeg can-utils mbpoll
   qemu-system-x86 busybox-static cpio kmod linux-headers-amd64
+  clang libclang-rt-14-dev
 )
 
 install_missing() {
