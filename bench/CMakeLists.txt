@@ -5,6 +5,7 @@ file(GLOB stage_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/stages/*.c
 if(stage_sources AND TARGET vset_daemon)
   add_executable(vset-bench ${stage_sources})
   target_link_libraries(vset-bench PRIVATE vset_daemon benchmark::benchmark benchmark::benchmark_main vset_warnings)
+  target_compile_definitions(vset-bench PRIVATE VSET_SOURCE_DIR="${CMAKE_SOURCE_DIR}")  # the studio config
 endif()
 
 # vset-accuracy: the accuracy-versus-time table (bench/accuracy/*.cpp), printed as Markdown.

@@ -50,6 +50,13 @@ void render_background_planar(Background& background, const tracking::CameraStat
     });
 }
 
+void Background::set_column_step(int step) {
+    if (step != 1) {
+        throw std::invalid_argument("background \"" + std::string(name()) +
+                                    "\": column_step must be 1 (only the panorama samples every other column)");
+    }
+}
+
 void Background::set_lens_distortion(const LensDistortionSettings& settings) {
     if (!takes_lens_distortion()) {
         throw std::logic_error(std::string(name()) + ": the background cannot take the lens distortion");

@@ -34,6 +34,10 @@ public:
     // The lookup grid spacing in output pixels (1: exact), the field budget's knob.
     virtual int map_step() const = 0;
     virtual void set_map_step(int step) = 0;
+    // Columns per texture sample along a row (1: every column), the field budget's other knob;
+    // backgrounds without it take only 1 (std::invalid_argument otherwise).
+    virtual int column_step() const { return 1; }
+    virtual void set_column_step(int step);
     // What the status line should say about the fields rendered so far; empty: nothing.
     virtual std::string status() const { return {}; }
     // Whether depth_row() knows the set's depth; a background that does not (a panorama, a light

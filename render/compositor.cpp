@@ -115,6 +115,7 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
         throw std::invalid_argument("compositor: no background");
     }
     source_->set_map_step(settings.scene.background.map_step);
+    source_->set_column_step(settings.scene.background.column_step);
     if (settings.scene.wants(Effect::lens_distortion) && source_->takes_lens_distortion()) {
         if (!settings.scene.lens_distortion) {
             throw std::invalid_argument("scene " + settings.scene.name +

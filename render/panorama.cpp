@@ -201,62 +201,115 @@ void Panorama::build_grid(const tracking::CameraState& camera, const VideoFormat
 }
 
 void Panorama::lookup_row(int row, float* xs, float* ys) const {
-    const int width = field_width_;
+    std::vector<float> nodes(node_floats());
+    node_line(row, nodes.data());
+    columns_from_nodes(nodes.data(), 0, 1, field_width_, xs, ys);
+}
+
+std::size_t Panorama::node_floats() const {
+    return 4 * static_cast<std::size_t>(grid_cols_);
+}
+
+void Panorama::node_line(int row, float* __restrict nodes) const {
     const int step = grid_step_;
+    const int cols = grid_cols_;
     const float w = static_cast<float>(width_);
-    const float half = 0.5f * w;
-    const auto unwrap = [&](float v, float ref) __attribute__((always_inline)) {
-        return v - ref > half ? v - w : (ref - v > half ? v + w : v);
+    const cv::v_float32x4 vw = cv::v_setall_f32(w);
+    const cv::v_float32x4 vhalf = cv::v_setall_f32(0.5f * w);
+    // v moved by a whole turn to lie within half a turn of ref.
+    const auto unwrap = [&](cv::v_float32x4 v, cv::v_float32x4 ref) __attribute__((always_inline)) {
+        const cv::v_float32x4 d = v - ref;
+        return v - (vw & (d > vhalf)) + (vw & (cv::v_setzero_f32() - d > vhalf));
     };
+    // This row's node line: the two grid rows around it blended (the bottom unwrapped against the
+    // top), then each cell's slope toward its right node unwrapped against its left one, so no
+    // interpolation spans the seam. The last node has none: past it the last value holds.
     const GridRows around = grid_rows_around(row, step, grid_rows_);
-    const int i = around.top;
-    const int i1 = around.bottom;
-    const float fy = around.weight;
-    const float* tx = grid_x_.data() + static_cast<std::size_t>(i) * grid_cols_;
-    const float* ty = grid_y_.data() + static_cast<std::size_t>(i) * grid_cols_;
-    const float* bx = grid_x_.data() + static_cast<std::size_t>(i1) * grid_cols_;
-    const float* by = grid_y_.data() + static_cast<std::size_t>(i1) * grid_cols_;
-    // Node values of this row, unwrapped vertically (bottom relative to top), then each cell's
-    // right node relative to its left one, so no interpolation spans the seam.
-    const auto node = [&](int j, float& x, float& y) __attribute__((always_inline)) {
-        x = tx[j] + fy * (unwrap(bx[j], tx[j]) - tx[j]);
-        y = ty[j] + fy * (by[j] - ty[j]);
-    };
+    const float* tx = grid_x_.data() + static_cast<std::size_t>(around.top) * cols;
+    const float* ty = grid_y_.data() + static_cast<std::size_t>(around.top) * cols;
+    const float* bx = grid_x_.data() + static_cast<std::size_t>(around.bottom) * cols;
+    const float* by = grid_y_.data() + static_cast<std::size_t>(around.bottom) * cols;
+    float* nx = nodes;
+    float* ny = nodes + cols;
+    float* sx = nodes + 2 * static_cast<std::size_t>(cols);
+    float* sy = nodes + 3 * static_cast<std::size_t>(cols);
+    const cv::v_float32x4 vfy = cv::v_setall_f32(around.weight);
+    int j = 0;
+    for (; j + 4 <= cols; j += 4) {
+        const cv::v_float32x4 t = cv::v_load(tx + j);
+        const cv::v_float32x4 ty4 = cv::v_load(ty + j);
+        cv::v_store(nx + j, cv::v_fma(vfy, unwrap(cv::v_load(bx + j), t) - t, t));
+        cv::v_store(ny + j, cv::v_fma(vfy, cv::v_load(by + j) - ty4, ty4));
+    }
+    for (; j < cols; ++j) {
+        const float b = bx[j] - tx[j] > 0.5f * w ? bx[j] - w : (tx[j] - bx[j] > 0.5f * w ? bx[j] + w : bx[j]);
+        nx[j] = tx[j] + around.weight * (b - tx[j]);
+        ny[j] = ty[j] + around.weight * (by[j] - ty[j]);
+    }
     const float inv_step = 1.f / static_cast<float>(step);
-    float xl = 0.f;
-    float yl = 0.f;
-    node(0, xl, yl);
-    for (int j = 0, col = 0; col < width; ++j) {
-        float xr = xl;
-        float yr = yl;
-        if (j + 1 < grid_cols_) {
-            node(j + 1, xr, yr);
-            xr = unwrap(xr, xl);
+    const cv::v_float32x4 vinv = cv::v_setall_f32(inv_step);
+    j = 0;
+    for (; j + 5 <= cols; j += 4) {
+        const cv::v_float32x4 l = cv::v_load(nx + j);
+        cv::v_store(sx + j, (unwrap(cv::v_load(nx + j + 1), l) - l) * vinv);
+        cv::v_store(sy + j, (cv::v_load(ny + j + 1) - cv::v_load(ny + j)) * vinv);
+    }
+    for (; j + 1 < cols; ++j) {
+        const float r =
+            nx[j + 1] - nx[j] > 0.5f * w ? nx[j + 1] - w : (nx[j] - nx[j + 1] > 0.5f * w ? nx[j + 1] + w : nx[j + 1]);
+        sx[j] = (r - nx[j]) * inv_step;
+        sy[j] = (ny[j + 1] - ny[j]) * inv_step;
+    }
+    sx[cols - 1] = 0.f;
+    sy[cols - 1] = 0.f;
+}
+
+void Panorama::columns_from_nodes(const float* __restrict nodes, int first, int stride, int count, float* __restrict xs,
+                                  float* __restrict ys) const {
+    const int step = grid_step_;
+    const int cols = grid_cols_;
+    const float w = static_cast<float>(width_);
+    const cv::v_float32x4 vw = cv::v_setall_f32(w);
+    const cv::v_float32x4 vzero = cv::v_setzero_f32();
+    const auto wrap = [&](cv::v_float32x4 x) __attribute__((always_inline)) {
+        return x + (vw & (x < vzero)) - (vw & (x >= vw));
+    };
+    const float* nx = nodes;
+    const float* ny = nodes + cols;
+    const float* sx = nodes + 2 * static_cast<std::size_t>(cols);
+    const float* sy = nodes + 3 * static_cast<std::size_t>(cols);
+    // Sample s is column first + s * stride, in cell j at offset k: node + slope * k, x wrapped.
+    int j = 0;
+    int s = 0;
+    const int per_cell = step % stride == 0 ? step / stride : 0;
+    if (first == 0 && per_cell % 4 == 0 && per_cell > 0 && per_cell <= 64) {
+        // Whole cells, four samples a vector (the usual grids: map_step 4 to 64, stride 1 or 2).
+        cv::v_float32x4 offsets[16];
+        for (int q = 0; q < per_cell / 4; ++q) {
+            offsets[q] = cv::v_float32x4(0.f, 1.f, 2.f, 3.f) * cv::v_setall_f32(static_cast<float>(stride)) +
+                         cv::v_setall_f32(static_cast<float>(4 * q * stride));
         }
-        const float dx = (xr - xl) * inv_step;
-        const float dy = (yr - yl) * inv_step;
-        const int end = std::min(width, col + step);
-        int k = 0;
-        // Four pixels at a time, wrapping x into [0, W) with selects.
-        const cv::v_float32x4 vw = cv::v_setall_f32(w);
-        const cv::v_float32x4 vzero = cv::v_setzero_f32();
-        const cv::v_float32x4 ramp(0.f, 1.f, 2.f, 3.f);
-        for (; col + 4 <= end; col += 4, k += 4) {
-            const cv::v_float32x4 kk = ramp + cv::v_setall_f32(static_cast<float>(k));
-            cv::v_float32x4 x = cv::v_fma(kk, cv::v_setall_f32(dx), cv::v_setall_f32(xl));
-            x = x + (vw & (x < vzero)) - (vw & (x >= vw));
-            cv::v_store(xs + col, x);
-            cv::v_store(ys + col, cv::v_fma(kk, cv::v_setall_f32(dy), cv::v_setall_f32(yl)));
+        const int whole = std::min(count / per_cell, cols);
+        for (j = 0; j < whole; ++j, s += per_cell) {
+            const cv::v_float32x4 xl = cv::v_setall_f32(nx[j]);
+            const cv::v_float32x4 yl = cv::v_setall_f32(ny[j]);
+            const cv::v_float32x4 dx = cv::v_setall_f32(sx[j]);
+            const cv::v_float32x4 dy = cv::v_setall_f32(sy[j]);
+            for (int q = 0; q < per_cell / 4; ++q) {
+                cv::v_store(xs + s + 4 * q, wrap(cv::v_fma(offsets[q], dx, xl)));
+                cv::v_store(ys + s + 4 * q, cv::v_fma(offsets[q], dy, yl));
+            }
         }
-        for (; col < end; ++col, ++k) {
-            float x = xl + dx * static_cast<float>(k);
-            x = x < 0.f ? x + w : (x >= w ? x - w : x);
-            xs[col] = x;
-            ys[col] = yl + dy * static_cast<float>(k);
-        }
-        // Next cell starts from the (unwrapped) right node, re-wrapped into the texture.
-        xl = xr < -0.5f ? xr + w : (xr >= w - 0.5f ? xr - w : xr);
-        yl = yr;
+    }
+    // The rest one by one (the last partial cell, other strides, a start inside a cell).
+    for (; s < count; ++s) {
+        const int col = first + s * stride;
+        j = std::min(col / step, cols - 1);
+        const float k = static_cast<float>(col - j * step);
+        float x = nx[j] + sx[j] * k;
+        x = x < 0.f ? x + w : (x >= w ? x - w : x);
+        xs[s] = x;
+        ys[s] = ny[j] + sy[j] * k;
     }
 }
 
@@ -264,24 +317,84 @@ void Panorama::prepare(const tracking::CameraState& camera, const VideoFormat& f
     build_grid(camera, format, parity, map_step_);
 }
 
+namespace {
+
+// Samples of the even columns (and, for an even width, the last column after them) to a row:
+// each odd column the mean of its two neighbours, the last column its own sample.
+void widen_pairs(const float* __restrict h, int width, float* __restrict out) {
+    const int even = (width + 1) / 2;
+    int i = 0;
+    const cv::v_float32x4 half = cv::v_setall_f32(0.5f);
+    for (; i + 4 < even; i += 4) {  // odd columns 2i+1 .. 2i+7 lie between even samples
+        const cv::v_float32x4 a = cv::v_load(h + i);
+        const cv::v_float32x4 mid = (a + cv::v_load(h + i + 1)) * half;
+        cv::v_float32x4 lo;
+        cv::v_float32x4 hi;
+        cv::v_zip(a, mid, lo, hi);
+        cv::v_store(out + 2 * i, lo);
+        cv::v_store(out + 2 * i + 4, hi);
+    }
+    for (; i < even; ++i) {
+        out[2 * i] = h[i];
+        if (2 * i + 1 < width) {
+            out[2 * i + 1] = 2 * i + 1 == width - 1 ? h[even] : 0.5f * (h[i] + h[i + 1]);
+        }
+    }
+}
+
+}  // namespace
+
 void Panorama::render_row(int row, float* __restrict r, float* __restrict g, float* __restrict b,
                           float* scratch) const {
     const int width = field_width_;
-    float* __restrict xs = scratch;
-    float* __restrict ys = scratch + width;
-    lookup_row(row, xs, ys);
+    // Scratch: the row's node line, then the sampled columns' coordinates, then their colour.
+    float* nodes = scratch;
+    float* coords = scratch + 4 * (static_cast<std::size_t>(width) + 1);
+    node_line(row, nodes);
+    if (column_step_ == 1) {
+        sample_columns(nodes, 0, 1, width, coords, r, g, b);
+        return;
+    }
+    // Every other column sampled, the last one always, and the columns between them the mean of
+    // their neighbours: exact where both fall in one texel cell (a magnified texture).
+    const int even = (width + 1) / 2;
+    const int n = even + (width % 2 == 0 ? 1 : 0);
+    float* hr = coords + 2 * static_cast<std::size_t>(n);
+    float* hg = hr + n;
+    float* hb = hg + n;
+    sample_columns(nodes, 0, 2, even, coords, hr, hg, hb);
+    if (n > even) {
+        sample_columns(nodes, width - 1, 1, 1, coords, hr + even, hg + even, hb + even);
+    }
+    widen_pairs(hr, width, r);
+    widen_pairs(hg, width, g);
+    widen_pairs(hb, width, b);
+}
+
+void Panorama::sample_columns(const float* nodes, int first, int stride, int count, float* coords, float* r, float* g,
+                              float* b) const {
+    float* __restrict xs = coords;
+    float* __restrict ys = coords + count;
+    columns_from_nodes(nodes, first, stride, count, xs, ys);
     const std::size_t tex_step = texture_.step1();
     const std::uint16_t* __restrict tex = texture_.ptr<std::uint16_t>(0);
     int done = 0;
 #if defined(VSET_AVX2_KERNELS)
     if (simd::avx2()) {
-        done = avx2::bilinear_rgba16_row(tex, tex_step, xs, ys, width, r, g, b);
+        done = avx2::bilinear_rgba16_row(tex, tex_step, xs, ys, count, r, g, b);
     }
 #endif
     const auto pixel = [&](int c) __attribute__((always_inline)) {
         return bilinear_rgba16(tex, tex_step, xs[c], ys[c]);
     };
-    store_planar_row(width, pixel, r, g, b, done);
+    store_planar_row(count, pixel, r, g, b, done);
+}
+
+void Panorama::set_column_step(int step) {
+    if (step != 1 && step != 2) {
+        throw std::invalid_argument("panorama: column_step must be 1 or 2");
+    }
+    column_step_ = step;
 }
 
 void Panorama::render(const tracking::CameraState& camera, const VideoFormat& format, int parity, cv::Mat& out) {
@@ -290,16 +403,16 @@ void Panorama::render(const tracking::CameraState& camera, const VideoFormat& fo
     const int rows = field_rows_;
     out.create(rows, width, CV_32FC3);
     const auto w = static_cast<std::size_t>(width);
-    const std::size_t per_band = 5 * w;
+    const std::size_t per_band = scratch_floats(width) + 3 * w;
     if (band_scratch_.size() < per_band * kBands) {
         band_scratch_.resize(per_band * kBands);
     }
     vset::parallel_for(cv::Range(0, kBands), [&](const cv::Range& bands) {
         for (int band = bands.start; band < bands.end; ++band) {
             float* s = band_scratch_.data() + per_band * static_cast<std::size_t>(band);
-            float* pr = s + 2 * w;
-            float* pg = s + 3 * w;
-            float* pb = s + 4 * w;
+            float* pr = s + scratch_floats(width);
+            float* pg = pr + w;
+            float* pb = pg + w;
             for (int r = rows * band / kBands; r < rows * (band + 1) / kBands; ++r) {
                 render_row(r, pr, pg, pb, s);
                 float* o = out.ptr<float>(r);

@@ -52,13 +52,21 @@ public:
 
     // The two halves of a render, for callers that interleave background rows with their own
     // work: prepare() computes the lookup grid for one field (parallel), then render_row() (const,
-    // thread-safe) samples one field row into planar R, G, B rows; `scratch` holds 2 * width floats.
+    // thread-safe) samples one field row into planar R, G, B rows; `scratch` holds scratch_floats().
     void prepare(const tracking::CameraState& camera, const VideoFormat& format, int parity) override;
     void render_row(int row, float* r, float* g, float* b, float* scratch) const override;
-    std::size_t scratch_floats(int width) const override { return 2 * static_cast<std::size_t>(width); }
+    // The row's lookup node line, the coordinates and, with column_step 2, the sampled columns' colour.
+    std::size_t scratch_floats(int width) const override {
+        const auto w = static_cast<std::size_t>(width);
+        return 4 * (w + 1) + 2 * w + 3 * (w / 2 + 2);
+    }
 
     int map_step() const override { return map_step_; }
     void set_map_step(int step) override;  // 1..64; 1 computes every pixel exactly
+    // 1: every column sampled; 2: every other one, the columns between the mean of their
+    // neighbours (about half the texture fetches; exact where the texture is magnified).
+    int column_step() const override { return column_step_; }
+    void set_column_step(int step) override;  // 1 or 2
     int width() const { return width_; }
     int height() const { return height_; }
     // The texture (CV_16UC4, R, G, B, unused; 65535 = 1.0), without its wrap padding.
@@ -77,11 +85,21 @@ private:
     // Interpolated texture coordinates of the pixels of field row `row` (x wrapped to [0, W),
     // y in [0, H - 1]) from the current grid.
     void lookup_row(int row, float* xs, float* ys) const;
+    // Field row `row`'s node line (node_floats(): each grid column's blended texture coordinates
+    // and its cell's slopes toward the next), then the coordinates of `count` columns first,
+    // first + stride, ... (< the field's width) from it.
+    void node_line(int row, float* nodes) const;
+    std::size_t node_floats() const;
+    void columns_from_nodes(const float* nodes, int first, int stride, int count, float* xs, float* ys) const;
+    // Those columns' texture samples into planar r, g, b; `coords` holds 2 * count floats.
+    void sample_columns(const float* nodes, int first, int stride, int count, float* coords, float* r, float* g,
+                        float* b) const;
 
     cv::Mat texture_;  // CV_16UC4, height_ + 1 rows, width_ + 2 columns (wrap and clamp padding)
     int width_ = 0;
     int height_ = 0;
     int map_step_ = 8;
+    int column_step_ = 1;
     // Coarse lookup grid, reused from field to field.
     std::vector<float> grid_x_;
     std::vector<float> grid_y_;

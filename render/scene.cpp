@@ -9,7 +9,7 @@ BackgroundSettings background_settings_from(config::Table& bg) {
     BackgroundSettings b;
     b.type = bg.choice("type", b.type, {"panorama", "light_field", "gltf", "still"});
     if (b.ray_traced()) {
-        for (const char* key : {"image", "transfer", "width", "map_step"}) {
+        for (const char* key : {"image", "transfer", "width", "map_step", "column_step"}) {
             if (bg.has(key)) {
                 bg.fail(key, "is a panorama key; a type = \"gltf\" background does not use it");
             }
@@ -71,6 +71,7 @@ BackgroundSettings background_settings_from(config::Table& bg) {
     if (b.width % 2 != 0) {
         bg.fail("width", "must be even (the panorama is width x width/2)");
     }
+    b.column_step = static_cast<int>(bg.integer("column_step", b.column_step, 1, 2));
     bg.finish();
     return b;
 }

@@ -57,6 +57,7 @@ struct BackgroundSettings {
     Transfer transfer = Transfer::srgb;  // how `image` is encoded (8-bit sRGB or BT.709)
     int width = 4096;                    // built-in panorama width (height = width / 2)
     int map_step = 8;                    // lookup grid spacing in output pixels (1: exact)
+    int column_step = 1;                 // panorama: 2 samples every other column (Panorama::set_column_step)
     // light_field: the index file (render/light_field.hpp) and the interpolation across the track.
     std::string light_field;
     LightFieldInterpolation interpolation = LightFieldInterpolation::linear;
@@ -76,11 +77,10 @@ struct BackgroundSettings {
 
 // Reads a background table: type = "panorama" | "light_field" | "gltf" | "still", map_step 1..64
 // (not for gltf); for a panorama image = "", transfer = "srgb" | "bt709", width 1024..16384
-// (even); for a light field light_field = "index.toml" (required), interpolation = "linear" |
-// "nearest" and focal_depth_m (0 or 0.1..1000); for a still image still = "index.toml"
-// (required), depth_m (0 or 0.1..1000, default 0: at infinity) and border (linear RGB 0..1,
-// default black); for gltf (render/gltf_set.hpp) file (required), light_samples
-// 1..1024 (default 16, per area light and pixel), indirect_samples 0..256 (default 0: no
+// (even), column_step 1 | 2 (default 1); for a light field light_field = "index.toml" (required), interpolation =
+// "linear" | "nearest" and focal_depth_m (0 or 0.1..1000); for a still image still = "index.toml" (required), depth_m
+// (0 or 0.1..1000, default 0: at infinity) and border (linear RGB 0..1, default black); for gltf (render/gltf_set.hpp)
+// file (required), light_samples 1..1024 (default 16, per area light and pixel), indirect_samples 0..256 (default 0: no
 // one-bounce diffuse interreflection), mirror (default true), exposure (0.001..1000,
 // default 1), tone_map = "aces" | "reinhard" | "clamp", ambient and sky (linear RGB, default
 // black), cache_budget (0..16777216 pixels per field, default 0: every pixel traced every field).

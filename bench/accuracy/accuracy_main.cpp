@@ -38,6 +38,7 @@
 
 #include "bench/accuracy/report.hpp"
 #include "config/reader.hpp"
+#include "core/colour.hpp"
 #include "core/image.hpp"
 #include "core/row_codec.hpp"
 #include "core/simd.hpp"
@@ -52,6 +53,7 @@
 #include "sim/camera_script.hpp"
 #include "sim/freed_sender.hpp"
 #include "sim/synthetic_camera.hpp"
+#include "sim/synthetic_set.hpp"
 #include "tracking/camera.hpp"
 #include "tracking/pose_buffer.hpp"
 #include "tracking/sample.hpp"
@@ -329,13 +331,80 @@ void pose_table(std::ostream& md) {
 // ---------------------------------------------------------------------------------------------
 // 2. Panorama lookup grid.
 
+struct PanoramaCamera {
+    std::string name;
+    tracking::CameraState state;
+};
+
+// Every other column sampled (render.background.column_step 2) against every column, both at
+// the configured map_step: the same grid, so the difference is the column interpolation alone.
+void column_step_table(std::ostream& md, const render::RenderSettings& settings, render::Panorama& pano,
+                       const VideoFormat& format, std::vector<PanoramaCamera> cams) {
+    constexpr int kRenders = 200;
+    cams.push_back({"level, 90 deg hfov", camera_at({0.0, 0.0, 1.5}, 10.0, 0.0, 90.0)});
+    const int step = settings.scene.background.map_step;
+    pano.set_map_step(step);
+    md << "### Every other column (`render.background.column_step`)\n\n"
+       << "The same panorama and field, map_step " << step
+       << ": column_step 2 samples the texture at the even columns (and the last) and gives each odd column "
+          "the mean of its neighbours. Error against column_step 1: PSNR (dB) and the largest difference in "
+          "8-bit code values, both after the BT.709 OETF, over the field. The texture has "
+       << fixed(pano.width() / 360.0, 1)
+       << " texels per degree: at 40 deg over 1920 columns a texel spans 1.7 columns, at 90 deg 0.8, so "
+          "wide views are where interpolating between columns loses detail. Time as above (level 40 deg).\n\n"
+       << "| column_step |";
+    for (const PanoramaCamera& c : cams) {
+        md << " " << c.name << ": PSNR (dB) / max (codes) |";
+    }
+    md << " render median (ms) | p99 (ms) |\n|---:|";
+    for (std::size_t i = 0; i < cams.size(); ++i) {
+        md << "---:|";
+    }
+    md << "---:|---:|\n";
+    std::vector<cv::Mat> reference(cams.size());
+    pano.set_column_step(1);
+    for (std::size_t i = 0; i < cams.size(); ++i) {
+        pano.render_planar(cams[i].state, format, 0, reference[i]);
+    }
+    const auto oetf8 = [](float v) { return 255.0 * oetf_709(std::clamp(v, 0.f, 1.f)); };
+    cv::Mat out;
+    for (const int columns : {1, 2}) {
+        pano.set_column_step(columns);
+        md << "| " << columns << (columns == settings.scene.background.column_step ? " (configured)" : "") << " |";
+        for (std::size_t i = 0; i < cams.size(); ++i) {
+            pano.render_planar(cams[i].state, format, 0, out);
+            double worst = 0.0;
+            for (int r = 0; r < out.rows; ++r) {
+                const float* a = out.ptr<float>(r);
+                const float* b = reference[i].ptr<float>(r);
+                for (int c = 0; c < out.cols; ++c) {
+                    worst = std::max(worst, std::abs(oetf8(a[c]) - oetf8(b[c])));
+                }
+            }
+            const double psnr = sim::psnr_709(out, reference[i]);
+            md << " " << (std::isfinite(psnr) ? fixed(psnr, 1) : std::string("exact")) << " / " << fixed(worst, 1)
+               << " |";
+        }
+        std::vector<double> times;
+        for (int i = 0; i < kRenders + 10; ++i) {
+            const auto t0 = SteadyClock::now();
+            pano.render_planar(cams[0].state, format, i % 2, out);
+            const auto t1 = SteadyClock::now();
+            if (i >= 10) {
+                times.push_back(elapsed_ns(t0, t1));
+            }
+        }
+        const Stats t = summarize(std::move(times));
+        md << " " << ms(t.median) << " | " << ms(t.p99) << " |\n";
+    }
+    pano.set_column_step(settings.scene.background.column_step);
+    md << "\n";
+}
+
 void panorama_table(std::ostream& md, const render::RenderSettings& settings, render::Panorama pano) {
     progress("panorama lookup grid");
     const VideoFormat format = *find_format("1080i59.94");
-    struct Cam {
-        std::string name;
-        tracking::CameraState state;
-    };
+    using Cam = PanoramaCamera;
     const std::vector<Cam> cams = {
         {"level, 40 deg hfov", camera_at({0.0, 0.0, 1.5}, 10.0, 0.0, 40.0)},
         {"tilt 60 deg, 40 deg hfov", camera_at({0.0, 0.0, 1.5}, 10.0, 60.0, 40.0)},
@@ -380,6 +449,7 @@ void panorama_table(std::ostream& md, const render::RenderSettings& settings, re
            << (step == 1 ? "exact lookup at every pixel; the error is float rounding" : "") << " |\n";
     }
     md << "\n";
+    column_step_table(md, settings, pano, format, cams);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -525,6 +595,12 @@ std::vector<std::pair<std::string, render::RenderSettings>> pipeline_variants(co
     goal.scene.effects = {render::Effect::shadow, render::Effect::reflection, render::Effect::colour_match};
     goal.scene.reflection = reflection.scene.reflection;
     out.emplace_back("+ shadow + reflection + colour_match (the goal's configuration)", goal);
+    render::RenderSettings goal_half = goal;
+    goal_half.scene.background.column_step = 2;
+    out.emplace_back("the goal's configuration, column_step 2 (every other column sampled, section 2)", goal_half);
+    render::RenderSettings half = base;
+    half.scene.background.column_step = 2;
+    out.emplace_back("column_step 2 (every other column sampled, section 2)", half);
     render::RenderSettings occlusion = base;
     occlusion.scene.effects = {render::Effect::occlusion};
     occlusion.scene.occlusion.occluders = {{{glm::dvec3(-0.8, 2.5, 0.0), glm::dvec3(0.8, 2.5, 0.0),
@@ -814,8 +890,9 @@ int run(int argc, char** argv) {
     }
     if (opt.only == "pipeline") {
         progress("building the background");
-        pipeline_and_keyer_tables(body, settings, scene, render::make_panorama(settings.scene.background), config_name,
-                                  opt.fields);
+        const render::Panorama pano = render::make_panorama(settings.scene.background);
+        panorama_table(body, settings, pano);
+        pipeline_and_keyer_tables(body, settings, scene, pano, config_name, opt.fields);
     }
     if (opt.only.empty() || opt.only == "fusion") {
         fusion_table(body);

@@ -2,11 +2,18 @@
 #include <benchmark/benchmark.h>
 
 #include <cmath>
+#include <optional>
+#include <string>
 #include <vector>
 
+#include "config/reader.hpp"
 #include "core/colour.hpp"
+#include "core/time.hpp"
 #include "render/compositor.hpp"
 #include "render/light_field.hpp"
+#include "render/settings.hpp"
+#include "sim/camera_script.hpp"
+#include "sim/synthetic_camera.hpp"
 #include "sim/synthetic_set.hpp"
 
 namespace {
@@ -57,6 +64,7 @@ VideoField live_field() {
 void BM_PanoramaBackground(benchmark::State& state) {
     Panorama& p = studio();
     p.set_map_step(static_cast<int>(state.range(0)));
+    p.set_column_step(static_cast<int>(state.range(1)));
     cv::Mat out;
     int n = 0;
     for (auto _ : state) {
@@ -68,8 +76,17 @@ void BM_PanoramaBackground(benchmark::State& state) {
     state.counters["lookup_max_px"] = e.max_px;
     state.counters["lookup_rms_px"] = e.rms_px;
     p.set_map_step(8);
+    p.set_column_step(1);
 }
-BENCHMARK(BM_PanoramaBackground)->Arg(1)->Arg(4)->Arg(8)->Arg(16)->Unit(benchmark::kMillisecond)->UseRealTime();
+// Args: map_step, column_step.
+BENCHMARK(BM_PanoramaBackground)
+    ->Args({1, 1})
+    ->Args({4, 1})
+    ->Args({8, 1})
+    ->Args({8, 2})
+    ->Args({16, 1})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 // The light field: 33 images of 480 x 270 along the synthetic set's track, a camera on the track
 // between images. Args: interpolation (0 nearest, 1 linear), map_step, focal depth (cm; 0: none).
@@ -133,5 +150,46 @@ void BM_FieldCompositorProcess(benchmark::State& state) {
     }
 }
 BENCHMARK(BM_FieldCompositorProcess)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Issue 6's goal configuration (soft shadow, reflection and colour matching over the panorama)
+// as the accuracy table's section 3 measures it: the studio config's render settings, live fields
+// of the simulated camera's default move with their ground-truth cameras. Arg: column_step.
+void BM_FieldCompositorGoal(benchmark::State& state) {
+    const auto doc = config::Document::parse_file(std::string(VSET_SOURCE_DIR) + "/config/vsetd.toml");
+    config::Table root = doc->root();
+    std::optional<config::Table> render_table = root.table("render");
+    RenderSettings settings = render_settings_from(*render_table);
+    settings.scene.effects = {Effect::shadow, Effect::reflection, Effect::colour_match};
+    settings.scene.colour =
+        ColourReferences{{0.03f, 0.025f, 0.04f}, {0.85f, 0.80f, 0.70f}, {0.01f, 0.012f, 0.008f}, {0.90f, 0.88f, 0.86f}};
+    ShadowSettings light;
+    light.light_direction = {0.6, -1.0, -1.1};
+    settings.scene.shadow = light;
+    settings.scene.reflection.fade_m = 1.5;
+    settings.scene.background.column_step = static_cast<int>(state.range(0));
+    const VideoFormat& format = format_1080i();
+    const sim::CameraScript script = sim::CameraScript::default_move();
+    const TickClock fields(format.field_rate());
+    const std::int64_t n0 = fields.first_tick_at_or_after(100'000'000'000);
+    sim::SyntheticCamera camera(format);
+    constexpr int kFields = 16;
+    std::vector<VideoField> live(kFields);
+    std::vector<tracking::CameraState> cameras;
+    for (int i = 0; i < kFields; ++i) {
+        const MonoInstant capture{fields.instant_ns(n0 + 7 * i)};
+        camera.render_field(script, n0 + 7 * i, capture, live[static_cast<std::size_t>(i)], nullptr);
+        cameras.push_back(script.at(capture));
+    }
+    FieldCompositor comp(settings, format, studio());
+    VideoField out;
+    cv::Mat matte;
+    std::size_t n = 0;
+    for (auto _ : state) {
+        comp.process(live[n % kFields], cameras[n % kFields], out, matte);
+        ++n;
+        benchmark::DoNotOptimize(out.image.y.data);
+    }
+}
+BENCHMARK(BM_FieldCompositorGoal)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace

@@ -8,10 +8,12 @@
 #include "tests/render/polygon_test_util.hpp"
 #include "tests/support/simd_paths.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace vset::render {
@@ -88,11 +90,12 @@ struct Case {
 };
 
 // Checks every built-in marker that is fully in view; returns how many were checked.
-int check_markers(const Case& k, int map_step) {
+int check_markers(const Case& k, int map_step, int column_step = 1) {
     const VideoFormat f = format(k.format);
     const tracking::CameraState cam = camera(k.pan, k.tilt, k.roll, k.hfov);
     Panorama& p = studio();
     p.set_map_step(map_step);
+    p.set_column_step(column_step);
     cv::Mat field;
     p.render(cam, f, k.parity, field);
     EXPECT_EQ(field.type(), CV_32FC3);
@@ -140,8 +143,63 @@ TEST(Panorama, MarkersLandWhereTheCameraProjectsThem) {
         for (int step : {8, 1}) {
             EXPECT_GE(check_markers(k, step), 1) << "no marker fully in view: pan " << k.pan << " tilt " << k.tilt;
         }
+        // Every other column sampled: the markers still land where the camera puts them.
+        EXPECT_GE(check_markers(k, 8, 2), 1) << "no marker fully in view: pan " << k.pan << " tilt " << k.tilt;
     }
     studio().set_map_step(8);
+    studio().set_column_step(1);
+}
+
+// column_step 2: the even columns are column_step 1's samples, each odd column the mean of its
+// neighbours, and the last column (even widths) its own sample. Widths even and odd, across the
+// seam, near the pole, at a grid step the stride divides, one it does not, and 1.
+TEST(Panorama, ColumnStepTwoSamplesTheEvenColumnsAndAveragesBetween) {
+    Panorama& p = studio();
+    for (const VideoFormat& f :
+         {format("1080i59.94"), test::test_format(1917, 64, true), test::test_format(1918, 64, false)}) {
+        for (const auto& cam :
+             {camera(180.0, 0.0, 0.0, 40.0), camera(37.0, 89.9, 3.0, 70.0), camera(-20.0, -30.0, 25.0, 5.0)}) {
+            for (const int step : {8, 3, 1}) {
+                p.set_map_step(step);
+                cv::Mat full;
+                cv::Mat half;
+                p.set_column_step(1);
+                p.render_planar(cam, f, 1, full);
+                p.set_column_step(2);
+                p.render_planar(cam, f, 1, half);
+                const int w = f.width;
+                double even_err = 0.0;
+                double odd_err = 0.0;
+                double last_err = 0.0;
+                double odd_vs_full = 0.0;
+                for (int r = 0; r < full.rows; ++r) {
+                    for (int ch = 0; ch < 3; ++ch) {
+                        const float* a = full.ptr<float>(r) + ch * w;
+                        const float* b = half.ptr<float>(r) + ch * w;
+                        for (int c = 0; c < w; c += 2) {
+                            even_err = std::max(even_err, static_cast<double>(std::abs(a[c] - b[c])));
+                        }
+                        for (int c = 1; c + 1 < w; c += 2) {
+                            odd_err =
+                                std::max(odd_err, std::abs(b[c] - 0.5 * (static_cast<double>(b[c - 1]) + b[c + 1])));
+                            odd_vs_full = std::max(odd_vs_full, static_cast<double>(std::abs(a[c] - b[c])));
+                        }
+                        last_err = std::max(last_err, static_cast<double>(std::abs(a[w - 1] - b[w - 1])));
+                    }
+                }
+                const std::string what = f.name + " step " + std::to_string(step);
+                EXPECT_LE(even_err, 1e-6) << what;
+                EXPECT_LE(odd_err, 1e-6) << what;
+                EXPECT_LE(last_err, 1e-6) << what;
+                // The odd columns really are interpolated, not sampled: they differ somewhere.
+                EXPECT_GT(odd_vs_full, 0.0) << what;
+            }
+        }
+    }
+    p.set_map_step(8);
+    p.set_column_step(1);
+    EXPECT_THROW(p.set_column_step(3), std::invalid_argument);
+    EXPECT_THROW(p.set_column_step(0), std::invalid_argument);
 }
 
 TEST(Panorama, BuiltinMarkersCoverTheBand) {
@@ -257,8 +315,9 @@ TEST(Panorama, SamplesAnAnalyticTexture) {
     }
     Panorama p(tex);
     const VideoFormat f = format("1080i59.94");
-    for (int step : {1, 8}) {
+    for (const auto& [step, column_step] : {std::pair{1, 1}, std::pair{8, 1}, std::pair{8, 2}}) {
         p.set_map_step(step);
+        p.set_column_step(column_step);
         for (int parity : {0, 1}) {
             const auto cam = camera(175.0, 25.0, 10.0, 60.0);
             cv::Mat field;
@@ -280,7 +339,7 @@ TEST(Panorama, SamplesAnAnalyticTexture) {
                     }
                 }
             }
-            EXPECT_LT(worst, 3e-4) << "step " << step << " parity " << parity;
+            EXPECT_LT(worst, 3e-4) << "step " << step << " column_step " << column_step << " parity " << parity;
         }
     }
 }

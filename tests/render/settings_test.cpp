@@ -22,6 +22,7 @@ TEST(RenderSettings, DefaultsWhenTablesAreAbsent) {
     EXPECT_TRUE(s.scene.background.image.empty());
     EXPECT_EQ(s.scene.background.width, 4096);
     EXPECT_EQ(s.scene.background.map_step, 8);
+    EXPECT_EQ(s.scene.background.column_step, 1);
     EXPECT_EQ(s.scene.background.width, d.scene.background.width);
     EXPECT_FLOAT_EQ(s.keyer.backing.g, d.keyer.backing.g);
     EXPECT_FLOAT_EQ(s.keyer.gain, 1.f);
@@ -74,6 +75,14 @@ TEST(RenderSettings, RejectsBadValues) {
     EXPECT_THROW(parse("[render.background]\nmap_step = 0\n"), config::ConfigError);
     EXPECT_THROW(parse("[render.background]\nmap_step = 65\n"), config::ConfigError);
     EXPECT_THROW(parse("[render.background]\nwidth = 1025\n"), config::ConfigError);
+    EXPECT_THROW(parse("[render.background]\ncolumn_step = 3\n"), config::ConfigError);
+    EXPECT_THROW(parse("[render.background]\ncolumn_step = 0\n"), config::ConfigError);
+    // Only the panorama samples every other column: the other sets refuse the key.
+    EXPECT_THROW(parse("[render.background]\ntype = \"gltf\"\nfile = \"a.glb\"\ncolumn_step = 2\n"),
+                 config::ConfigError);
+    EXPECT_THROW(parse("[render.background]\ntype = \"still\"\nstill = \"i.toml\"\ncolumn_step = 2\n"),
+                 config::ConfigError);
+    EXPECT_EQ(parse("[render.background]\ncolumn_step = 2\n").scene.background.column_step, 2);
     EXPECT_THROW(parse("[render.background]\ntype = \"cube\"\n"), config::ConfigError);
     EXPECT_THROW(parse("[render.background]\nmapstep = 4\n"), config::ConfigError);           // unknown key
     EXPECT_THROW(parse("[render.keyer]\nbacking = [0.3, 0.3, 0.3]\n"), config::ConfigError);  // not green
