@@ -54,6 +54,7 @@ foreach(folder core config tracking drivers render sinks sim daemon)
   endif()
 endforeach()
 add_subdirectory(tools)
+add_subdirectory(packaging)  # install rules and the Debian package (cpack)
 
 if(VSET_BUILD_TESTS)
   enable_testing()

@@ -13,6 +13,7 @@ packages=(
   libmodbus-dev libhidapi-dev libeigen3-dev libembree-dev libtinygltf-dev libcpp-httplib-dev
   python3-prometheus-client
   ffmpeg can-utils mbpoll
+  lintian dpkg-dev man-db
   qemu-system-x86 busybox-static cpio kmod linux-headers-amd64
 )
 

@@ -64,10 +64,26 @@ target_compile_definitions(test_kernel PRIVATE VSET_BINARY_DIR="${CMAKE_BINARY_D
 add_dependencies(test_kernel vsetd)
 gtest_discover_tests(test_kernel DISCOVERY_TIMEOUT 60 PROPERTIES LABELS kernel_guest)
 
-# The systemd unit, checked offline.
+# The systemd units, checked offline: the single daemon, one instance of the per-camera template,
+# and that the two differ only in the instance's names.
 add_test(NAME systemd_unit COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/check_unit.sh
-                                   ${CMAKE_SOURCE_DIR}/systemd/vsetd.service $<TARGET_FILE:vsetd>)
-set_tests_properties(systemd_unit PROPERTIES SKIP_RETURN_CODE 77 LABELS systemd)
+                                   ${CMAKE_SOURCE_DIR}/systemd/vsetd.service $<TARGET_FILE:vsetd>
+                                   ${CMAKE_SOURCE_DIR}/packaging/man)
+add_test(NAME systemd_template_unit COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/check_unit.sh
+                                            ${CMAKE_SOURCE_DIR}/systemd/vsetd@.service $<TARGET_FILE:vsetd>
+                                            ${CMAKE_SOURCE_DIR}/packaging/man cam1)
+add_test(NAME systemd_units_agree COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/units_agree.sh
+                                          ${CMAKE_SOURCE_DIR}/systemd/vsetd.service
+                                          ${CMAKE_SOURCE_DIR}/systemd/vsetd@.service)
+set_tests_properties(systemd_unit systemd_template_unit systemd_units_agree PROPERTIES SKIP_RETURN_CODE 77
+                     LABELS systemd)
+
+# The Debian package (packaging/): cpack from this build tree's install rules, then its fields,
+# files, lintian, man pages, and the units and maintainer scripts in a throwaway root. It needs the
+# programs built (CI builds everything first).
+add_test(NAME debian_package COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/packaging/check_package.sh
+                                     ${CMAKE_BINARY_DIR}/CPackConfig.cmake ${PROJECT_VERSION})
+set_tests_properties(debian_package PROPERTIES SKIP_RETURN_CODE 77 LABELS package TIMEOUT 300)
 add_subdirectory(fuzz)
 add_subdirectory(decode)
 
