@@ -43,19 +43,32 @@ dpkg-deb -x "$deb" "$root"
 dpkg-deb -e "$deb" "$work/control"
 
 # Every shared library a shipped program needs comes from a package in Depends: each NEEDED entry,
-# found through the dynamic linker's cache, owned (dpkg -S) by one of the packages listed there.
+# found through the dynamic linker's cache, owned (dpkg -S, one call for all) by one of them.
 # (No `producer | grep -q` in this script: with pipefail an early exit of the reader fails it.)
 ldconfig -p > "$work/ldcache"
+declare -A needed_by=()
 for program in "$root"/usr/bin/*; do
   for soname in $(readelf -d "$program" | sed -n -E 's/.*\(NEEDED\).*\[(.*)\]/\1/p'); do
-    path=$(awk -v s="$soname" '$1 == s { print $NF; exit }' "$work/ldcache")
-    owners=$(dpkg -S "$(readlink -f "$path")" 2>/dev/null || dpkg -S "*/$soname" 2>/dev/null || true)
-    owners=$(echo "$owners" | sed -E 's/: .*//; s/, /\n/g' | sed -E 's/:.*//' | sort -u | tr '\n' ' ')
-    found=no
-    for p in $owners; do [[ $dep_names == *" $p "* ]] && found=yes; done
-    [ $found = yes ] || fail "$(basename "$program") needs $soname (from: ${owners:-no package}) but Depends names none of them"
+    needed_by[$soname]+=" $(basename "$program")"
   done
 done
+# On a merged /usr the cache may name /lib/... where the package ships /usr/lib/... (or the other
+# way round): ask dpkg for both.
+mapfile -t paths < <(awk -v names=" ${!needed_by[*]} " 'index(names, " " $1 " ") { print $NF }' "$work/ldcache" |
+                     sed -E 'p; s|^/usr/lib/|/lib/|; t; s|^/lib/|/usr/lib/|' | sort -u)
+dpkg -S "${paths[@]}" > "$work/owners" 2> /dev/null || true
+failures_before=$failures
+for soname in "${!needed_by[@]}"; do
+  # "pkg1:amd64, pkg2:amd64: /dir/soname" -> the package names.
+  owners=$(awk -v s="$soname" -F': ' '{ n = split($2, p, "/") } p[n] == s { print $1 }' "$work/owners" |
+           sed -E 's/, /\n/g' | sed -E 's/:.*//' | sort -u | tr '\n' ' ')
+  owners=${owners% }
+  found=no
+  for p in $owners; do [[ $dep_names == *" $p "* ]] && found=yes; done
+  [ $found = yes ] ||
+    fail "${needed_by[$soname]# } need $soname (from: ${owners:-no package}) but Depends names none of its packages"
+done
+((failures == failures_before)) && echo "the programs need ${#needed_by[@]} libraries, each from a package in Depends"
 
 # --- Files -----------------------------------------------------------------------------------
 expected=(
