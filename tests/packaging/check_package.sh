@@ -2,8 +2,8 @@
 # Builds the Debian package from the build tree (cpack) and checks it without installing it on
 # this system: its fields and dependencies, files, conffiles and maintainer scripts; lintian; the
 # man pages; and, unpacked into a throwaway root, the units (they name installed files, verify and
-# keep their security score there), the shipped config (valid for the shipped vsetd), and the
-# real maintainer scripts run against that root (the user, the groups, /etc/vset's mode, purge).
+# keep their security score there) and the shipped config (valid for the shipped vsetd); then
+# dpkg installs it into another root, again over an edited conffile, and purges it.
 #   check_package.sh CPACK_CONFIG VERSION
 set -euo pipefail
 cpack_config=$1
@@ -169,33 +169,46 @@ for config in "$root"/etc/vset/vsetd.toml "$root"/usr/share/vset/examples/*.toml
   }
 done
 
-# The maintainer scripts as dpkg runs them for a root (DPKG_ROOT): a system's users and groups
-# (this one's, video and dialout among them), an empty statoverride database.
-mkdir -p "$root/var/lib/dpkg" "$root/var/lib/vset"
-: > "$root/var/lib/dpkg/statoverride"
-cp /etc/passwd /etc/group "$root/etc/"
-grep -q '^vset:' "$root/etc/passwd" && sed -i '/^vset:/d' "$root/etc/passwd" "$root/etc/group"
-export DPKG_ROOT=$root
-sh -e "$work/control/postinst" configure > "$work/postinst.txt" 2>&1 || { cat "$work/postinst.txt"; fail "postinst configure"; }
-sh -e "$work/control/postinst" configure "$version" > "$work/postinst.txt" 2>&1 ||
-  { cat "$work/postinst.txt"; fail "postinst configure again (upgrade)"; }
-IFS=: read -r _ _ uid gid _ home shell < <(grep '^vset:' "$root/etc/passwd") || fail "postinst made no user vset"
+# dpkg installs the package into another root, running the maintainer scripts there without a
+# chroot (--force-script-chrootless, which sets DPKG_ROOT): an empty database, this system's users
+# and groups (video and dialout among them); the libraries are this system's (--force-depends).
+inst=$work/installed
+mkdir -p "$inst/etc" "$inst/var/lib/dpkg/info" "$inst/var/lib/dpkg/updates" "$inst/var/lib/dpkg/triggers"
+touch "$inst/var/lib/dpkg/status" "$inst/var/lib/dpkg/available" "$inst/var/lib/dpkg/statoverride"
+cp /etc/passwd /etc/group "$inst/etc/"
+sed -i '/^vset:/d' "$inst/etc/passwd" "$inst/etc/group"
+dpkg_in_root() {
+  # No terminal: a conffile prompt would fail here rather than wait.
+  dpkg --root="$inst" --force-script-chrootless --force-depends --log=/dev/null "$@" < /dev/null \
+    > "$work/dpkg.txt" 2>&1 || { cat "$work/dpkg.txt"; fail "dpkg $*"; }
+}
+dpkg_in_root -i "$deb"
+IFS=: read -r _ _ uid gid _ home shell < <(grep '^vset:' "$inst/etc/passwd") || fail "the postinst made no user vset"
 echo "user vset: uid $uid gid $gid home $home shell $shell"
 [ "${uid:-0}" -gt 0 ] && [ "${uid:-0}" -lt 1000 ] || fail "vset is not a system user (uid ${uid:-none})"
 [ "$shell" = /usr/sbin/nologin ] || fail "vset's shell is $shell"
-[ "$(grep -c '^vset:' "$root/etc/passwd")" = 1 ] || fail "vset is in passwd more than once"
 for group in video dialout; do
-  grep -q -E "^$group:[^:]*:[0-9]+:(.*,)?vset(,|\$)" "$root/etc/group" || fail "vset is not in group $group"
+  grep -q -E "^$group:[^:]*:[0-9]+:(.*,)?vset(,|\$)" "$inst/etc/group" || fail "vset is not in group $group"
 done
-[ "$(stat -c '%a %u %g' "$root/etc/vset")" = "750 0 $gid" ] ||
-  fail "/etc/vset is $(stat -c '%a %u %g' "$root/etc/vset"), not 750 root vset"
-grep -q -x "root #$gid 750 /etc/vset" "$root/var/lib/dpkg/statoverride" ||
-  fail "no statoverride for /etc/vset: $(cat "$root/var/lib/dpkg/statoverride")"
-sh -e "$work/control/prerm" remove || fail "prerm remove"
-sh -e "$work/control/postrm" purge || fail "postrm purge"
-[ -s "$root/var/lib/dpkg/statoverride" ] && fail "purge left the statoverride"
-[ -e "$root/var/lib/vset" ] && fail "purge left /var/lib/vset"
-unset DPKG_ROOT
+[ "$(stat -c '%a %u %g' "$inst/etc/vset")" = "750 0 $gid" ] ||
+  fail "/etc/vset is $(stat -c '%a %u %g' "$inst/etc/vset"), not 750 root vset"
+grep -q -x "root #$gid 750 /etc/vset" "$inst/var/lib/dpkg/statoverride" ||
+  fail "no statoverride for /etc/vset: $(cat "$inst/var/lib/dpkg/statoverride")"
+# An edited conffile is kept when the package is installed again (an upgrade, for dpkg's conffile
+# logic: the package's copy did not change, the administrator's did), without a prompt; the
+# postinst's second run (configure with the old version) changes nothing.
+echo "# edited by the administrator" >> "$inst/etc/vset/vsetd.toml"
+dpkg_in_root -i "$deb"
+[ "$(tail -n 1 "$inst/etc/vset/vsetd.toml")" = "# edited by the administrator" ] || fail "the upgrade replaced the edited conffile"
+[ "$(grep -c '^vset:' "$inst/etc/passwd")" = 1 ] || fail "vset is in passwd more than once"
+[ "$(stat -c '%a %u %g' "$inst/etc/vset")" = "750 0 $gid" ] || fail "/etc/vset's mode changed on the upgrade"
+# Purge: the statoverride, the config and the daemons' state go; the user stays.
+mkdir -p "$inst/var/lib/vset/cam1"
+dpkg_in_root --purge vset
+[ -s "$inst/var/lib/dpkg/statoverride" ] && fail "purge left the statoverride"
+[ -e "$inst/etc/vset" ] && fail "purge left /etc/vset"
+[ -e "$inst/var/lib/vset" ] && fail "purge left /var/lib/vset"
+[ -e "$inst/usr/bin/vsetd" ] && fail "purge left /usr/bin/vsetd"
 
 if ((failures)); then
   echo "$failures check(s) failed"
