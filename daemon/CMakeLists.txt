@@ -1,5 +1,7 @@
 vset_library(vset_daemon daemon)
 target_link_libraries(vset_daemon PUBLIC vset_drivers vset_render vset_sinks vset_sim PkgConfig::SYSTEMD)
+# Live adjustments copy and rewrite the config's tables (daemon/live_control.hpp).
+target_link_libraries(vset_daemon PRIVATE tomlplusplus::tomlplusplus)
 # The status interface (daemon/control_server.hpp): cpp-httplib's server; its JSON is nlohmann's.
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 find_package(nlohmann_json REQUIRED)

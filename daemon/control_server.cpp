@@ -5,6 +5,7 @@
 #include <sys/un.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -49,8 +50,8 @@ void clear_stale_socket(const std::string& path) {
 }  // namespace
 
 ControlServer::ControlServer(const ControlSettings& settings, const Studio& studio, const StatusBoard& board,
-                             const LatencyMonitor* latency)
-    : settings_(settings), studio_(studio), board_(board), latency_(latency), started_(now_monotonic()) {
+                             const LatencyMonitor* latency, LiveControl* live)
+    : settings_(settings), studio_(studio), board_(board), latency_(latency), live_(live), started_(now_monotonic()) {
     history_.resize(studio_.sources.size());
 }
 
@@ -89,6 +90,7 @@ void ControlServer::start() {
     s.Get("/metrics", [this](const httplib::Request&, httplib::Response& res) {
         res.set_content(prometheus_text(snapshot()), "text/plain; version=0.0.4; charset=utf-8");
     });
+    register_control_routes(s);
     s.set_error_handler([](const httplib::Request&, httplib::Response& res) {
         if (res.body.empty()) {
             res.set_content(
@@ -136,8 +138,43 @@ void ControlServer::start() {
     }
     stop_ = false;
     sampler_ = std::thread([this] { sampler_loop(); });
-    log::notice("control: serving /status and /metrics on " + bound_.text() +
-                (settings_.token.empty() ? "" : " (bearer token required)"));
+    log::notice(std::string("control: serving /status, /metrics") + (live_ ? ", /control" : "") + " on " +
+                bound_.text() + (settings_.token.empty() ? "" : " (bearer token required)"));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Live adjustments (daemon/live_control.hpp)
+
+void ControlServer::register_control_routes(httplib::Server& s) {
+    if (!live_) {
+        return;
+    }
+    const auto reply = [](httplib::Response& res, const LiveResult& r) {
+        res.status = r.status;
+        res.set_content(r.body.dump(2) + "\n", "application/json");
+    };
+    s.Get("/control", [this, reply](const httplib::Request&, httplib::Response& res) { reply(res, live_->list()); });
+    s.Get(R"(/control/([^/]+))", [this, reply](const httplib::Request& req, httplib::Response& res) {
+        reply(res, live_->get(req.matches[1]));
+    });
+    // The body: {"value": V} or V alone, V a JSON number or array of numbers.
+    s.Post(R"(/control/([^/]+))", [this, reply](const httplib::Request& req, httplib::Response& res) {
+        const std::string key = req.matches[1];
+        nlohmann::json body = nlohmann::json::parse(req.body, nullptr, false);
+        if (body.is_discarded()) {
+            reply(res, {400, {{"error", key + ": the body is not JSON (send {\"value\": 1.2})"}}});
+            return;
+        }
+        if (body.is_object()) {
+            if (!body.contains("value")) {
+                reply(res, {400, {{"error", key + ": the body has no \"value\""}}});
+                return;
+            }
+            body = body.at("value");
+        }
+        reply(res, live_->set(key, body));
+    });
+    s.Post("/save", [this, reply](const httplib::Request&, httplib::Response& res) { reply(res, live_->save()); });
 }
 
 void ControlServer::stop() {
@@ -222,6 +259,29 @@ StatusSnapshot ControlServer::snapshot() const {
     }
     for (const auto& o : studio_.tracking_outputs) {
         s.tracking_outputs.push_back({o->name(), o->health()});
+    }
+    if (live_) {
+        const LiveControl::View v = live_->view();
+        ControlView c;
+        c.accepted = v.accepted;
+        c.rejected = v.rejected;
+        c.applied = v.applied;
+        c.saves = v.saves;
+        c.can_save = v.can_save;
+        for (const auto& [key, value] : v.values) {
+            ControlValueView cv;
+            cv.key = key;
+            if (value.is_array()) {
+                for (const auto& e : value) {
+                    cv.value.push_back(e.get<double>());
+                }
+            } else {
+                cv.value.push_back(value.get<double>());
+            }
+            cv.saved = std::find(v.unsaved.begin(), v.unsaved.end(), key) == v.unsaved.end();
+            c.values.push_back(std::move(cv));
+        }
+        s.control = std::move(c);
     }
     return s;
 }

@@ -2,6 +2,13 @@
 // threads, bound to loopback or a Unix socket by default, serving
 //   GET /status   the StatusSnapshot as JSON (docs/status.md)
 //   GET /metrics  the same in the Prometheus text format
+// and, with a LiveControl (daemon/live_control.hpp), the live adjustments:
+//   GET  /control        every adjustable key, its value, whether it is saved
+//   GET  /control/KEY    one key ("render.keyer.gain")
+//   POST /control/KEY    {"value": 1.2}: validated as the config validates it (400 with the key and
+//                        the allowed range, 404 for a key that is not adjustable), applied by the
+//                        field loop from the next field
+//   POST /save           write the changes back to the config (and scene) file (409: built in)
 // from the latest status the field loop published (daemon/status_snapshot.hpp) and the devices'
 // own health, never touching the field loop. Exposure beyond loopback needs `token`; with a
 // token every request needs "Authorization: Bearer <token>" (401 otherwise).
@@ -19,6 +26,7 @@
 
 #include "core/time.hpp"
 #include "daemon/control_settings.hpp"
+#include "daemon/live_control.hpp"
 #include "daemon/status_snapshot.hpp"
 
 namespace httplib {
@@ -35,9 +43,9 @@ public:
     static constexpr double kSampleIntervalS = 0.25;  // sample counts for the rates taken this often
     static constexpr double kRateWindowS = 2.0;       // sample rates over this long
 
-    // `studio`, `board` and `latency` (may be null) must outlive the server.
+    // `studio`, `board`, `latency` and `live` (both may be null) must outlive the server.
     ControlServer(const ControlSettings& settings, const Studio& studio, const StatusBoard& board,
-                  const LatencyMonitor* latency);
+                  const LatencyMonitor* latency, LiveControl* live = nullptr);
     ~ControlServer();
     ControlServer(const ControlServer&) = delete;
     ControlServer& operator=(const ControlServer&) = delete;
@@ -54,6 +62,8 @@ public:
     StatusSnapshot snapshot() const;
 
 private:
+    // The live-adjustment endpoints (none without a LiveControl).
+    void register_control_routes(httplib::Server& s);
     void sample_rates();
     void sampler_loop();
 
@@ -61,6 +71,7 @@ private:
     const Studio& studio_;
     const StatusBoard& board_;
     const LatencyMonitor* latency_;
+    LiveControl* live_;
     MonoInstant started_;
     ControlAddress bound_;
     std::unique_ptr<httplib::Server> server_;

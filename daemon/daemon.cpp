@@ -3,11 +3,14 @@
 #include <csignal>
 #include <cstdio>
 #include <exception>
+#include <fstream>
+#include <sstream>
 
 #include "config/reader.hpp"
 #include "core/log.hpp"
 #include "daemon/control_server.hpp"
 #include "daemon/field_loop.hpp"
+#include "daemon/live_control.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/source_monitor.hpp"
 #include "sinks/y4m.hpp"
@@ -117,6 +120,20 @@ void print_latency(FieldLoop& loop) {
     std::fflush(stdout);
 }
 
+// The live adjustments start from the text the daemon read (the built-in config's, or the
+// file's) and save back only to that file.
+std::unique_ptr<LiveControl> make_live_control(const Studio& studio, const std::string& config_file,
+                                               LiveMailbox& mailbox) {
+    std::string text(embedded_default_config());
+    if (!config_file.empty()) {
+        std::ifstream in(config_file, std::ios::binary);
+        std::ostringstream ss;
+        ss << in.rdbuf();
+        text = ss.str();
+    }
+    return std::make_unique<LiveControl>(studio, std::move(text), config_file, mailbox);
+}
+
 }  // namespace
 
 Studio load_config(const std::string& path, const LoadOptions& options) {
@@ -179,9 +196,18 @@ int run_daemon(const Options& options) {
         return kExitConfig;
     }
     std::unique_ptr<ControlServer> control;
+    LiveMailbox mailbox;  // live adjustments, control server -> field loop
+    std::unique_ptr<LiveControl> live;
     if (studio.control.enabled) {
         loop->publish_status_to(&board, Duration::from_seconds(studio.control.publish_interval_s));
-        control = std::make_unique<ControlServer>(studio.control, studio, board, loop->latency());
+        try {
+            live = make_live_control(studio, options.config_file, mailbox);
+        } catch (const std::exception& e) {
+            log::error(e.what());
+            return kExitConfig;
+        }
+        loop->take_live_settings_from(&mailbox, live->initial());
+        control = std::make_unique<ControlServer>(studio.control, studio, board, loop->latency(), live.get());
     }
     log::notice("starting: " + describe(studio));
     // Open everything before the first field; any failure names the device and stops here.

@@ -164,6 +164,9 @@ void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
         if (reload.exchange(false)) {
             log::warning("SIGHUP: live reload is not implemented yet; restart the service to apply a new config");
         }
+        if (mailbox_ && mailbox_->take(adjust_)) {  // one atomic load unless a change waits
+            apply_live();
+        }
         sleep_until(field.instant);
         const MonoInstant wake = now_monotonic();
         process_field(tick, wake);
@@ -333,7 +336,12 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
         auto& source = studio_.sources[i];
         drained_.clear();
         source->drain(drained_);
-        const Duration correction = latency_ ? latency_->correction(i) : Duration{0};
+        Duration correction = latency_ ? latency_->correction(i) : Duration{0};
+        // A live latency_ms: the driver stamped with the configured one, so move the stamps by the
+        // difference (t = receive - latency).
+        if (mailbox_ && i < adjust_.latency.size() && i < studio_.configured_latency.size()) {
+            correction = correction + (adjust_.latency[i] - studio_.configured_latency[i]);
+        }
         for (const auto& raw : drained_) {
             const tracking::TrackingSample* sp = &raw;
             if (correction.ns != 0) {  // an applied latency estimate
@@ -477,6 +485,26 @@ void FieldLoop::publish_status_to(StatusBoard* board, Duration every) {
     fill_status(s, true);
 }
 
+void FieldLoop::take_live_settings_from(LiveMailbox* mailbox, const LiveSettings& initial) {
+    mailbox_ = mailbox;
+    adjust_ = initial;
+}
+
+void FieldLoop::apply_live() {
+    if (adjust_.keyer_changed) {
+        compositor_.set_keyer(adjust_.keyer);
+    }
+    if (adjust_.quality_changed && !adjust_.ladder.empty()) {
+        // The ladder comes built; the old one goes back through the mailbox to the control side.
+        ladder_.swap(adjust_.ladder);
+        governor_ = render::FieldBudgetGovernor(studio_.render.budget,
+                                                Duration::from_seconds(1.0 / studio_.format.field_rate().value()),
+                                                static_cast<int>(ladder_.size()));
+        compositor_.set_quality(ladder_.front());
+    }
+    mailbox_->applied(adjust_.sequence);
+}
+
 void FieldLoop::fill_status(FieldLoopStatus& s, bool texts) const {
     s.published = now_monotonic();
     s.delivered = stats_.delivered;
@@ -515,6 +543,7 @@ void FieldLoop::fill_status(FieldLoopStatus& s, bool texts) const {
         s.fusion_counters = fusion_->counters();
     }
     s.level = governor_.level();
+    s.levels = static_cast<int>(ladder_.size());  // a live quality change rebuilds the ladder
     s.level_name = ladder_[static_cast<std::size_t>(s.level)].name;
     s.steps_down = governor_.steps_down();
     s.steps_up = governor_.steps_up();

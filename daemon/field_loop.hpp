@@ -14,6 +14,7 @@
 #include "core/histogram.hpp"
 #include "core/image.hpp"
 #include "core/time.hpp"
+#include "daemon/live_control.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/status_snapshot.hpp"
 #include "daemon/studio.hpp"
@@ -62,6 +63,10 @@ public:
     // without waiting (StatusBoard::try_publish); the passes' texts with the STATUS= line. Null:
     // none. `board` must outlive the loop.
     void publish_status_to(StatusBoard* board, Duration every);
+    // From the next run(): live adjustments (daemon/live_control.hpp) are taken from `mailbox`
+    // once per field, between fields, without waiting; `initial` is what the loop runs with until
+    // the first (the config's settings). Null: none. `mailbox` must outlive the loop.
+    void take_live_settings_from(LiveMailbox* mailbox, const LiveSettings& initial);
 
 private:
     // What the camera of one field came from, for the field log and the counters.
@@ -80,6 +85,9 @@ private:
     // Everything that changes per field into `s` (no allocation once its strings have grown);
     // `texts`: also the passes' and the background's status texts (which allocate).
     void fill_status(FieldLoopStatus& s, bool texts) const;
+    // A change taken from the mailbox into adjust_: the keyer, the quality ladder (the governor
+    // starts over at its level 0); the latencies are read by process_field.
+    void apply_live();
 
     Studio& studio_;
     Notifier& notifier_;
@@ -108,6 +116,8 @@ private:
     FieldStats stats_;
     std::FILE* field_log_ = nullptr;
     StatusBoard* board_ = nullptr;
+    LiveMailbox* mailbox_ = nullptr;
+    LiveSettings adjust_;  // the live adjustments in force (latency: per source, replacing latency_ms)
     Duration publish_every_{0};
 };
 

@@ -222,6 +222,26 @@ json sink_json(const SinkView& s) {
 
 }  // namespace
 
+namespace {
+
+json control_json(const std::optional<ControlView>& c) {
+    if (!c) {
+        return nullptr;
+    }
+    json values = json::object();
+    json unsaved = json::array();
+    for (const ControlValueView& v : c->values) {
+        values[v.key] = v.value.size() == 1 ? json(v.value[0]) : json(v.value);
+        if (!v.saved) {
+            unsaved.push_back(v.key);
+        }
+    }
+    return {{"can_save", c->can_save}, {"accepted", c->accepted}, {"rejected", c->rejected}, {"applied", c->applied},
+            {"saves", c->saves},       {"unsaved", unsaved},      {"values", values}};
+}
+
+}  // namespace
+
 nlohmann::ordered_json status_json(const StatusSnapshot& s) {
     const FieldLoopStatus& l = s.loop;
     json j;
@@ -294,6 +314,7 @@ nlohmann::ordered_json status_json(const StatusSnapshot& s) {
                            {"events", counts_json(o.health.events)}});
     }
     j["tracking_outputs"] = outputs;
+    j["control"] = control_json(s.control);
     return j;
 }
 
@@ -592,6 +613,25 @@ std::string prometheus_text(const StatusSnapshot& s) {
         for (const TrackingOutputView& v : s.tracking_outputs) {
             for (const auto& [reason, n] : v.health.dropped) {
                 dropped.sample(u(n), {{"output", v.name}, {"reason", reason}});
+            }
+        }
+    }
+    if (s.control) {
+        const ControlView& c = *s.control;
+        Family(o, "vset_control_changes_total", "counter", "Live adjustments asked for, by result.")
+            .sample(u(c.accepted), {{"result", "accepted"}})
+            .sample(u(c.rejected), {{"result", "rejected"}});
+        Family(o, "vset_control_applied", "gauge", "The number of the last live adjustment the field loop applied.")
+            .sample(u(c.applied));
+        Family values(o, "vset_control_value", "gauge",
+                      "Each live-adjustable setting's value now (colours by channel).");
+        for (const ControlValueView& v : c.values) {
+            if (v.value.size() == 1) {
+                values.sample(v.value[0], {{"key", v.key}});
+            } else {
+                for (std::size_t i = 0; i < v.value.size(); ++i) {
+                    values.sample(v.value[i], {{"key", v.key}, {"channel", std::to_string(i)}});
+                }
             }
         }
     }

@@ -9,7 +9,8 @@
 // server's thread. Rendering is a pure function of a StatusSnapshot, so tests render a known one.
 //
 // The JSON schema (docs/status.md has it with every key) groups: "daemon", "video", "fields",
-// "tracking", "genlock", "fusion", "render", "sources", "input", "sinks", "tracking_outputs".
+// "tracking", "genlock", "fusion", "render", "sources", "input", "sinks", "tracking_outputs",
+// "control".
 #pragma once
 
 #include <cstdint>
@@ -114,6 +115,18 @@ struct InputView {
     drivers::VideoInputHealth health;
 };
 
+// The live adjustments (daemon/live_control.hpp): every adjustable key's value now.
+struct ControlValueView {
+    std::string key;
+    std::vector<double> value;  // one number, or three for a colour
+    bool saved = true;          // as in the file (or changed and saved since)
+};
+struct ControlView {
+    std::vector<ControlValueView> values;
+    std::uint64_t accepted = 0, rejected = 0, applied = 0, saves = 0;  // applied: by the field loop
+    bool can_save = false;                                             // false: the built-in config
+};
+
 struct StatusSnapshot {
     std::string version;  // PROJECT_VERSION
     std::string config;   // the config file ("" : built in)
@@ -125,6 +138,7 @@ struct StatusSnapshot {
     std::optional<InputView> input;
     std::vector<SinkView> sinks;
     std::vector<TrackingOutputView> tracking_outputs;
+    std::optional<ControlView> control;  // when the server offers live adjustments
 };
 
 // "ok" | "degraded" | "down" (SourceView::verdict) from the health, the sample's age and the

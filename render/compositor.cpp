@@ -105,8 +105,9 @@ FieldCompositor::FieldCompositor(const RenderSettings& settings, const VideoForm
       passes_(std::move(passes)),
       set_passes_(build_set_passes(settings.scene, format, source_ && source_->takes_lens_distortion())) {
     if (settings.keyer.type != KeyerType::linear) {
-        row_keyer_ = make_keyer(settings.keyer, format.matrix,
-                                clean_plate != nullptr ? clean_plate : settings.clean_plate.get());
+        plate_owner_ = clean_plate != nullptr ? nullptr : settings.clean_plate;
+        clean_plate_ = clean_plate != nullptr ? clean_plate : settings.clean_plate.get();
+        row_keyer_ = make_keyer(settings.keyer, format.matrix, clean_plate_);
     }
     if (format.width <= 0 || format.width % 2 != 0 || format.field_height() <= 0) {
         throw std::invalid_argument("compositor: format " + format.name + " needs an even width and rows");
@@ -315,6 +316,13 @@ void FieldCompositor::set_quality(const QualityLevel& level) {
         }
     }
     update_foreground_step();
+}
+
+void FieldCompositor::set_keyer(const KeyerSettings& settings) {
+    keyer_ = LinearKeyer(settings, format_.matrix);
+    if (row_keyer_) {
+        row_keyer_ = make_keyer(settings, format_.matrix, clean_plate_);
+    }
 }
 
 const cv::Mat& FieldCompositor::background() const {

@@ -70,6 +70,10 @@ public:
     // Renders from the next field on at `level` of the field budget's ladder (between fields:
     // a pass that changes is rebuilt here, so this may allocate).
     void set_quality(const QualityLevel& level);
+    // Keys from the next field on with `settings` (already validated: keyer_settings_from), of the
+    // same keyer type as built; the clean plate stays the one given at construction. Between
+    // fields: the binary or clean-plate keyer is rebuilt here (allocates once).
+    void set_keyer(const KeyerSettings& settings);
 
 private:
     // Key into rows, run the passes, then composite; otherwise the fused linear key-and-over.
@@ -79,7 +83,9 @@ private:
     std::unique_ptr<Background> source_;
     LinearKeyer keyer_;
     RowCodec codec_;
-    std::unique_ptr<Keyer> row_keyer_;  // binary or clean plate; null: the linear keyer_ (fused)
+    std::unique_ptr<Keyer> row_keyer_;               // binary or clean plate; null: the linear keyer_ (fused)
+    std::shared_ptr<const CleanPlate> plate_owner_;  // keeps clean_plate_ alive when it came from the settings
+    const CleanPlate* clean_plate_ = nullptr;        // the row keyer's plate, for set_keyer()
     RowPasses passes_;
     SetPasses set_passes_;
     mutable cv::Mat background_;

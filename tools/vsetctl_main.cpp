@@ -1,12 +1,17 @@
-// vsetctl: the running daemon's status from its control interface ([control], GET /status).
+// vsetctl: the running daemon's status from its control interface ([control], GET /status), and
+// its live adjustments (POST /control/KEY, POST /save; daemon/live_control.hpp).
 //
 //   vsetctl [--connect ADDR] [--token T] [--json] [--timeout S] status | sources | get PATH
+//   vsetctl [...] set KEY VALUE | save
 //
 // ADDR is what [control] listen says ("127.0.0.1:8787", "[::1]:8787", "unix:/run/vset/vsetd.sock";
 // default $VSET_CONNECT, else 127.0.0.1:8787); the token defaults to $VSET_TOKEN. PATH is a dotted
 // path into the status JSON (docs/status.md): "fields.delivered", "sources.head.rate_hz" (an array
-// element by its "name" or its index), "genlock". Exit codes: 0; 1 no such path or an HTTP error;
-// 64 usage; 69 the daemon is not reachable; 77 the token is missing or wrong.
+// element by its "name" or its index), "genlock", or a live-adjustable key ("render.keyer.gain",
+// "source.head.latency_ms": its value now). VALUE is JSON: 1.2, [0.06, 0.42, 0.09]. Exit codes: 0;
+// 1 no such path or key, or an HTTP error; 64 usage; 65 the daemon refused the value (its message
+// names the key and the allowed range); 69 the daemon is not reachable; 77 the token is missing or
+// wrong.
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -23,6 +28,7 @@ namespace {
 using nlohmann::ordered_json;
 
 constexpr int kExitUsage = 64;
+constexpr int kExitDataErr = 65;
 constexpr int kExitUnavailable = 69;
 constexpr int kExitNoPermission = 77;
 
@@ -31,7 +37,10 @@ void usage(std::FILE* to) {
         "usage: vsetctl [--connect ADDR] [--token TOKEN] [--json] [--timeout S] COMMAND\n"
         "  status       the daemon at a glance: fields, timing, genlock, fusion, budget, devices\n"
         "  sources      one line per tracking source: health, state, rate, last sample, rejections\n"
-        "  get PATH     one value of the status JSON by dotted path (fields.delivered, sources.head.rate_hz)\n"
+        "  get PATH     one value of the status JSON by dotted path (fields.delivered, sources.head.rate_hz),\n"
+        "               or a live-adjustable key's value (render.keyer.gain)\n"
+        "  set KEY VAL  change a live-adjustable key now (VAL is JSON: 1.2, [0.06, 0.42, 0.09])\n"
+        "  save         write the changes made with set back to the config (and scene) file\n"
         "ADDR: HOST:PORT, [IPV6]:PORT or unix:/path ([control] listen; default $VSET_CONNECT or 127.0.0.1:8787)\n"
         "TOKEN: [control] token (default $VSET_TOKEN)\n",
         to);
@@ -187,6 +196,74 @@ const ordered_json* lookup(const ordered_json& root, std::string_view path) {
     return at;
 }
 
+// ---------------------------------------------------------------------------------------------
+// Live adjustments: set and save (POST), and get for a live key (from the status's "control").
+
+// The value of a live-adjustable key in the status, or null.
+const ordered_json* live_value(const ordered_json& status, const std::string& key) {
+    const auto c = status.find("control");
+    if (c == status.end() || !c->is_object()) {
+        return nullptr;
+    }
+    const auto& values = c->at("values");
+    const auto it = values.find(key);
+    return it == values.end() ? nullptr : &*it;
+}
+
+// POST /control/KEY or /save; prints the daemon's answer. Returns the exit code.
+int change(httplib::Client& client, const httplib::Headers& headers, const std::vector<std::string>& args, bool as_json,
+           const std::string& where) {
+    std::string path = "/save";
+    std::string body;
+    if (args[0] == "set") {
+        path = "/control/" + args[1];
+        // JSON when it parses (numbers, arrays); otherwise as a string, which the daemon's reader
+        // then refuses with its own message.
+        ordered_json v = ordered_json::parse(args[2], nullptr, false);
+        body = ordered_json{{"value", v.is_discarded() ? ordered_json(args[2]) : v}}.dump();
+    }
+    const httplib::Result res = client.Post(path, headers, body, "application/json");
+    if (!res) {
+        std::fprintf(stderr, "vsetctl: cannot reach vsetd at %s (%s); is it running, with a [control] table?\n",
+                     where.c_str(), httplib::to_string(res.error()).c_str());
+        return kExitUnavailable;
+    }
+    if (res->status == 401) {
+        std::fprintf(stderr, "vsetctl: vsetd at %s wants its token (--token or VSET_TOKEN)\n", where.c_str());
+        return kExitNoPermission;
+    }
+    const ordered_json j = ordered_json::parse(res->body, nullptr, false);
+    if (res->status != 200) {
+        const std::string why =
+            j.is_object() && j.contains("error") ? str(j.at("error")) : "HTTP " + std::to_string(res->status);
+        std::fprintf(stderr, "vsetctl: %s\n", why.c_str());
+        return res->status == 400 ? kExitDataErr : 1;
+    }
+    if (as_json || j.is_discarded()) {
+        std::printf("%s\n", as_json ? j.dump(2).c_str() : res->body.c_str());
+    } else if (args[0] == "set") {
+        std::printf("%s = %s (change %s; not saved: vsetctl save writes it to the config)\n", str(j.at("key")).c_str(),
+                    j.at("value").dump().c_str(), j.at("sequence").dump().c_str());
+    } else {
+        for (const auto& f : j.at("files")) {
+            std::printf("saved %s to %s\n", names(j.at("saved")).c_str(), str(f).c_str());
+        }
+        if (j.at("files").empty()) {
+            std::printf("nothing to save\n");
+        }
+    }
+    return 0;
+}
+
+bool valid_command(const std::vector<std::string>& args) {
+    if (args.empty()) {
+        return false;
+    }
+    const std::string& c = args[0];
+    return ((c == "status" || c == "sources" || c == "save") && args.size() == 1) || (c == "get" && args.size() == 2) ||
+           (c == "set" && args.size() == 3);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -225,8 +302,7 @@ int main(int argc, char** argv) {
             args.push_back(a);
         }
     }
-    if (args.empty() || !(args[0] == "status" || args[0] == "sources" || args[0] == "get") ||
-        (args[0] == "get") != (args.size() == 2) || args.size() > 2) {
+    if (!valid_command(args)) {
         usage(stderr);
         return kExitUsage;
     }
@@ -250,6 +326,9 @@ int main(int argc, char** argv) {
     if (!token.empty()) {
         headers.emplace("Authorization", "Bearer " + token);
     }
+    if (args[0] == "set" || args[0] == "save") {
+        return change(*client, headers, args, as_json, address->text());
+    }
     const httplib::Result res = client->Get("/status", headers);
     if (!res) {
         std::fprintf(stderr, "vsetctl: cannot reach vsetd at %s (%s); is it running, with a [control] table?\n",
@@ -270,7 +349,8 @@ int main(int argc, char** argv) {
     try {
         j = ordered_json::parse(res->body);
         if (args[0] == "get") {
-            const ordered_json* v = lookup(j, args[1]);
+            const ordered_json* v = live_value(j, args[1]);
+            v = v ? v : lookup(j, args[1]);
             if (!v) {
                 std::fprintf(stderr, "vsetctl: the status has no \"%s\" (see docs/status.md)\n", args[1].c_str());
                 return 1;

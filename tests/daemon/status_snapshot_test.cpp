@@ -275,7 +275,8 @@ TEST(StatusJson, KnownSnapshotParsesBack) {
         order.push_back(item.key());
     }
     EXPECT_EQ(order, (std::vector<std::string>{"daemon", "video", "fields", "tracking", "genlock", "fusion", "render",
-                                               "sources", "input", "sinks", "tracking_outputs"}));
+                                               "sources", "input", "sinks", "tracking_outputs", "control"}));
+    EXPECT_TRUE(j["control"].is_null()) << "no live adjustments in this snapshot";
     EXPECT_EQ(j["daemon"]["pid"], 42);
     EXPECT_EQ(j["daemon"]["config"], "/etc/vset/vsetd.toml");
     EXPECT_EQ(j["video"]["format"], "1080i59.94");

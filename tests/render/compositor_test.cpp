@@ -513,6 +513,61 @@ TEST(CompositorPipeline, TheBinaryKeyerCutsTheMatteToZeroOrOne) {
     EXPECT_TRUE(grey == 0 || grey == 255);
 }
 
+// set_keyer (the daemon's live adjustment): from the next field the compositor keys exactly as
+// one built with the new settings, bit for bit.
+void expect_same_field(FieldCompositor& changed, const RenderSettings& built_with, const VideoField& live) {
+    FieldCompositor fresh(built_with, fmt("720p59.94"), flat_background());
+    VideoField out_a, out_b;
+    cv::Mat matte_a, matte_b;
+    changed.process(live, any_camera(), out_a, matte_a);
+    fresh.process(live, any_camera(), out_b, matte_b);
+    EXPECT_EQ(cv::norm(matte_a, matte_b, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(out_a.image.y, out_b.image.y, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(out_a.image.cb, out_b.image.cb, cv::NORM_INF), 0.0);
+    EXPECT_EQ(cv::norm(out_a.image.cr, out_b.image.cr, cv::NORM_INF), 0.0);
+}
+
+TEST(CompositorPipeline, ALiveLinearKeyerChangeKeysLikeACompositorBuiltWithIt) {
+    const VideoFormat f = fmt("720p59.94");
+    RenderSettings s = default_render_settings();
+    FieldCompositor comp(s, f, flat_background());
+    const VideoField live = live_field(f, 0, squares(s.keyer));
+    VideoField out;
+    cv::Mat matte;
+    comp.process(live, any_camera(), out, matte);
+    const std::uint8_t grey_before = matte.at<std::uint8_t>(200, 1200);
+    EXPECT_NEAR(grey_before, 128, 3);  // half transparent
+    // Matte levels that make the half-transparent grey opaque (its raw alpha 0.5 >= white_clip).
+    RenderSettings changed = s;
+    changed.keyer.black_clip = 0.3f;
+    changed.keyer.white_clip = 0.5f;
+    changed.keyer.spill = 0.25f;
+    comp.set_keyer(changed.keyer);
+    comp.process(live, any_camera(), out, matte);
+    EXPECT_EQ(matte.at<std::uint8_t>(200, 1200), 255);
+    expect_same_field(comp, changed, live);
+}
+
+TEST(CompositorPipeline, ALiveBinaryThresholdChangeMovesTheCut) {
+    const VideoFormat f = fmt("720p59.94");
+    RenderSettings s = default_render_settings();
+    s.keyer.type = KeyerType::binary;
+    s.keyer.threshold = 0.3f;  // the grey's colour difference (half the screen's) is past it: screen
+    FieldCompositor comp(s, f, flat_background());
+    const VideoField live = live_field(f, 0, squares(s.keyer));
+    VideoField out;
+    cv::Mat matte;
+    comp.process(live, any_camera(), out, matte);
+    EXPECT_EQ(matte.at<std::uint8_t>(200, 1200), 0);
+    RenderSettings changed = s;
+    changed.keyer.threshold = 0.7f;  // now it is short of it: talent
+    comp.set_keyer(changed.keyer);
+    comp.process(live, any_camera(), out, matte);
+    EXPECT_EQ(matte.at<std::uint8_t>(200, 1200), 255);
+    EXPECT_EQ(matte.at<std::uint8_t>(20, 20), 0);
+    expect_same_field(comp, changed, live);
+}
+
 TEST(CompositorPipeline, TheCleanPlateKeyerNeedsAPlate) {
     RenderSettings s = default_render_settings();
     s.keyer.type = KeyerType::clean_plate;
