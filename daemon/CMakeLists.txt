@@ -16,5 +16,12 @@ file(READ ${embedded_config} VSET_EMBEDDED_CONFIG_TEXT)
 configure_file(embedded_config.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/embedded_config.cpp @ONLY)
 target_sources(vset_daemon PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/embedded_config.cpp)
 
+# The operator page (GET /), compiled in the same way: plain HTML, CSS and JS, no build step.
+set(operator_page ${CMAKE_CURRENT_SOURCE_DIR}/operator_page.html)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${operator_page})
+file(READ ${operator_page} VSET_OPERATOR_PAGE_TEXT)
+configure_file(operator_page.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/operator_page.cpp @ONLY)
+target_sources(vset_daemon PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/operator_page.cpp)
+
 add_executable(vsetd vsetd_main.cpp)
 target_link_libraries(vsetd PRIVATE vset_daemon vset_warnings)

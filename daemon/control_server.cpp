@@ -50,8 +50,14 @@ void clear_stale_socket(const std::string& path) {
 }  // namespace
 
 ControlServer::ControlServer(const ControlSettings& settings, const Studio& studio, const StatusBoard& board,
-                             const LatencyMonitor* latency, LiveControl* live)
-    : settings_(settings), studio_(studio), board_(board), latency_(latency), live_(live), started_(now_monotonic()) {
+                             const LatencyMonitor* latency, LiveControl* live, const Preview* preview)
+    : settings_(settings),
+      studio_(studio),
+      board_(board),
+      latency_(latency),
+      live_(live),
+      preview_(preview),
+      started_(now_monotonic()) {
     history_.resize(studio_.sources.size());
 }
 
@@ -75,7 +81,10 @@ void ControlServer::start() {
     s.set_payload_max_length(64 * 1024);
     if (!settings_.token.empty()) {
         s.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
-            if (authorized(req.get_header_value("Authorization"), settings_.token)) {
+            // The page itself holds no data: a browser gets it without a header and sends the
+            // token (from the URL's #token=...) with each of its requests.
+            if ((req.method == "GET" && req.path == "/") ||
+                authorized(req.get_header_value("Authorization"), settings_.token)) {
                 return httplib::Server::HandlerResponse::Unhandled;
             }
             res.status = 401;
@@ -91,6 +100,7 @@ void ControlServer::start() {
         res.set_content(prometheus_text(snapshot()), "text/plain; version=0.0.4; charset=utf-8");
     });
     register_control_routes(s);
+    register_page_routes(s);
     s.set_error_handler([](const httplib::Request&, httplib::Response& res) {
         if (res.body.empty()) {
             res.set_content(
@@ -138,8 +148,11 @@ void ControlServer::start() {
     }
     stop_ = false;
     sampler_ = std::thread([this] { sampler_loop(); });
-    log::notice(std::string("control: serving /status, /metrics") + (live_ ? ", /control" : "") + " on " +
-                bound_.text() + (settings_.token.empty() ? "" : " (bearer token required)"));
+    log::notice("control: serving /status and /metrics on " + bound_.text() +
+                (settings_.token.empty() ? "" : " (bearer token required)"));
+    if (live_ || preview_) {
+        log::notice(std::string("control: the operator page at /") + (live_ ? ", live adjustments at /control" : ""));
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -175,6 +188,33 @@ void ControlServer::register_control_routes(httplib::Server& s) {
         reply(res, live_->set(key, body));
     });
     s.Post("/save", [this, reply](const httplib::Request&, httplib::Response& res) { reply(res, live_->save()); });
+}
+
+// ---------------------------------------------------------------------------------------------
+// The operator page (daemon/operator_page.html)
+
+void ControlServer::register_page_routes(httplib::Server& s) {
+    s.Get("/", [](const httplib::Request&, httplib::Response& res) {
+        res.set_header("Cache-Control", "no-store");
+        res.set_content(std::string(operator_page()), "text/html; charset=utf-8");
+    });
+    if (!preview_) {
+        return;
+    }
+    const auto jpeg = [this](bool matte) {
+        return [this, matte](const httplib::Request&, httplib::Response& res) {
+            std::vector<unsigned char> bytes;
+            if (!(matte ? preview_->matte_jpeg(bytes) : preview_->composite_jpeg(bytes))) {
+                res.status = 503;
+                res.set_content("{\"error\":\"no preview yet\"}\n", "application/json");
+                return;
+            }
+            res.set_header("Cache-Control", "no-store");
+            res.set_content(std::string(bytes.begin(), bytes.end()), "image/jpeg");
+        };
+    };
+    s.Get("/preview/composite.jpg", jpeg(false));
+    s.Get("/preview/matte.jpg", jpeg(true));
 }
 
 void ControlServer::stop() {
@@ -259,6 +299,10 @@ StatusSnapshot ControlServer::snapshot() const {
     }
     for (const auto& o : studio_.tracking_outputs) {
         s.tracking_outputs.push_back({o->name(), o->health()});
+    }
+    if (preview_) {
+        s.preview = preview_->stats();
+        s.preview_age_ms = s.preview->made.ns > 0 ? (now - s.preview->made).ms() : -1.0;
     }
     if (live_) {
         const LiveControl::View v = live_->view();

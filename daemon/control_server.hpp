@@ -9,6 +9,9 @@
 //                        the allowed range, 404 for a key that is not adjustable), applied by the
 //                        field loop from the next field
 //   POST /save           write the changes back to the config (and scene) file (409: built in)
+// the operator page (daemon/operator_page.html, compiled in):
+//   GET  /               the page: it reads the token, if any, from its URL's #token=...
+//   GET  /preview/composite.jpg, /preview/matte.jpg   the newest preview (503 before the first)
 // from the latest status the field loop published (daemon/status_snapshot.hpp) and the devices'
 // own health, never touching the field loop. Exposure beyond loopback needs `token`; with a
 // token every request needs "Authorization: Bearer <token>" (401 otherwise).
@@ -38,14 +41,18 @@ namespace vset::daemon {
 struct Studio;
 class LatencyMonitor;
 
+// The operator page's HTML (daemon/operator_page.html, compiled in).
+std::string_view operator_page();
+
 class ControlServer {
 public:
     static constexpr double kSampleIntervalS = 0.25;  // sample counts for the rates taken this often
     static constexpr double kRateWindowS = 2.0;       // sample rates over this long
 
-    // `studio`, `board`, `latency` and `live` (both may be null) must outlive the server.
+    // `studio`, `board`, `latency`, `live` and `preview` (the last three may be null) must outlive
+    // the server.
     ControlServer(const ControlSettings& settings, const Studio& studio, const StatusBoard& board,
-                  const LatencyMonitor* latency, LiveControl* live = nullptr);
+                  const LatencyMonitor* latency, LiveControl* live = nullptr, const Preview* preview = nullptr);
     ~ControlServer();
     ControlServer(const ControlServer&) = delete;
     ControlServer& operator=(const ControlServer&) = delete;
@@ -64,6 +71,8 @@ public:
 private:
     // The live-adjustment endpoints (none without a LiveControl).
     void register_control_routes(httplib::Server& s);
+    // The operator page (GET /) and its previews (none without a Preview).
+    void register_page_routes(httplib::Server& s);
     void sample_rates();
     void sampler_loop();
 
@@ -72,6 +81,7 @@ private:
     const StatusBoard& board_;
     const LatencyMonitor* latency_;
     LiveControl* live_;
+    const Preview* preview_;
     MonoInstant started_;
     ControlAddress bound_;
     std::unique_ptr<httplib::Server> server_;

@@ -104,6 +104,7 @@ ControlSettings control_settings_from(config::Table& t) {
                              std::to_string(kMinTokenLength) + " characters)");
     }
     c.publish_interval_s = static_cast<double>(t.integer("publish_ms", 100, 10, 10'000)) / 1e3;
+    c.preview_hz = t.number("preview_hz", c.preview_hz, 0.0, 10.0);
     t.finish();
     return c;
 }

@@ -37,11 +37,15 @@ struct ControlSettings {
     std::string token;  // empty: none (loopback and Unix sockets only)
     // How often the field loop publishes its status (between fields).
     double publish_interval_s = 0.1;
+    // The operator page's preview (daemon/preview.hpp): JPEGs of the program and the matte this
+    // many times a second; 0: none.
+    double preview_hz = 4.0;
 };
 
 // Reads [control]: enabled (bool, default true), listen (string, default "127.0.0.1:8787"),
 // token (string of at least 16 characters; required for a non-loopback address), publish_ms
-// (integer 10..10000, default 100). Calls finish().
+// (integer 10..10000, default 100), preview_hz (number 0..10, default 4; 0: no preview). Calls
+// finish().
 ControlSettings control_settings_from(config::Table& t);
 
 // Constant-time comparison of an Authorization header with "Bearer <token>".

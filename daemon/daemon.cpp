@@ -195,9 +195,10 @@ int run_daemon(const Options& options) {
         log::error(std::string(e.what()));
         return kExitConfig;
     }
-    std::unique_ptr<ControlServer> control;
     LiveMailbox mailbox;  // live adjustments, control server -> field loop
     std::unique_ptr<LiveControl> live;
+    std::unique_ptr<Preview> preview;        // the operator page's, made on its own thread
+    std::unique_ptr<ControlServer> control;  // after what it serves: destroyed (stopped) first
     if (studio.control.enabled) {
         loop->publish_status_to(&board, Duration::from_seconds(studio.control.publish_interval_s));
         try {
@@ -207,7 +208,12 @@ int run_daemon(const Options& options) {
             return kExitConfig;
         }
         loop->take_live_settings_from(&mailbox, live->initial());
-        control = std::make_unique<ControlServer>(studio.control, studio, board, loop->latency(), live.get());
+        if (studio.control.preview_hz > 0.0) {
+            preview = std::make_unique<Preview>(studio.format, studio.control.preview_hz);
+            loop->preview_to(preview.get());
+        }
+        control =
+            std::make_unique<ControlServer>(studio.control, studio, board, loop->latency(), live.get(), preview.get());
     }
     log::notice("starting: " + describe(studio));
     // Open everything before the first field; any failure names the device and stops here.
@@ -227,6 +233,9 @@ int run_daemon(const Options& options) {
         }
         if (studio.input) {
             studio.input->start(studio.format);
+        }
+        if (preview) {
+            preview->start();
         }
         if (control) {  // last: it reports on all of the above
             control->start();
@@ -249,6 +258,9 @@ int run_daemon(const Options& options) {
         monitor.stop();
         if (control) {
             control->stop();
+        }
+        if (preview) {
+            preview->stop();
         }
         if (loop->latency()) {
             loop->latency()->stop();

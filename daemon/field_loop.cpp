@@ -406,6 +406,9 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     for (auto& sink : studio_.sinks) {
         sink->consume(out_, matte_);
     }
+    if (preview_) {  // a copy a few times a second, inside this field's cost
+        preview_->offer(out_, matte_, now_monotonic());
+    }
 
     const MonoInstant done = now_monotonic();
     const Duration cost = done - wake;

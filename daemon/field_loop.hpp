@@ -16,6 +16,7 @@
 #include "core/time.hpp"
 #include "daemon/live_control.hpp"
 #include "daemon/notify.hpp"
+#include "daemon/preview.hpp"
 #include "daemon/status_snapshot.hpp"
 #include "daemon/studio.hpp"
 #include "render/compositor.hpp"
@@ -67,6 +68,9 @@ public:
     // once per field, between fields, without waiting; `initial` is what the loop runs with until
     // the first (the config's settings). Null: none. `mailbox` must outlive the loop.
     void take_live_settings_from(LiveMailbox* mailbox, const LiveSettings& initial);
+    // From the next run(): every field is offered to `preview` after the sinks (it copies a few
+    // times a second, never waits). Null: none. `preview` must outlive the loop.
+    void preview_to(Preview* preview) { preview_ = preview; }
 
 private:
     // What the camera of one field came from, for the field log and the counters.
@@ -117,6 +121,7 @@ private:
     std::FILE* field_log_ = nullptr;
     StatusBoard* board_ = nullptr;
     LiveMailbox* mailbox_ = nullptr;
+    Preview* preview_ = nullptr;
     LiveSettings adjust_;  // the live adjustments in force (latency: per source, replacing latency_ms)
     Duration publish_every_{0};
 };

@@ -315,6 +315,17 @@ nlohmann::ordered_json status_json(const StatusSnapshot& s) {
     }
     j["tracking_outputs"] = outputs;
     j["control"] = control_json(s.control);
+    j["preview"] = s.preview ? json{{"rate_hz", s.preview->rate_hz},
+                                    {"frames", s.preview->frames},
+                                    {"field", s.preview->field},
+                                    {"age_ms", s.preview_age_ms},
+                                    {"width", s.preview->width},
+                                    {"height", s.preview->height},
+                                    {"matte",
+                                     {{"mean", s.preview->matte_mean},
+                                      {"opaque", s.preview->matte_opaque},
+                                      {"clear", s.preview->matte_clear}}}}
+                             : json(nullptr);
     return j;
 }
 
@@ -615,6 +626,13 @@ std::string prometheus_text(const StatusSnapshot& s) {
                 dropped.sample(u(n), {{"output", v.name}, {"reason", reason}});
             }
         }
+    }
+    if (s.preview) {
+        Family(o, "vset_preview_frames_total", "counter", "Operator page previews made.").sample(u(s.preview->frames));
+        Family(o, "vset_matte_share", "gauge", "The matte of the newest preview: mean opacity and pixel shares.")
+            .sample(s.preview->matte_mean, {{"measure", "mean"}})
+            .sample(s.preview->matte_opaque, {{"measure", "opaque"}})
+            .sample(s.preview->matte_clear, {{"measure", "clear"}});
     }
     if (s.control) {
         const ControlView& c = *s.control;

@@ -10,7 +10,7 @@
 //
 // The JSON schema (docs/status.md has it with every key) groups: "daemon", "video", "fields",
 // "tracking", "genlock", "fusion", "render", "sources", "input", "sinks", "tracking_outputs",
-// "control".
+// "control", "preview".
 #pragma once
 
 #include <cstdint>
@@ -25,6 +25,7 @@
 #include "core/histogram.hpp"
 #include "core/time.hpp"
 #include "daemon/latency_monitor.hpp"
+#include "daemon/preview.hpp"
 #include "drivers/source.hpp"
 #include "drivers/video_input.hpp"
 #include "render/colour_match_pass.hpp"
@@ -138,7 +139,9 @@ struct StatusSnapshot {
     std::optional<InputView> input;
     std::vector<SinkView> sinks;
     std::vector<TrackingOutputView> tracking_outputs;
-    std::optional<ControlView> control;  // when the server offers live adjustments
+    std::optional<ControlView> control;   // when the server offers live adjustments
+    std::optional<PreviewStats> preview;  // when the operator page has a preview
+    double preview_age_ms = -1.0;         // now minus preview->made; -1: none yet
 };
 
 // "ok" | "degraded" | "down" (SourceView::verdict) from the health, the sample's age and the
