@@ -218,6 +218,126 @@ TEST(Control, UnixSocketWithTokenRequiresIt) {
     EXPECT_NE(lstat(sock.c_str(), &st), 0) << "the socket was left behind";
 }
 
+// Live adjustments: vsetctl changes the running daemon's keyer and a source's latency; /status
+// shows the values, the field loop's acknowledgement and the effect on the matte the daemon makes
+// (the preview's statistics, measured on the full-resolution matte of a field keyed after the
+// change); a refused value changes nothing; save writes the file and keeps its comments.
+json status_of(httplib::Client& c) {
+    const auto r = c.Get("/status");
+    return r && r->status == 200 ? json::parse(r->body) : json();
+}
+
+// Waits until the preview shows a field the loop keyed after every accepted change; its matte.
+json matte_after_changes(httplib::Client& c) {
+    std::int64_t field_at_change = -1;
+    for (int i = 0; i < 200; ++i) {
+        const json j = status_of(c);
+        const bool applied = j["control"]["applied"] == j["control"]["accepted"];
+        if (applied && field_at_change < 0) {
+            field_at_change = j["fields"]["last_index"];
+        }
+        if (field_at_change >= 0 && j["preview"]["field"].get<std::int64_t>() > field_at_change) {
+            return j["preview"]["matte"];
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    ADD_FAILURE() << "no preview of a field after the change: " << status_of(c)["preview"];
+    return json();
+}
+
+TEST(Control, LiveKeyerAndLatencyChangesThroughVsetctl) {
+    const std::string dir = testing::make_temp_dir("control-live");
+    const int tcp = testing::free_tcp_port();
+    const std::string addr = "127.0.0.1:" + std::to_string(tcp);
+    const std::string cfg = dir + "/live.toml";
+    // The simulated backing, as config/examples/studio-sim.toml keys it.
+    const std::string keyer = "[render.keyer]\nbacking = [0.06, 0.42, 0.09]\ngain = 1.2   # the darker corners\n";
+    const std::string text =
+        studio_config(testing::free_udp_port(), "listen = \"" + addr + "\"\npreview_hz = 5\n") + keyer;
+    testing::write_file(cfg, text);
+    testing::Process daemon({testing::binary("daemon/vsetd"), "--config", cfg}, {"NOTIFY_SOCKET="});
+    httplib::Client c("127.0.0.1", tcp);
+    c.set_read_timeout(5, 0);
+    ASSERT_TRUE(get_when_up(c, "/status")) << "vsetd never answered on " << addr;
+    const auto ctl = [&](std::vector<std::string> args) {
+        args.insert(args.begin(), {testing::binary("tools/vsetctl"), "--connect", addr});
+        return testing::run(args);
+    };
+
+    const json keyed = matte_after_changes(c);
+    ASSERT_TRUE(keyed.is_object());
+    // The talent on a cleared screen: most of the picture is clear.
+    EXPECT_LT(keyed["mean"].get<double>(), 0.5) << keyed;
+    EXPECT_GT(keyed["clear"].get<double>(), 0.5) << keyed;
+    auto r = ctl({"get", "render.keyer.gain"});
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_EQ(r.out, "1.2\n");
+
+    // A gain of 0.1 leaves the screen nine tenths opaque: the matte is mostly opaque, wherever
+    // the camera looks.
+    r = ctl({"set", "render.keyer.gain", "0.1"});
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NE(r.out.find("render.keyer.gain = 0.1"), std::string::npos) << r.out;
+    r = ctl({"set", "source.head.latency_ms", "3.5"});
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    const json flooded = matte_after_changes(c);
+    ASSERT_TRUE(flooded.is_object());
+    EXPECT_GT(flooded["mean"].get<double>(), 0.8) << flooded;
+    EXPECT_LT(flooded["clear"].get<double>(), 0.05) << flooded;
+    json j = status_of(c);
+    EXPECT_EQ(j["control"]["values"]["render.keyer.gain"], 0.1);
+    EXPECT_EQ(j["control"]["values"]["source.head.latency_ms"], 3.5);
+    EXPECT_EQ(j["control"]["applied"], 2);
+    EXPECT_EQ(j["control"]["unsaved"], json::array({"render.keyer.gain", "source.head.latency_ms"}));
+
+    // Refused, with the key and the range; nothing changes.
+    r = ctl({"set", "render.keyer.gain", "50"});
+    EXPECT_EQ(r.exit_code, 65);
+    EXPECT_NE(r.err.find("render.keyer.gain: expected a number from 0.1 to 10, got 50"), std::string::npos) << r.err;
+    r = ctl({"set", "render.keyer.clean_plate", "/etc/passwd"});
+    EXPECT_EQ(r.exit_code, 1);
+    EXPECT_NE(r.err.find("not adjustable live"), std::string::npos) << r.err;
+    j = status_of(c);
+    EXPECT_EQ(j["control"]["values"]["render.keyer.gain"], 0.1);
+    EXPECT_EQ(j["control"]["accepted"], 2);
+
+    // Back to the config's gain: the screen clears again.
+    r = ctl({"set", "render.keyer.gain", "1.2"});
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    const json again = matte_after_changes(c);
+    ASSERT_TRUE(again.is_object());
+    EXPECT_LT(again["mean"].get<double>(), 0.5) << again;
+
+    // Save: only the latency differs from the file now; its line changes, the comment stays.
+    EXPECT_EQ(testing::read_file(cfg), text) << "nothing is written before save";
+    r = ctl({"save"});
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NE(r.out.find("saved"), std::string::npos) << r.out;
+    const std::string saved = testing::read_file(cfg);
+    EXPECT_NE(saved.find("gain = 1.2   # the darker corners\n"), std::string::npos) << saved;
+    EXPECT_NE(saved.find("latency_ms = 3.5\n"), std::string::npos) << saved;
+    const auto check = testing::run({testing::binary("daemon/vsetd"), "--check-config", cfg});
+    EXPECT_EQ(check.exit_code, 0) << check.err;
+    EXPECT_TRUE(status_of(c)["control"]["unsaved"].empty());
+
+    // The operator page and its previews.
+    auto page = c.Get("/");
+    ASSERT_TRUE(page);
+    EXPECT_EQ(page->status, 200);
+    EXPECT_NE(page->body.find("/control/"), std::string::npos);
+    auto jpeg = c.Get("/preview/matte.jpg");
+    ASSERT_TRUE(jpeg);
+    EXPECT_EQ(jpeg->get_header_value("Content-Type"), "image/jpeg");
+    ASSERT_GT(jpeg->body.size(), 4u);
+    EXPECT_EQ(static_cast<unsigned char>(jpeg->body[0]), 0xFF);  // JPEG SOI
+    EXPECT_EQ(static_cast<unsigned char>(jpeg->body[1]), 0xD8);
+
+    daemon.send_signal(SIGTERM);
+    const testing::ProcessResult d = daemon.wait(20.0);
+    EXPECT_EQ(d.exit_code, 0) << d.err;
+    EXPECT_NE(d.err.find("control: render.keyer.gain = 0.1"), std::string::npos) << d.err;
+}
+
 TEST(Control, NetworkAddressWithoutTokenIsRefusedBeforeAnything) {
     const std::string dir = testing::make_temp_dir("control");
     const std::string cfg = dir + "/exposed.toml";
