@@ -11,7 +11,7 @@ packages=(
   libopencv-dev libglm-dev libtomlplusplus-dev libboost-dev libsystemd-dev
   libgtest-dev libgmock-dev libbenchmark-dev nlohmann-json3-dev
   libmodbus-dev libhidapi-dev libeigen3-dev libembree-dev libtinygltf-dev libcpp-httplib-dev
-  python3-prometheus-client
+  python3-prometheus-client chromium
   ffmpeg can-utils mbpoll
   qemu-system-x86 busybox-static cpio kmod linux-headers-amd64
 )

@@ -275,8 +275,9 @@ TEST(StatusJson, KnownSnapshotParsesBack) {
         order.push_back(item.key());
     }
     EXPECT_EQ(order, (std::vector<std::string>{"daemon", "video", "fields", "tracking", "genlock", "fusion", "render",
-                                               "sources", "input", "sinks", "tracking_outputs", "control"}));
+                                               "sources", "input", "sinks", "tracking_outputs", "control", "preview"}));
     EXPECT_TRUE(j["control"].is_null()) << "no live adjustments in this snapshot";
+    EXPECT_TRUE(j["preview"].is_null()) << "no preview in this snapshot";
     EXPECT_EQ(j["daemon"]["pid"], 42);
     EXPECT_EQ(j["daemon"]["config"], "/etc/vset/vsetd.toml");
     EXPECT_EQ(j["video"]["format"], "1080i59.94");
