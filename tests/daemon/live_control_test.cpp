@@ -304,6 +304,57 @@ TEST(LiveControl, SaveKeepsTheFileWhenItCannotBeWritten) {
     EXPECT_EQ(f.status()["control"]["unsaved"].size(), 1u) << "still to be saved";
 }
 
+// The scene's quality knobs: keys of the scene file, validated by its readers, saved into it.
+TEST(LiveControl, SceneQualityKnobsRebuildTheLadderAndSaveIntoTheSceneFile) {
+    const std::string dir = testing::make_temp_dir("live-scene");
+    const std::string scene =
+        "[scene]\neffects = [\"shadow\"]\n[background]\nmap_step = 8\n"
+        "[shadow]\nlight_direction = [0.6, -1.0, -1.1]\nlevels = 4   # blur levels\n";
+    testing::write_file(dir + "/scene.toml", scene);
+    const std::string config = "[video]\nformat = \"720p59.94\"\n[render]\nscene = \"scene.toml\"\n";
+    testing::write_file(dir + "/studio.toml", config);
+    Fixture f(config, dir + "/studio.toml");
+    const json keys = json::parse(f.client.Get("/control")->body)["keys"];
+    std::map<std::string, json> values;
+    for (const auto& k : keys) {
+        values[k["key"]] = k["value"];
+    }
+    EXPECT_EQ(values.at("scene.shadow.levels"), 4);
+    EXPECT_EQ(values.at("scene.shadow.resolution"), 4);  // the default
+    EXPECT_EQ(values.at("scene.background.map_step"), 8);
+    EXPECT_EQ(values.count("render.background.map_step"), 0u) << "the scene file has the background";
+    EXPECT_EQ(values.count("scene.reflection.resolution"), 0u) << "the scene has no reflection";
+
+    auto r = f.post("scene.shadow.levels", "9");
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 400);
+    EXPECT_NE(json::parse(r->body)["error"].get<std::string>().find("scene.shadow.levels: expected an integer from 1 "
+                                                                    "to 8, got 9"),
+              std::string::npos)
+        << r->body;
+    r = f.post("scene.shadow.resolution", "3");
+    EXPECT_EQ(r->status, 400) << "1, 2, 4 or 8";
+    ASSERT_EQ(f.post("scene.shadow.levels", "2")->status, 200);
+    ASSERT_TRUE(f.mailbox.take(f.loop));
+    EXPECT_TRUE(f.loop.quality_changed);
+    EXPECT_FALSE(f.loop.keyer_changed);
+    render::RenderSettings expected = f.studio.render;
+    expected.scene.shadow->levels = 2;
+    const auto ladder = render::quality_ladder(expected);
+    ASSERT_EQ(f.loop.ladder.size(), ladder.size());
+    for (std::size_t i = 0; i < ladder.size(); ++i) {
+        EXPECT_EQ(f.loop.ladder[i].shadow_levels, ladder[i].shadow_levels) << i;
+        EXPECT_EQ(f.loop.ladder[i].name, ladder[i].name) << i;
+    }
+    EXPECT_EQ(f.loop.ladder.front().shadow_levels, 2);
+
+    ASSERT_EQ(f.client.Post("/save", "", "application/json")->status, 200);
+    std::string saved_scene = scene;
+    saved_scene.replace(saved_scene.find("levels = 4"), 10, "levels = 2");
+    EXPECT_EQ(testing::read_file(dir + "/scene.toml"), saved_scene);
+    EXPECT_EQ(testing::read_file(dir + "/studio.toml"), config) << "no config key changed";
+}
+
 // The field loop's side: one atomic load per field, and a taken change allocates nothing.
 TEST(LiveMailbox, TakingAllocatesNothing) {
     if (!testing::allocation_counting_available()) {
