@@ -308,7 +308,19 @@ TEST(Control, LiveKeyerAndLatencyChangesThroughVsetctl) {
     ASSERT_TRUE(again.is_object());
     EXPECT_LT(again["mean"].get<double>(), 0.5) << again;
 
-    // Save: only the latency differs from the file now; its line changes, the comment stays.
+    // A quality knob: with the panorama's lookup grid at 32 the field budget has nothing left to
+    // give up; the loop rebuilt its ladder.
+    EXPECT_EQ(status_of(c)["render"]["budget"]["max_level"], 2);
+    r = ctl({"set", "render.background.map_step", "32"});
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    for (int i = 0; i < 100 && status_of(c)["render"]["budget"]["max_level"] != 0; ++i) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    EXPECT_EQ(status_of(c)["render"]["budget"]["max_level"], 0);
+    EXPECT_EQ(status_of(c)["control"]["applied"], 4);
+
+    // Save: the latency's line changes, the gain's is rewritten as it was (comment kept), the
+    // grid's table is new at the end.
     EXPECT_EQ(testing::read_file(cfg), text) << "nothing is written before save";
     r = ctl({"save"});
     EXPECT_EQ(r.exit_code, 0) << r.err;
@@ -316,6 +328,7 @@ TEST(Control, LiveKeyerAndLatencyChangesThroughVsetctl) {
     const std::string saved = testing::read_file(cfg);
     EXPECT_NE(saved.find("gain = 1.2   # the darker corners\n"), std::string::npos) << saved;
     EXPECT_NE(saved.find("latency_ms = 3.5\n"), std::string::npos) << saved;
+    EXPECT_NE(saved.find("\n[render.background]\nmap_step = 32\n"), std::string::npos) << saved;
     const auto check = testing::run({testing::binary("daemon/vsetd"), "--check-config", cfg});
     EXPECT_EQ(check.exit_code, 0) << check.err;
     EXPECT_TRUE(status_of(c)["control"]["unsaved"].empty());
