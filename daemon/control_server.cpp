@@ -72,8 +72,9 @@ void ControlServer::start() {
     sample_rates();
     server_ = std::make_unique<httplib::Server>();
     httplib::Server& s = *server_;
-    // Two workers: a status page and a Prometheus scrape at once; more clients wait their turn.
-    s.new_task_queue = [] { return new httplib::ThreadPool(2); };
+    // Four workers: an operator page (it keeps two keep-alive connections busy: the status and
+    // the previews), a Prometheus scrape and vsetctl at once; more clients wait their turn.
+    s.new_task_queue = [] { return new httplib::ThreadPool(4); };
     s.set_keep_alive_max_count(16);
     s.set_keep_alive_timeout(2);  // an idle client holds a worker no longer than this
     s.set_read_timeout(5, 0);
