@@ -1,9 +1,11 @@
 #include "daemon/live_control.hpp"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <optional>
@@ -226,7 +228,8 @@ void write_file(const std::string& path, const std::string& text) {
     {
         std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
         if (!out) {
-            throw std::runtime_error("cannot write " + tmp);
+            // A read-only /etc (systemd's ProtectSystem=strict) ends here: say why.
+            throw std::runtime_error("cannot write " + tmp + ": " + std::strerror(errno));
         }
         out << text;
         if (!out.flush()) {

@@ -1,6 +1,7 @@
 // Live adjustments (daemon/live_control.hpp) through the in-process control server: a studio
 // loaded from a real config (no device opened), the loop's side of the mailbox taken the way the
 // field loop takes it, and the file written back by save.
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <gtest/gtest.h>
@@ -286,6 +287,23 @@ TEST(LiveControl, SaveRewritesOnlyTheChangedValues) {
     EXPECT_EQ(again.render.scene.background.map_step, 16);
     EXPECT_TRUE(f.status()["control"]["unsaved"].empty());
     EXPECT_EQ(f.status()["control"]["saves"], 1);
+}
+
+TEST(LiveControl, SaveNamesTheReasonWhenItCannotWrite) {
+    const std::string dir = testing::make_temp_dir("live-save-blocked");
+    const std::string path = dir + "/studio.toml";
+    testing::write_file(path, kConfig);
+    Fixture f(kConfig, path);
+    ASSERT_EQ(f.post("render.keyer.gain", "2.5")->status, 200);
+    // Where the new version is written first, something that is not a file (as a read-only /etc
+    // under systemd's ProtectSystem=strict, this fails to open, and says why).
+    ASSERT_EQ(mkdir((path + ".vsetd-save").c_str(), 0755), 0);
+    const auto r = f.client.Post("/save", "", "application/json");
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 500);
+    EXPECT_NE(r->body.find("cannot write " + path + ".vsetd-save: Is a directory"), std::string::npos) << r->body;
+    EXPECT_EQ(testing::read_file(path), kConfig);
+    EXPECT_EQ(f.status()["control"]["unsaved"].size(), 1u);
 }
 
 TEST(LiveControl, SaveKeepsTheFileWhenItCannotBeWritten) {
