@@ -5,6 +5,7 @@
 #include <sys/un.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -49,8 +50,14 @@ void clear_stale_socket(const std::string& path) {
 }  // namespace
 
 ControlServer::ControlServer(const ControlSettings& settings, const Studio& studio, const StatusBoard& board,
-                             const LatencyMonitor* latency)
-    : settings_(settings), studio_(studio), board_(board), latency_(latency), started_(now_monotonic()) {
+                             const LatencyMonitor* latency, LiveControl* live, const Preview* preview)
+    : settings_(settings),
+      studio_(studio),
+      board_(board),
+      latency_(latency),
+      live_(live),
+      preview_(preview),
+      started_(now_monotonic()) {
     history_.resize(studio_.sources.size());
 }
 
@@ -65,8 +72,9 @@ void ControlServer::start() {
     sample_rates();
     server_ = std::make_unique<httplib::Server>();
     httplib::Server& s = *server_;
-    // Two workers: a status page and a Prometheus scrape at once; more clients wait their turn.
-    s.new_task_queue = [] { return new httplib::ThreadPool(2); };
+    // Four workers: an operator page (it keeps two keep-alive connections busy: the status and
+    // the previews), a Prometheus scrape and vsetctl at once; more clients wait their turn.
+    s.new_task_queue = [] { return new httplib::ThreadPool(4); };
     s.set_keep_alive_max_count(16);
     s.set_keep_alive_timeout(2);  // an idle client holds a worker no longer than this
     s.set_read_timeout(5, 0);
@@ -74,7 +82,10 @@ void ControlServer::start() {
     s.set_payload_max_length(64 * 1024);
     if (!settings_.token.empty()) {
         s.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
-            if (authorized(req.get_header_value("Authorization"), settings_.token)) {
+            // The page itself holds no data: a browser gets it without a header and sends the
+            // token (from the URL's #token=...) with each of its requests.
+            if ((req.method == "GET" && req.path == "/") ||
+                authorized(req.get_header_value("Authorization"), settings_.token)) {
                 return httplib::Server::HandlerResponse::Unhandled;
             }
             res.status = 401;
@@ -89,6 +100,8 @@ void ControlServer::start() {
     s.Get("/metrics", [this](const httplib::Request&, httplib::Response& res) {
         res.set_content(prometheus_text(snapshot()), "text/plain; version=0.0.4; charset=utf-8");
     });
+    register_control_routes(s);
+    register_page_routes(s);
     s.set_error_handler([](const httplib::Request&, httplib::Response& res) {
         if (res.body.empty()) {
             res.set_content(
@@ -138,6 +151,71 @@ void ControlServer::start() {
     sampler_ = std::thread([this] { sampler_loop(); });
     log::notice("control: serving /status and /metrics on " + bound_.text() +
                 (settings_.token.empty() ? "" : " (bearer token required)"));
+    if (live_ || preview_) {
+        log::notice(std::string("control: the operator page at /") + (live_ ? ", live adjustments at /control" : ""));
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Live adjustments (daemon/live_control.hpp)
+
+void ControlServer::register_control_routes(httplib::Server& s) {
+    if (!live_) {
+        return;
+    }
+    const auto reply = [](httplib::Response& res, const LiveResult& r) {
+        res.status = r.status;
+        res.set_content(r.body.dump(2) + "\n", "application/json");
+    };
+    s.Get("/control", [this, reply](const httplib::Request&, httplib::Response& res) { reply(res, live_->list()); });
+    s.Get(R"(/control/([^/]+))", [this, reply](const httplib::Request& req, httplib::Response& res) {
+        reply(res, live_->get(req.matches[1]));
+    });
+    // The body: {"value": V} or V alone, V a JSON number or array of numbers.
+    s.Post(R"(/control/([^/]+))", [this, reply](const httplib::Request& req, httplib::Response& res) {
+        const std::string key = req.matches[1];
+        nlohmann::json body = nlohmann::json::parse(req.body, nullptr, false);
+        if (body.is_discarded()) {
+            reply(res, {400, {{"error", key + ": the body is not JSON (send {\"value\": 1.2})"}}});
+            return;
+        }
+        if (body.is_object()) {
+            if (!body.contains("value")) {
+                reply(res, {400, {{"error", key + ": the body has no \"value\""}}});
+                return;
+            }
+            body = body.at("value");
+        }
+        reply(res, live_->set(key, body));
+    });
+    s.Post("/save", [this, reply](const httplib::Request&, httplib::Response& res) { reply(res, live_->save()); });
+}
+
+// ---------------------------------------------------------------------------------------------
+// The operator page (daemon/operator_page.html)
+
+void ControlServer::register_page_routes(httplib::Server& s) {
+    s.Get("/", [](const httplib::Request&, httplib::Response& res) {
+        res.set_header("Cache-Control", "no-store");
+        res.set_content(std::string(operator_page()), "text/html; charset=utf-8");
+    });
+    if (!preview_) {
+        return;
+    }
+    const auto jpeg = [this](bool matte) {
+        return [this, matte](const httplib::Request&, httplib::Response& res) {
+            std::vector<unsigned char> bytes;
+            if (!(matte ? preview_->matte_jpeg(bytes) : preview_->composite_jpeg(bytes))) {
+                res.status = 503;
+                res.set_content("{\"error\":\"no preview yet\"}\n", "application/json");
+                return;
+            }
+            res.set_header("Cache-Control", "no-store");
+            res.set_content(std::string(bytes.begin(), bytes.end()), "image/jpeg");
+        };
+    };
+    s.Get("/preview/composite.jpg", jpeg(false));
+    s.Get("/preview/matte.jpg", jpeg(true));
 }
 
 void ControlServer::stop() {
@@ -222,6 +300,33 @@ StatusSnapshot ControlServer::snapshot() const {
     }
     for (const auto& o : studio_.tracking_outputs) {
         s.tracking_outputs.push_back({o->name(), o->health()});
+    }
+    if (preview_) {
+        s.preview = preview_->stats();
+        s.preview_age_ms = s.preview->made.ns > 0 ? (now - s.preview->made).ms() : -1.0;
+    }
+    if (live_) {
+        const LiveControl::View v = live_->view();
+        ControlView c;
+        c.accepted = v.accepted;
+        c.rejected = v.rejected;
+        c.applied = v.applied;
+        c.saves = v.saves;
+        c.can_save = v.can_save;
+        for (const auto& [key, value] : v.values) {
+            ControlValueView cv;
+            cv.key = key;
+            if (value.is_array()) {
+                for (const auto& e : value) {
+                    cv.value.push_back(e.get<double>());
+                }
+            } else {
+                cv.value.push_back(value.get<double>());
+            }
+            cv.saved = std::find(v.unsaved.begin(), v.unsaved.end(), key) == v.unsaved.end();
+            c.values.push_back(std::move(cv));
+        }
+        s.control = std::move(c);
     }
     return s;
 }
