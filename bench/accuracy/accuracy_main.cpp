@@ -381,9 +381,11 @@ void column_step_table(std::ostream& md, const render::RenderSettings& settings,
                     worst = std::max(worst, std::abs(oetf8(a[c]) - oetf8(b[c])));
                 }
             }
-            const double psnr = sim::psnr_709(out, reference[i]);
-            md << " " << (std::isfinite(psnr) ? fixed(psnr, 1) : std::string("exact")) << " / " << fixed(worst, 1)
-               << " |";
+            if (columns == 1) {
+                md << " the reference |";
+                continue;
+            }
+            md << " " << fixed(sim::psnr_709(out, reference[i]), 1) << " / " << fixed(worst, 1) << " |";
         }
         std::vector<double> times;
         for (int i = 0; i < kRenders + 10; ++i) {
