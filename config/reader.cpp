@@ -1,8 +1,9 @@
 #include "config/reader.hpp"
 
+#include "config/diff.hpp"
+
 #include <algorithm>
 #include <cmath>
-#include <fstream>
 #include <sstream>
 
 #include <toml++/toml.h>
@@ -327,13 +328,7 @@ std::shared_ptr<Document> Document::parse_string(std::string_view text, const st
 }
 
 std::shared_ptr<Document> Document::parse_file(const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    if (!in) {
-        throw ConfigError(path, 0, 0, "", "cannot open the config file");
-    }
-    std::ostringstream ss;
-    ss << in.rdbuf();
-    return parse_string(ss.str(), path);
+    return parse_string(read_config_file(path), path);
 }
 
 Table Document::root() const {

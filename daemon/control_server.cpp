@@ -15,6 +15,7 @@
 
 #include "core/log.hpp"
 #include "daemon/latency_monitor.hpp"
+#include "daemon/reload.hpp"
 #include "daemon/studio.hpp"
 
 namespace vset::daemon {
@@ -89,6 +90,9 @@ void ControlServer::start() {
     s.Get("/metrics", [this](const httplib::Request&, httplib::Response& res) {
         res.set_content(prometheus_text(snapshot()), "text/plain; version=0.0.4; charset=utf-8");
     });
+    if (reloader_) {
+        add_reload_routes(s);
+    }
     s.set_error_handler([](const httplib::Request&, httplib::Response& res) {
         if (res.body.empty()) {
             res.set_content(
@@ -162,6 +166,21 @@ void ControlServer::stop() {
     }
 }
 
+void ControlServer::add_reload_routes(httplib::Server& s) {
+    // Synchronous: the answer is the outcome (a reload takes as long as building the new scene).
+    s.Post("/reload", [this](const httplib::Request&, httplib::Response& res) {
+        log::notice("control: reload requested");
+        const ReloadOutcome o = reloader_->reload();
+        const nlohmann::ordered_json j = {{"result", o.result},
+                                          {"message", o.message},
+                                          {"applied", o.applied},
+                                          {"needs_restart", o.needs_restart},
+                                          {"field", o.field >= 0 ? nlohmann::ordered_json(o.field) : nullptr}};
+        res.status = o.result == "refused" ? 422 : 200;
+        res.set_content(j.dump(2) + "\n", "application/json");
+    });
+}
+
 void ControlServer::sampler_loop() {
     std::unique_lock lock(wake_mutex_);
     while (!wake_.wait_for(lock, std::chrono::milliseconds(static_cast<int>(kSampleIntervalS * 1000)),
@@ -193,6 +212,11 @@ StatusSnapshot ControlServer::snapshot() const {
     const MonoInstant now = now_monotonic();
     s.uptime_s = (now - started_).seconds();
     s.snapshot_age_ms = s.loop.published.ns > 0 ? (now - s.loop.published).ms() : -1.0;
+    if (reloader_) {
+        s.reload = reloader_->status();
+    }
+    // A reload may have changed it (daemon/reload.hpp).
+    const double starve_after_ms = s.reload ? s.reload->starve_after_ms : studio_.timing.starve_after_ms;
     s.sources.resize(studio_.sources.size());
     for (std::size_t i = 0; i < studio_.sources.size(); ++i) {
         SourceView& v = s.sources[i];
@@ -201,7 +225,7 @@ StatusSnapshot ControlServer::snapshot() const {
         v.last_sample_age_ms = v.health.last_sample.ns > 0 ? (now - v.health.last_sample).ms() : -1.0;
         const bool degraded =
             s.loop.filter && i < s.loop.fusion_sources.size() && s.loop.fusion_sources[i].status.degraded;
-        v.verdict = source_verdict(v.health, v.last_sample_age_ms, studio_.timing.starve_after_ms, degraded);
+        v.verdict = source_verdict(v.health, v.last_sample_age_ms, starve_after_ms, degraded);
         {
             const std::lock_guard lock(history_mutex_);
             const auto& h = history_[i];

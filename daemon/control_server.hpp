@@ -2,6 +2,8 @@
 // threads, bound to loopback or a Unix socket by default, serving
 //   GET /status   the StatusSnapshot as JSON (docs/status.md)
 //   GET /metrics  the same in the Prometheus text format
+//   POST /reload  a live reload (daemon/reload.hpp), with serve_reload(): its outcome as JSON,
+//                 422 when the new config is refused
 // from the latest status the field loop published (daemon/status_snapshot.hpp) and the devices'
 // own health, never touching the field loop. Exposure beyond loopback needs `token`; with a
 // token every request needs "Authorization: Bearer <token>" (401 otherwise).
@@ -29,6 +31,7 @@ namespace vset::daemon {
 
 struct Studio;
 class LatencyMonitor;
+class Reloader;
 
 class ControlServer {
 public:
@@ -47,6 +50,9 @@ public:
     void start();
     // Stops serving, joins the threads and removes the Unix socket; idempotent.
     void stop();
+    // Before start(): serve POST /reload through `reloader` (it must outlive the server) and
+    // report its status in the snapshot.
+    void serve_reload(Reloader* reloader) { reloader_ = reloader; }
     // Where it listens (the real port when 0 was asked for), once started.
     const ControlAddress& address() const { return bound_; }
 
@@ -56,11 +62,13 @@ public:
 private:
     void sample_rates();
     void sampler_loop();
+    void add_reload_routes(httplib::Server& s);
 
     ControlSettings settings_;
     const Studio& studio_;
     const StatusBoard& board_;
     const LatencyMonitor* latency_;
+    Reloader* reloader_ = nullptr;
     MonoInstant started_;
     ControlAddress bound_;
     std::unique_ptr<httplib::Server> server_;

@@ -4,11 +4,13 @@
 #include <cstdio>
 #include <exception>
 
+#include "config/diff.hpp"
 #include "config/reader.hpp"
 #include "core/log.hpp"
 #include "daemon/control_server.hpp"
 #include "daemon/field_loop.hpp"
 #include "daemon/notify.hpp"
+#include "daemon/reload.hpp"
 #include "daemon/source_monitor.hpp"
 #include "sinks/y4m.hpp"
 
@@ -120,9 +122,8 @@ void print_latency(FieldLoop& loop) {
 }  // namespace
 
 Studio load_config(const std::string& path, const LoadOptions& options) {
-    const auto doc = path.empty()
-                         ? config::Document::parse_string(embedded_default_config(), "<built-in studio-sim.toml>")
-                         : config::Document::parse_file(path);
+    const auto doc = path.empty() ? config::Document::parse_string(embedded_default_config(), kEmbeddedConfigName)
+                                  : config::Document::parse_file(path);
     return load_studio(*doc, options);
 }
 
@@ -146,8 +147,13 @@ std::string describe(const Studio& studio) {
 
 int run_daemon(const Options& options) {
     Studio studio;
+    std::string started_text;  // what a live reload compares against
     try {
-        studio = load_config(options.config_file);
+        const bool built_in = options.config_file.empty();
+        started_text =
+            built_in ? std::string(embedded_default_config()) : config::read_config_file(options.config_file);
+        studio = load_studio(
+            *config::Document::parse_string(started_text, built_in ? kEmbeddedConfigName : options.config_file));
         if (options.duration_s > 0) {
             studio.run.duration_s = options.duration_s;
         }
@@ -178,10 +184,12 @@ int run_daemon(const Options& options) {
         log::error(std::string(e.what()));
         return kExitConfig;
     }
+    Reloader reloader(options.config_file, started_text, studio, *loop, notifier);
     std::unique_ptr<ControlServer> control;
     if (studio.control.enabled) {
         loop->publish_status_to(&board, Duration::from_seconds(studio.control.publish_interval_s));
         control = std::make_unique<ControlServer>(studio.control, studio, board, loop->latency());
+        control->serve_reload(&reloader);
     }
     log::notice("starting: " + describe(studio));
     // Open everything before the first field; any failure names the device and stops here.
@@ -218,12 +226,14 @@ int run_daemon(const Options& options) {
     if (loop->latency()) {
         loop->latency()->start();
     }
+    reloader.start(g_reload_requested);
     try {
-        loop->run(g_stop, g_reload_requested);
-        monitor.stop();
+        loop->run(g_stop);
+        reloader.stop();  // first: a reload in progress (SIGHUP or POST /reload) gives up
         if (control) {
             control->stop();
         }
+        monitor.stop();
         if (loop->latency()) {
             loop->latency()->stop();
         }

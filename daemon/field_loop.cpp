@@ -39,7 +39,86 @@ std::string ms(Duration d) {
     return buf;
 }
 
+// The status board's fields that come with the pipeline (plain values; the pass names are
+// handed over separately).
+void set_pipeline_status(FieldLoopStatus& s, const RenderPipeline& p) {
+    s.budget_enabled = p.settings.budget.enabled;
+    s.budget_ms = p.governor.budget().ms();
+    s.levels = static_cast<int>(p.ladder.size());
+    s.has_realism = p.has_realism;
+}
+
 }  // namespace
+
+RenderPipeline::RenderPipeline(render::RenderSettings s, const VideoFormat& format)
+    : settings(std::move(s)),
+      compositor(settings, format),
+      ladder(render::quality_ladder(settings)),
+      governor(settings.budget, Duration::from_seconds(1.0 / format.field_rate().value()),
+               static_cast<int>(ladder.size())) {
+    for (const auto& pass : compositor.set_passes()) {
+        pass_views.push_back({std::string(pass->name()), {}});
+    }
+    for (const auto& pass : compositor.passes()) {
+        pass_views.push_back({std::string(pass->name()), {}});
+        // A colour match with a white probe judges realism (its status says so from the start).
+        const auto* cm = dynamic_cast<const render::ColourMatchPass*>(pass.get());
+        has_realism = has_realism || (cm && !cm->status().empty());
+    }
+}
+
+void RenderPipeline::warm_up(const VideoFormat& format) {
+    VideoField live;
+    live.image.create(format.width, format.field_height());
+    live.image.fill(16, 128, 128);
+    live.interlaced = format.interlaced();
+    VideoField out;
+    out.image.create(format.width, format.field_height());
+    cv::Mat matte(format.field_height(), format.width, CV_8UC1);
+    compositor.process(live, tracking::CameraState{}, out, matte);
+}
+
+std::vector<std::string> RenderPipeline::describe() const {
+    std::vector<std::string> lines;
+    std::string passes;
+    if (compositor.background_source().lens_distortion() != nullptr) {
+        passes = "lens_distortion (in the background's lookup grid)";
+    }
+    for (const std::string& n : compositor.set_pass_names()) {
+        passes += (passes.empty() ? "" : ", ") + n;
+    }
+    for (const std::string& n : compositor.pass_names()) {
+        passes += (passes.empty() ? "" : ", ") + n;
+    }
+    const render::Scene& scene = settings.scene;
+    lines.push_back("scene " + scene.name + (scene.file.empty() ? " (built in)" : " from " + scene.file) +
+                    ": background " + scene.background.type + ", effects: " + (passes.empty() ? "none" : passes));
+    if (settings.keyer.type == render::KeyerType::clean_plate) {
+        lines.push_back("keyer: clean plate " + settings.keyer.clean_plate);
+    }
+    for (const auto& pass : compositor.set_passes()) {
+        if (const std::string d = pass->describe(); !d.empty()) {
+            lines.push_back(std::string(pass->name()) + ": " + d);
+        }
+    }
+    for (const auto& pass : compositor.passes()) {
+        if (const std::string d = pass->describe(); !d.empty()) {
+            lines.push_back(std::string(pass->name()) + ": " + d);
+        }
+    }
+    std::string rungs;
+    for (std::size_t i = 1; i < ladder.size(); ++i) {
+        rungs += (i > 1 ? ", " : "") + ladder[i].name;
+    }
+    lines.push_back("field budget: p99 under " + ms(governor.budget()) + " ms" +
+                    (settings.budget.enabled ? "" : " (governor off)") +
+                    (rungs.empty() ? ", nothing to give up" : ", giving up in turn: " + rungs));
+    return lines;
+}
+
+LiveTiming live_timing(const TimingSettings& t) {
+    return {t.tracking_offset_ms, t.starve_after_ms, t.interpolation, t.max_lag_fields};
+}
 
 FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
     : studio_(studio),
@@ -47,49 +126,16 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
       reference_(
           make_field_reference(field_grid(studio.format, studio.timing.video_delay_fields), studio.timing.reference)),
       poses_(kPoseHistory),
-      compositor_(studio.render, studio.format),
-      ladder_(render::quality_ladder(studio.render)),
-      governor_(studio.render.budget, Duration::from_seconds(1.0 / studio.format.field_rate().value()),
-                static_cast<int>(ladder_.size())) {
+      pipeline_(std::make_unique<RenderPipeline>(studio.render, studio.format)),
+      timing_(live_timing(studio.timing)),
+      latency_shift_(studio.sources.size(), Duration{0}) {
     // A PTP clock without a TAI offset says so in its first event; the first read overwrites it.
     if (reference_->status().events > 0) {
         log::warning(std::string("genlock: ") + reference_->status().event.data());
     }
     genlock_events_ = reference_->status().events;
-    {
-        std::string passes;
-        if (compositor_.background_source().lens_distortion() != nullptr) {
-            passes = "lens_distortion (in the background's lookup grid)";
-        }
-        for (const std::string& n : compositor_.set_pass_names()) {
-            passes += (passes.empty() ? "" : ", ") + n;
-        }
-        for (const std::string& n : compositor_.pass_names()) {
-            passes += (passes.empty() ? "" : ", ") + n;
-        }
-        const render::Scene& scene = studio_.render.scene;
-        log::info("scene " + scene.name + (scene.file.empty() ? " (built in)" : " from " + scene.file) +
-                  ": background " + scene.background.type + ", effects: " + (passes.empty() ? "none" : passes));
-        if (studio_.render.keyer.type == render::KeyerType::clean_plate) {
-            log::info("keyer: clean plate " + studio_.render.keyer.clean_plate);
-        }
-        for (const auto& pass : compositor_.set_passes()) {
-            if (const std::string d = pass->describe(); !d.empty()) {
-                log::info(std::string(pass->name()) + ": " + d);
-            }
-        }
-        for (const auto& pass : compositor_.passes()) {
-            if (const std::string d = pass->describe(); !d.empty()) {
-                log::info(std::string(pass->name()) + ": " + d);
-            }
-        }
-        std::string rungs;
-        for (std::size_t i = 1; i < ladder_.size(); ++i) {
-            rungs += (i > 1 ? ", " : "") + ladder_[i].name;
-        }
-        log::info("field budget: p99 under " + ms(governor_.budget()) + " ms" +
-                  (studio_.render.budget.enabled ? "" : " (governor off)") +
-                  (rungs.empty() ? ", nothing to give up" : ", giving up in turn: " + rungs));
+    for (const std::string& line : pipeline_->describe()) {
+        log::info(line);
     }
     if (studio_.fusion.method == tracking::FusionMethod::filter) {
         fusion_ = std::make_unique<tracking::CameraFusion>(studio_.fusion.filter, studio_.fusion_sources);
@@ -135,7 +181,7 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
     }
     // One field before the clock starts: the first real field must not pay for first-touch page
     // faults and lazily built tables, or it is late by construction.
-    compositor_.process(live_, last_camera_, out_, matte_);
+    pipeline_->compositor.process(live_, last_camera_, out_, matte_);
 }
 
 FieldLoop::~FieldLoop() {
@@ -144,7 +190,7 @@ FieldLoop::~FieldLoop() {
     }
 }
 
-void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
+void FieldLoop::run(const std::atomic<bool>& stop) {
     const MonoInstant start = now_monotonic();
     const MonoInstant end =
         studio_.run.duration_s > 0 ? start + Duration::from_seconds(studio_.run.duration_s) : MonoInstant{INT64_MAX};
@@ -161,8 +207,8 @@ void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
         if (reference_->frame_start(tick) && (stop.load(std::memory_order_relaxed) || field.instant >= end)) {
             break;
         }
-        if (reload.exchange(false)) {
-            log::warning("SIGHUP: live reload is not implemented yet; restart the service to apply a new config");
+        if (reference_->frame_start(tick) && offered_flag_.load(std::memory_order_acquire)) {
+            apply_offered(tick - studio_.timing.video_delay_fields);
         }
         sleep_until(field.instant);
         const MonoInstant wake = now_monotonic();
@@ -172,7 +218,7 @@ void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
         // on the first field of a frame, so the sinks lose whole frames, not halves).
         ScheduledField next = reference_->next();
         const MonoInstant after = now_monotonic();
-        if ((after - next.instant).ns > studio_.timing.max_lag_fields * reference_->nominal_period().ns) {
+        if ((after - next.instant).ns > timing_.max_lag_fields * reference_->nominal_period().ns) {
             const ScheduledField resume = reference_->skip_ahead(after);
             const std::int64_t lost = std::max<std::int64_t>(0, resume.index - next.index);
             stats_.skipped += static_cast<std::uint64_t>(lost);
@@ -207,7 +253,7 @@ void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
 }
 
 FieldLoop::TrackingVerdict FieldLoop::camera_single(MonoInstant eval, tracking::CameraState& camera) {
-    const tracking::PoseQuery q = poses_.evaluate(eval, studio_.timing.interpolation);
+    const tracking::PoseQuery q = poses_.evaluate(eval, timing_.interpolation);
     TrackingVerdict v;
     v.status = status_name(q.status);
     v.gap = q.gap;
@@ -218,7 +264,7 @@ FieldLoop::TrackingVerdict FieldLoop::camera_single(MonoInstant eval, tracking::
         case tracking::PoseStatus::held_after_newest:
             ++stats_.tracking_held;
             v.predicted = true;
-            v.starved = q.gap > Duration::from_ms(studio_.timing.starve_after_ms);
+            v.starved = q.gap > Duration::from_ms(timing_.starve_after_ms);
             camera = q.camera;
             break;
         default:
@@ -253,7 +299,7 @@ FieldLoop::TrackingVerdict FieldLoop::camera_fused(MonoInstant eval, tracking::C
     v.predicted = fused_.predicted;
     if (fused_.predicted) {
         ++stats_.tracking_held;
-        v.starved = fused_.ahead > Duration::from_ms(studio_.timing.starve_after_ms);
+        v.starved = fused_.ahead > Duration::from_ms(timing_.starve_after_ms);
     }
     stats_.prediction_bounded += fused_.prediction_bounded ? 1 : 0;
     log_fusion_changes();
@@ -273,11 +319,12 @@ void FieldLoop::log_fusion_changes() {
 }
 
 std::string FieldLoop::budget_status() const {
-    const int level = governor_.level();
-    return "field budget " + ms(governor_.budget()) + " ms" + (studio_.render.budget.enabled ? "" : " (governor off)") +
-           ": quality level " + std::to_string(level) + " of " + std::to_string(ladder_.size() - 1) + " (" +
-           ladder_[static_cast<std::size_t>(level)].name + "), " + std::to_string(governor_.steps_down()) +
-           " step(s) down, " + std::to_string(governor_.steps_up()) + " up";
+    const RenderPipeline& p = *pipeline_;
+    const int level = p.governor.level();
+    return "field budget " + ms(p.governor.budget()) + " ms" + (p.settings.budget.enabled ? "" : " (governor off)") +
+           ": quality level " + std::to_string(level) + " of " + std::to_string(p.ladder.size() - 1) + " (" +
+           p.ladder[static_cast<std::size_t>(level)].name + "), " + std::to_string(p.governor.steps_down()) +
+           " step(s) down, " + std::to_string(p.governor.steps_up()) + " up";
 }
 
 std::string FieldLoop::fusion_status() const {
@@ -333,7 +380,7 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
         auto& source = studio_.sources[i];
         drained_.clear();
         source->drain(drained_);
-        const Duration correction = latency_ ? latency_->correction(i) : Duration{0};
+        const Duration correction = (latency_ ? latency_->correction(i) : Duration{0}) + latency_shift_[i];
         for (const auto& raw : drained_) {
             const tracking::TrackingSample* sp = &raw;
             if (correction.ns != 0) {  // an applied latency estimate
@@ -356,7 +403,7 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
             }
         }
     }
-    const MonoInstant eval = capture + Duration::from_ms(studio_.timing.tracking_offset_ms);
+    const MonoInstant eval = capture + Duration::from_ms(timing_.tracking_offset_ms);
     tracking::CameraState camera = last_camera_;
     const TrackingVerdict verdict = fusion_ ? camera_fused(eval, camera) : camera_single(eval, camera);
     stats_.tracking_starved += verdict.starved ? 1 : 0;
@@ -393,7 +440,7 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     live_.capture = capture;
 
     const MonoInstant render_start = now_monotonic();
-    compositor_.process(live_, camera, out_, matte_);
+    pipeline_->compositor.process(live_, camera, out_, matte_);
     stats_.render_cost.record(now_monotonic() - render_start);
     for (auto& sink : studio_.sinks) {
         sink->consume(out_, matte_);
@@ -405,11 +452,12 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
     stats_.late += late ? 1 : 0;
     stats_.cost.record(cost);
     ++stats_.delivered;
-    if (const render::FieldBudgetGovernor::Decision d = governor_.record(cost); d.changed) {
+    RenderPipeline& p = *pipeline_;
+    if (const render::FieldBudgetGovernor::Decision d = p.governor.record(cost); d.changed) {
         // Between fields: the next one renders at the new level.
-        const render::QualityLevel& q = ladder_[static_cast<std::size_t>(d.level)];
-        compositor_.set_quality(q);
-        const std::string why = "p99 " + ms(d.p99) + " ms against the budget of " + ms(governor_.budget()) + " ms";
+        const render::QualityLevel& q = p.ladder[static_cast<std::size_t>(d.level)];
+        p.compositor.set_quality(q);
+        const std::string why = "p99 " + ms(d.p99) + " ms against the budget of " + ms(p.governor.budget()) + " ms";
         log::notice("field budget: " + why + ": quality level " + std::to_string(d.level) + " (" + q.name + ")");
     }
     if (stats_.first_index < 0) {
@@ -459,21 +507,9 @@ void FieldLoop::publish_status_to(StatusBoard* board, Duration every) {
             s.fusion_sources.push_back({fusion_->source_settings(i).name, fusion_->source_settings(i).observes, {}});
         }
     }
-    s.budget_enabled = studio_.render.budget.enabled;
-    s.budget_ms = governor_.budget().ms();
-    s.levels = static_cast<int>(ladder_.size());
     s.level_name.reserve(128);
-    s.passes.clear();
-    for (const auto& pass : compositor_.set_passes()) {
-        s.passes.push_back({std::string(pass->name()), {}});
-    }
-    s.has_realism = false;
-    for (const auto& pass : compositor_.passes()) {
-        s.passes.push_back({std::string(pass->name()), {}});
-        // A colour match with a white probe judges realism (its status says so from the start).
-        const auto* cm = dynamic_cast<const render::ColourMatchPass*>(pass.get());
-        s.has_realism = s.has_realism || (cm && !cm->status().empty());
-    }
+    s.passes = pipeline_->pass_views;
+    set_pipeline_status(s, *pipeline_);
     fill_status(s, true);
 }
 
@@ -514,20 +550,21 @@ void FieldLoop::fill_status(FieldLoopStatus& s, bool texts) const {
         s.hfov_sigma_deg = tracking::rad_to_deg(fused_.hfov_sigma_rad);
         s.fusion_counters = fusion_->counters();
     }
-    s.level = governor_.level();
-    s.level_name = ladder_[static_cast<std::size_t>(s.level)].name;
-    s.steps_down = governor_.steps_down();
-    s.steps_up = governor_.steps_up();
-    for (const auto& pass : compositor_.passes()) {
+    const RenderPipeline& p = *pipeline_;
+    s.level = p.governor.level();
+    s.level_name = p.ladder[static_cast<std::size_t>(s.level)].name;
+    s.steps_down = p.governor.steps_down();
+    s.steps_up = p.governor.steps_up();
+    for (const auto& pass : p.compositor.passes()) {
         if (const auto* cm = dynamic_cast<const render::ColourMatchPass*>(pass.get()); cm && s.has_realism) {
             s.realism = cm->realism_stats();
         }
     }
     if (texts) {
-        s.background_status = compositor_.background_source().status();
+        s.background_status = p.compositor.background_source().status();
         // Set passes have no status text; the row passes follow them in s.passes.
-        std::size_t i = compositor_.set_passes().size();
-        for (const auto& pass : compositor_.passes()) {
+        std::size_t i = p.compositor.set_passes().size();
+        for (const auto& pass : p.compositor.passes()) {
             if (i < s.passes.size()) {
                 s.passes[i++].status = pass->status();
             }
@@ -535,11 +572,54 @@ void FieldLoop::fill_status(FieldLoopStatus& s, bool texts) const {
     }
 }
 
+std::unique_ptr<LiveChange> FieldLoop::offer(std::unique_ptr<LiveChange> change) {
+    const std::lock_guard lock(handover_mutex_);
+    std::swap(offered_, change);
+    offered_flag_.store(offered_ != nullptr, std::memory_order_release);
+    return change;
+}
+
+std::unique_ptr<LiveChange> FieldLoop::take_applied() {
+    const std::lock_guard lock(handover_mutex_);
+    return std::move(applied_);
+}
+
+std::unique_ptr<LiveChange> FieldLoop::withdraw() {
+    const std::lock_guard lock(handover_mutex_);
+    offered_flag_.store(false, std::memory_order_release);
+    return std::move(offered_);
+}
+
+void FieldLoop::apply_offered(std::int64_t index) {
+    // try_lock: the other side holds it only to move a pointer, but the loop never waits.
+    std::unique_lock lock(handover_mutex_, std::try_to_lock);
+    if (!lock.owns_lock() || !offered_ || applied_) {  // applied_: the last one not yet taken back
+        return;
+    }
+    LiveChange& c = *offered_;
+    if (c.pipeline) {
+        std::swap(pipeline_, c.pipeline);  // c keeps the old one, destroyed by the reloader
+        if (board_) {
+            // The new pass names were made off the loop: a swap, not a copy.
+            FieldLoopStatus& s = board_->staging();
+            std::swap(s.passes, pipeline_->pass_views);
+            set_pipeline_status(s, *pipeline_);
+        }
+    }
+    timing_ = c.timing;
+    if (c.latency_shift.size() == latency_shift_.size()) {
+        std::copy(c.latency_shift.begin(), c.latency_shift.end(), latency_shift_.begin());
+    }
+    c.applied_field = index;
+    applied_ = std::move(offered_);
+    offered_flag_.store(false, std::memory_order_release);
+}
+
 std::string FieldLoop::status_line() const {
     // The light field says how often the camera left its track.
-    const std::string background = compositor_.background_source().status();
+    const std::string background = pipeline_->compositor.background_source().status();
     std::string background_status = background.empty() ? "" : "; " + background;
-    for (const auto& pass : compositor_.passes()) {  // the realism report, ...
+    for (const auto& pass : pipeline_->compositor.passes()) {  // the realism report, ...
         if (const std::string p = pass->status(); !p.empty()) {
             background_status += "; " + p;
         }

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -39,6 +40,46 @@ struct FieldStats {
     DurationHistogram render_cost;  // the compositor alone
 };
 
+// What [render] and the scene build: the compositor, the field budget's ladder and governor.
+// A live reload builds a new one off the loop (daemon/reload.hpp) and the loop swaps it in
+// between frames.
+struct RenderPipeline {
+    // Builds everything (loads images, builds passes); throws like FieldCompositor.
+    RenderPipeline(render::RenderSettings settings, const VideoFormat& format);
+    // Renders one field of a plain picture, so the first real field does not pay for first-touch
+    // page faults and lazily built tables (the loop would be late by construction).
+    void warm_up(const VideoFormat& format);
+    // The lines the journal gets about it: the scene and its passes, the keyer, the budget.
+    std::vector<std::string> describe() const;
+
+    render::RenderSettings settings;  // first: the compositor keys with its clean plate
+    render::FieldCompositor compositor;
+    std::vector<render::QualityLevel> ladder;
+    render::FieldBudgetGovernor governor;
+    // The status board's view of the passes, made here so a swap does not build strings.
+    std::vector<PassView> pass_views;
+    bool has_realism = false;  // a colour match with a white probe
+};
+
+// The per-field settings a live reload may change: plain values, copied between fields.
+struct LiveTiming {
+    double tracking_offset_ms = 0.0;
+    double starve_after_ms = 100.0;
+    tracking::Interpolation interpolation = tracking::Interpolation::linear;
+    int max_lag_fields = 4;
+};
+LiveTiming live_timing(const TimingSettings& t);
+
+// A reload's live part, handed to the loop whole (FieldLoop::offer).
+struct LiveChange {
+    std::unique_ptr<RenderPipeline> pipeline;  // null: keep the running one; after: the one replaced
+    LiveTiming timing;
+    // Per source (the running ones, in order): added to the latency its driver stamps with, so a
+    // changed latency_ms applies without reopening the device.
+    std::vector<Duration> latency_shift;
+    std::int64_t applied_field = -1;  // set by the loop: the first field rendered with it
+};
+
 class FieldLoop {
 public:
     FieldLoop(Studio& studio, Notifier& notifier);
@@ -46,8 +87,8 @@ public:
 
     // Runs until `stop` becomes true or the configured duration has passed; either ends the run
     // at the next frame boundary (after the current field; with interlaced video, after the
-    // current frame's second field). `reload` (SIGHUP) is acknowledged in the log.
-    void run(const std::atomic<bool>& stop, std::atomic<bool>& reload);
+    // current frame's second field). A LiveChange offered meanwhile is applied at a frame start.
+    void run(const std::atomic<bool>& stop);
     const FieldStats& stats() const { return stats_; }
     // One line for STATUS= and the journal.
     std::string status_line() const;
@@ -56,6 +97,15 @@ public:
     // The field budget: the quality level rendered at and how often it moved.
     std::string budget_status() const;
     const tracking::CameraFusion* fusion() const { return fusion_.get(); }
+    // Any thread but the loop's: hands `change` to the loop, which applies it at the next frame
+    // boundary (pointer swaps and plain copies; latency_shift must have one entry per source).
+    // Replaces a change still pending (returned, not applied).
+    std::unique_ptr<LiveChange> offer(std::unique_ptr<LiveChange> change);
+    // The change the loop applied, holding what it replaced (to be destroyed off the loop);
+    // null while none was applied since the last call.
+    std::unique_ptr<LiveChange> take_applied();
+    // A pending change back, unapplied (null if the loop took it meanwhile: see take_applied).
+    std::unique_ptr<LiveChange> withdraw();
     const FieldReference& reference() const { return *reference_; }
     LatencyMonitor* latency() { return latency_.get(); }
     // From the next run(): the loop's status goes to `board` every `every`, between fields and
@@ -80,6 +130,8 @@ private:
     // Everything that changes per field into `s` (no allocation once its strings have grown);
     // `texts`: also the passes' and the background's status texts (which allocate).
     void fill_status(FieldLoopStatus& s, bool texts) const;
+    // Between frames: applies an offered LiveChange if the hand-over lock is free (try_lock).
+    void apply_offered(std::int64_t index);
 
     Studio& studio_;
     Notifier& notifier_;
@@ -97,9 +149,13 @@ private:
     std::optional<double> focus_raw_;
     sinks::PublishedCamera published_;
     std::vector<tracking::TrackingSample> drained_;
-    render::FieldCompositor compositor_;
-    std::vector<render::QualityLevel> ladder_;  // the field budget's quality levels
-    render::FieldBudgetGovernor governor_;
+    std::unique_ptr<RenderPipeline> pipeline_;
+    LiveTiming timing_;                    // the loop's copy of the live [timing] keys
+    std::vector<Duration> latency_shift_;  // per source, by reloads
+    std::mutex handover_mutex_;            // the loop only ever try_locks it
+    std::atomic<bool> offered_flag_{false};
+    std::unique_ptr<LiveChange> offered_;
+    std::unique_ptr<LiveChange> applied_;
     VideoField live_;
     VideoField out_;
     cv::Mat matte_;

@@ -2,6 +2,9 @@
 
 #include <systemd/sd-daemon.h>
 
+#include <ctime>
+#include <string>
+
 namespace vset::daemon {
 
 Notifier::Notifier() {
@@ -25,6 +28,17 @@ void Notifier::status(const std::string& text) {
 
 void Notifier::stopping() {
     sd_notify(0, "STOPPING=1");
+}
+
+void Notifier::reloading() {
+    timespec ts{};
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    const long long usec = static_cast<long long>(ts.tv_sec) * 1'000'000 + ts.tv_nsec / 1000;
+    sd_notify(0, ("RELOADING=1\nMONOTONIC_USEC=" + std::to_string(usec)).c_str());
+}
+
+void Notifier::reloaded() {
+    sd_notify(0, "READY=1");
 }
 
 void Notifier::watchdog(MonoInstant now) {

@@ -15,6 +15,11 @@ public:
     void ready();                          // READY=1, once fields flow
     void status(const std::string& text);  // STATUS=...
     void stopping();                       // STOPPING=1
+    // A live reload (daemon/reload.hpp): RELOADING=1 with MONOTONIC_USEC (what systemd >= 253
+    // wants to match the reload to the request), then READY=1 when it is done, applied or
+    // refused. Stateless, so the reloader's thread may call them.
+    void reloading();
+    void reloaded();
     // Sends WATCHDOG=1 when half the watchdog interval has passed since the last ping. Only the
     // field loop calls this, and only after a healthy field, so a stalled loop stops the pings.
     void watchdog(MonoInstant now);

@@ -220,6 +220,32 @@ json sink_json(const SinkView& s) {
             {"write_errors", h.write_errors}};
 }
 
+json reload_outcome_json(const ReloadOutcome& o) {
+    return {{"time", o.time},
+            {"result", o.result},
+            {"message", o.message},
+            {"applied", o.applied},
+            {"needs_restart", o.needs_restart},
+            {"field", o.field >= 0 ? json(o.field) : json(nullptr)}};
+}
+
+json reload_json(const ReloadStatus& r) {
+    json latency = json::object();
+    for (const auto& [name, ms] : r.source_latency_ms) {
+        latency[name] = ms;
+    }
+    return {{"requests", r.requests},
+            {"applied", r.applied},
+            {"refused", r.refused},
+            {"last", r.last ? reload_outcome_json(*r.last) : json(nullptr)},
+            {"in_effect",
+             {{"tracking_offset_ms", r.tracking_offset_ms},
+              {"starve_after_ms", r.starve_after_ms},
+              {"interpolation", r.interpolation},
+              {"max_lag_fields", r.max_lag_fields},
+              {"source_latency_ms", latency}}}};
+}
+
 }  // namespace
 
 nlohmann::ordered_json status_json(const StatusSnapshot& s) {
@@ -294,6 +320,7 @@ nlohmann::ordered_json status_json(const StatusSnapshot& s) {
                            {"events", counts_json(o.health.events)}});
     }
     j["tracking_outputs"] = outputs;
+    j["reload"] = s.reload ? reload_json(*s.reload) : json(nullptr);
     return j;
 }
 
@@ -594,6 +621,13 @@ std::string prometheus_text(const StatusSnapshot& s) {
                 dropped.sample(u(n), {{"output", v.name}, {"reason", reason}});
             }
         }
+    }
+    if (s.reload) {
+        Family reloads(o, "vset_reloads_total", "counter", "Live reload requests, by outcome.");
+        const ReloadStatus& r = *s.reload;
+        reloads.sample(u(r.applied), {{"result", "applied"}})
+            .sample(u(r.refused), {{"result", "refused"}})
+            .sample(u(r.requests - r.applied - r.refused), {{"result", "nothing_applied"}});
     }
     return o;
 }

@@ -9,7 +9,8 @@
 // server's thread. Rendering is a pure function of a StatusSnapshot, so tests render a known one.
 //
 // The JSON schema (docs/status.md has it with every key) groups: "daemon", "video", "fields",
-// "tracking", "genlock", "fusion", "render", "sources", "input", "sinks", "tracking_outputs".
+// "tracking", "genlock", "fusion", "render", "sources", "input", "sinks", "tracking_outputs" and
+// "reload" (live reloads: daemon/reload.hpp).
 #pragma once
 
 #include <cstdint>
@@ -24,6 +25,7 @@
 #include "core/histogram.hpp"
 #include "core/time.hpp"
 #include "daemon/latency_monitor.hpp"
+#include "daemon/reload.hpp"
 #include "drivers/source.hpp"
 #include "drivers/video_input.hpp"
 #include "render/colour_match_pass.hpp"
@@ -125,6 +127,7 @@ struct StatusSnapshot {
     std::optional<InputView> input;
     std::vector<SinkView> sinks;
     std::vector<TrackingOutputView> tracking_outputs;
+    std::optional<ReloadStatus> reload;  // with a reloader (the daemon has one)
 };
 
 // "ok" | "degraded" | "down" (SourceView::verdict) from the health, the sample's age and the

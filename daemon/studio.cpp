@@ -147,7 +147,9 @@ Studio load_studio(const config::Document& doc, const LoadOptions& options) {
         }
         for (const sim::SimDeviceInfo& kind : sim::sim_devices()) {
             for (auto& dev : sim_table->tables(kind.kind)) {
-                s.simulated_devices.push_back(kind.make(script, dev));
+                if (options.simulated_devices) {
+                    s.simulated_devices.push_back(kind.make(script, dev));
+                }
             }
         }
         sim_table->finish();

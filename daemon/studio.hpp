@@ -82,12 +82,18 @@ struct Studio {
 struct LoadOptions {
     // Read the clean-plate keyer's plate file; off when the run is to capture it.
     bool load_clean_plate = true;
+    // Build the [sim] devices. Off for a live reload's check beside the running daemon: making
+    // one may open its transport (a pty and its symlink), which the running devices own; their
+    // tables are then only checked at the next start.
+    bool simulated_devices = true;
 };
 
 // Validates and builds; throws config::ConfigError (file:line:col: key: expectation).
 Studio load_studio(const config::Document& doc, const LoadOptions& options = {});
 
-// The built-in simulated studio (config/examples/studio-sim.toml, compiled in).
+// The built-in simulated studio (config/examples/studio-sim.toml, compiled in), and the name its
+// messages give as the file.
 std::string_view embedded_default_config();
+inline constexpr const char* kEmbeddedConfigName = "<built-in studio-sim.toml>";
 
 }  // namespace vset::daemon

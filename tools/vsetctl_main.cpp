@@ -1,12 +1,14 @@
 // vsetctl: the running daemon's status from its control interface ([control], GET /status).
 //
-//   vsetctl [--connect ADDR] [--token T] [--json] [--timeout S] status | sources | get PATH
+//   vsetctl [--connect ADDR] [--token T] [--json] [--timeout S] status | sources | get PATH | reload
 //
 // ADDR is what [control] listen says ("127.0.0.1:8787", "[::1]:8787", "unix:/run/vset/vsetd.sock";
 // default $VSET_CONNECT, else 127.0.0.1:8787); the token defaults to $VSET_TOKEN. PATH is a dotted
 // path into the status JSON (docs/status.md): "fields.delivered", "sources.head.rate_hz" (an array
-// element by its "name" or its index), "genlock". Exit codes: 0; 1 no such path or an HTTP error;
-// 64 usage; 69 the daemon is not reachable; 77 the token is missing or wrong.
+// element by its "name" or its index), "genlock". `reload` asks for a live reload (POST /reload,
+// daemon/reload.hpp) and prints its outcome. Exit codes: 0; 1 no such path or an HTTP error;
+// 3 reloaded, but some changed keys need a restart; 64 usage; 69 the daemon is not reachable;
+// 77 the token is missing or wrong; 78 the new config was refused (the old one keeps running).
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -25,6 +27,10 @@ using nlohmann::ordered_json;
 constexpr int kExitUsage = 64;
 constexpr int kExitUnavailable = 69;
 constexpr int kExitNoPermission = 77;
+constexpr int kExitNeedsRestart = 3;
+constexpr int kExitConfig = 78;
+// A reload answers when the new scene is built and swapped in: give it longer than a status.
+constexpr double kReloadTimeoutS = 30.0;
 
 void usage(std::FILE* to) {
     std::fputs(
@@ -32,6 +38,7 @@ void usage(std::FILE* to) {
         "  status       the daemon at a glance: fields, timing, genlock, fusion, budget, devices\n"
         "  sources      one line per tracking source: health, state, rate, last sample, rejections\n"
         "  get PATH     one value of the status JSON by dotted path (fields.delivered, sources.head.rate_hz)\n"
+        "  reload       re-read the config file and apply what can change live (like systemctl reload)\n"
         "ADDR: HOST:PORT, [IPV6]:PORT or unix:/path ([control] listen; default $VSET_CONNECT or 127.0.0.1:8787)\n"
         "TOKEN: [control] token (default $VSET_TOKEN)\n",
         to);
@@ -187,6 +194,51 @@ const ordered_json* lookup(const ordered_json& root, std::string_view path) {
     return at;
 }
 
+// 0 when `res` is an answer to use; else the exit code, with the reason on stderr.
+int failed_request(const httplib::Result& res, const std::string& address, const std::string& token) {
+    if (!res) {
+        std::fprintf(stderr, "vsetctl: cannot reach vsetd at %s (%s); is it running, with a [control] table?\n",
+                     address.c_str(), httplib::to_string(res.error()).c_str());
+        return kExitUnavailable;
+    }
+    if (res->status == 401) {
+        std::fprintf(stderr, "vsetctl: vsetd at %s wants its token: %s (--token or VSET_TOKEN)\n", address.c_str(),
+                     token.empty() ? "none was given" : "the one given is not it");
+        return kExitNoPermission;
+    }
+    return 0;
+}
+
+// POST /reload: the outcome's message, or its JSON.
+int reload_command(httplib::Client& client, const httplib::Headers& headers, const std::string& address,
+                   const std::string& token, bool as_json) {
+    client.set_read_timeout(static_cast<time_t>(kReloadTimeoutS), 0);
+    const httplib::Result res = client.Post("/reload", headers, "", "application/json");
+    if (const int code = failed_request(res, address, token)) {
+        return code;
+    }
+    if (res->status != 200 && res->status != 422) {
+        std::fprintf(stderr, "vsetctl: vsetd at %s answered HTTP %d: %s\n", address.c_str(), res->status,
+                     res->body.c_str());
+        return 1;
+    }
+    try {
+        const ordered_json j = ordered_json::parse(res->body);
+        const std::string result = j.at("result").get<std::string>();
+        if (as_json) {
+            std::printf("%s\n", j.dump(2).c_str());
+        } else {
+            std::fprintf(result == "refused" ? stderr : stdout, "vsetctl: reload %s: %s\n", result.c_str(),
+                         str(j.at("message")).c_str());
+        }
+        return result == "refused" ? kExitConfig : result == "needs_restart" ? kExitNeedsRestart : 0;
+    } catch (const nlohmann::json::exception& e) {
+        std::fprintf(stderr, "vsetctl: vsetd at %s sent an answer this vsetctl does not understand: %s\n",
+                     address.c_str(), e.what());
+        return 1;
+    }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -225,7 +277,7 @@ int main(int argc, char** argv) {
             args.push_back(a);
         }
     }
-    if (args.empty() || !(args[0] == "status" || args[0] == "sources" || args[0] == "get") ||
+    if (args.empty() || !(args[0] == "status" || args[0] == "sources" || args[0] == "get" || args[0] == "reload") ||
         (args[0] == "get") != (args.size() == 2) || args.size() > 2) {
         usage(stderr);
         return kExitUsage;
@@ -250,16 +302,12 @@ int main(int argc, char** argv) {
     if (!token.empty()) {
         headers.emplace("Authorization", "Bearer " + token);
     }
-    const httplib::Result res = client->Get("/status", headers);
-    if (!res) {
-        std::fprintf(stderr, "vsetctl: cannot reach vsetd at %s (%s); is it running, with a [control] table?\n",
-                     address->text().c_str(), httplib::to_string(res.error()).c_str());
-        return kExitUnavailable;
+    if (args[0] == "reload") {
+        return reload_command(*client, headers, address->text(), token, as_json);
     }
-    if (res->status == 401) {
-        std::fprintf(stderr, "vsetctl: vsetd at %s wants its token: %s (--token or VSET_TOKEN)\n",
-                     address->text().c_str(), token.empty() ? "none was given" : "the one given is not it");
-        return kExitNoPermission;
+    const httplib::Result res = client->Get("/status", headers);
+    if (const int code = failed_request(res, address->text(), token)) {
+        return code;
     }
     if (res->status != 200) {
         std::fprintf(stderr, "vsetctl: vsetd at %s answered HTTP %d: %s\n", address->text().c_str(), res->status,
