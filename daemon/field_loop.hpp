@@ -97,6 +97,8 @@ public:
     // The field budget: the quality level rendered at and how often it moved.
     std::string budget_status() const;
     const tracking::CameraFusion* fusion() const { return fusion_.get(); }
+    // The render pipeline in use: from the loop's thread, or when run() is not running.
+    const RenderPipeline& pipeline() const { return *pipeline_; }
     // Any thread but the loop's: hands `change` to the loop, which applies it at the next frame
     // boundary (pointer swaps and plain copies; latency_shift must have one entry per source).
     // Replaces a change still pending (returned, not applied).

@@ -1,7 +1,8 @@
 // Live reload (daemon/reload.hpp): which changed keys are found, which apply live and which need
 // a restart, and a reloader beside a running field loop (in process, no devices): a valid file's
 // live keys reach the loop between fields, restart keys are named and not applied, a broken file
-// is refused with the loader's message and changes nothing.
+// is refused with the loader's message and changes nothing; and the loop's side of the swap does
+// not allocate.
 #include "daemon/reload.hpp"
 
 #include <gtest/gtest.h>
@@ -20,6 +21,7 @@
 #include "daemon/notify.hpp"
 #include "daemon/status_snapshot.hpp"
 #include "process.hpp"
+#include "tests/alloc/counting_malloc.hpp"
 
 namespace vset::daemon {
 namespace {
@@ -259,6 +261,60 @@ TEST(Reloader, AppliesLiveKeysNamesRestartKeysAndRefusesABrokenFile) {
     // Stopped: refused, never waiting.
     r.reloader->stop();
     EXPECT_EQ(r.reloader->reload().result, "refused");
+}
+
+TEST(FieldLoopSwap, TakesALiveChangeAtAFrameStartWithoutAllocating) {
+    if (!testing::allocation_counting_available()) {
+        GTEST_SKIP() << "this build cannot replace the allocator (sanitizers)";
+    }
+    const std::string dir = testing::make_temp_dir("reload");
+    testing::write_file(dir + "/scene.toml", "[scene]\neffects = []\n" + kScene);
+    testing::write_file(dir + "/colour.toml", "[scene]\neffects = [\"colour_match\"]\n" + kScene);
+    // No STATUS= line during the test (it builds strings once per status_interval_s).
+    const std::string text = config_text("") + "[run]\nstatus_interval_s = 3600\n";
+    const auto doc = config::Document::parse_string(text, dir + "/vsetd.toml");
+    Studio studio = load_studio(*doc);
+    Notifier notifier;
+    FieldLoop loop(studio, notifier);
+    std::atomic<bool> stop{false};
+    std::thread thread([&] { loop.run(stop); });
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));  // past the first fields
+
+    // Built off the loop, as the reloader does: another scene (a row pass) and other trims.
+    render::RenderSettings settings = studio.render;
+    settings.scene = render::load_scene(dir + "/colour.toml");
+    auto change = std::make_unique<LiveChange>();
+    change->pipeline = std::make_unique<RenderPipeline>(settings, studio.format);
+    change->pipeline->warm_up(studio.format);
+    change->timing.tracking_offset_ms = 3.0;
+    const RenderPipeline* built = change->pipeline.get();
+    std::unique_ptr<LiveChange> done;
+    std::uint64_t allocations = 0;
+    std::uint64_t largest = 0;
+    {
+        const testing::CountingScope scope;
+        EXPECT_EQ(loop.offer(std::move(change)), nullptr);
+        for (int i = 0; i < 5000 && !done; ++i) {
+            done = loop.take_applied();
+            std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        }
+        // A few fields with the new pipeline.
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+        allocations = scope.allocations();
+        largest = scope.largest();
+    }
+    stop = true;
+    thread.join();
+    ASSERT_NE(done, nullptr) << "the loop never took the change";
+    EXPECT_GE(done->applied_field, 0);
+    ASSERT_NE(done->pipeline, nullptr) << "the replaced pipeline must come back, to be destroyed off the loop";
+    EXPECT_NE(done->pipeline.get(), built);
+    EXPECT_EQ(loop.pipeline().compositor.pass_names(), Keys{"colour_match"});
+    EXPECT_EQ(&loop.pipeline(), built);
+    if (loop.stats().skipped > 0) {
+        GTEST_SKIP() << "the loop fell behind (a loaded machine) and logged it, which allocates";
+    }
+    EXPECT_EQ(allocations, 0u) << "largest " << largest << " bytes";
 }
 
 }  // namespace

@@ -130,6 +130,24 @@ StatusSnapshot known() {
     o.health.dropped = {{"queue full", 4}};
     o.health.state = "running";
     s.tracking_outputs = {o};
+    ReloadStatus reload;
+    reload.requests = 3;
+    reload.applied = 1;
+    reload.refused = 1;
+    ReloadOutcome last;
+    last.time = "2026-12-25T13:24:23Z";
+    last.result = "needs_restart";
+    last.message = "applied source[0].latency_ms from field 900; needs a restart: video.format";
+    last.applied = {"source[0].latency_ms"};
+    last.needs_restart = {"video.format"};
+    last.field = 900;
+    reload.last = last;
+    reload.tracking_offset_ms = 1.5;
+    reload.starve_after_ms = 80.0;
+    reload.interpolation = "nearest";
+    reload.max_lag_fields = 6;
+    reload.source_latency_ms = {{"head", 15.0}, {"grid", 0.0}};
+    s.reload = reload;
     return s;
 }
 
@@ -145,6 +163,12 @@ TEST(PrometheusText, KnownSnapshotLines) {
                          "vset_fields_delivered_total 1234\n"))
         << t;
     EXPECT_TRUE(contains(t, "\nvset_fields_late_total 3\n"));
+    EXPECT_TRUE(contains(t,
+                         "# TYPE vset_reloads_total counter\n"
+                         "vset_reloads_total{result=\"applied\"} 1\n"
+                         "vset_reloads_total{result=\"refused\"} 1\n"
+                         "vset_reloads_total{result=\"nothing_applied\"} 1\n"))
+        << t;
     EXPECT_TRUE(contains(t, "\nvset_fields_skipped_total 2\n"));
     EXPECT_TRUE(contains(t, "\nvset_tracking_fields_total{status=\"empty\"} 7\n"));
     EXPECT_TRUE(contains(t,
@@ -275,7 +299,7 @@ TEST(StatusJson, KnownSnapshotParsesBack) {
         order.push_back(item.key());
     }
     EXPECT_EQ(order, (std::vector<std::string>{"daemon", "video", "fields", "tracking", "genlock", "fusion", "render",
-                                               "sources", "input", "sinks", "tracking_outputs"}));
+                                               "sources", "input", "sinks", "tracking_outputs", "reload"}));
     EXPECT_EQ(j["daemon"]["pid"], 42);
     EXPECT_EQ(j["daemon"]["config"], "/etc/vset/vsetd.toml");
     EXPECT_EQ(j["video"]["format"], "1080i59.94");
@@ -328,6 +352,20 @@ TEST(StatusJson, KnownSnapshotParsesBack) {
     EXPECT_EQ(j["sinks"][0]["frames_filled"], 5);
     EXPECT_EQ(j["sinks"][0]["state"], "writing out.y4m");
     EXPECT_EQ(j["tracking_outputs"][0]["dropped"]["queue full"], 4);
+    const json& r = j["reload"];
+    EXPECT_EQ(r["requests"], 3);
+    EXPECT_EQ(r["applied"], 1);
+    EXPECT_EQ(r["refused"], 1);
+    EXPECT_EQ(r["last"]["result"], "needs_restart");
+    EXPECT_EQ(r["last"]["time"], "2026-12-25T13:24:23Z");
+    EXPECT_EQ(r["last"]["applied"], json::array({"source[0].latency_ms"}));
+    EXPECT_EQ(r["last"]["needs_restart"], json::array({"video.format"}));
+    EXPECT_EQ(r["last"]["field"], 900);
+    EXPECT_EQ(r["in_effect"]["tracking_offset_ms"], 1.5);
+    EXPECT_EQ(r["in_effect"]["starve_after_ms"], 80.0);
+    EXPECT_EQ(r["in_effect"]["interpolation"], "nearest");
+    EXPECT_EQ(r["in_effect"]["max_lag_fields"], 6);
+    EXPECT_EQ(r["in_effect"]["source_latency_ms"], (json{{"head", 15.0}, {"grid", 0.0}}));
 }
 
 TEST(StatusJson, SingleSourceAndNothingYet) {
@@ -339,10 +377,12 @@ TEST(StatusJson, SingleSourceAndNothingYet) {
     EXPECT_TRUE(j["input"].is_null());
     EXPECT_EQ(j["sources"], json::array());
     EXPECT_TRUE(j["genlock"]["lock_time_s"].is_null());  // never locked
+    EXPECT_TRUE(j["reload"].is_null());                  // no reloader
     const std::string t = prometheus_text(s);
     EXPECT_FALSE(contains(t, "vset_fusion_"));
     EXPECT_FALSE(contains(t, "vset_realism_"));
     EXPECT_FALSE(contains(t, "vset_source_"));
+    EXPECT_FALSE(contains(t, "vset_reloads_"));
 }
 
 TEST(SourceVerdict, RunningRecentOkElseDegradedOrDown) {
