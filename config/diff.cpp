@@ -1,6 +1,7 @@
 #include "config/diff.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <fstream>
 #include <sstream>
 
@@ -15,6 +16,44 @@ namespace {
 bool array_of_tables(const toml::node& n) {
     const auto* a = n.as_array();
     return a && !a->empty() && a->is_array_of_tables();
+}
+
+// Deep equality, except that NaN equals NaN: a file compared with itself has no changes.
+bool same(const toml::node& a, const toml::node& b) {
+    if (a.type() != b.type()) {
+        return false;
+    }
+    if (const auto* ta = a.as_table()) {
+        const toml::table& tb = *b.as_table();
+        if (ta->size() != tb.size()) {
+            return false;
+        }
+        for (const auto& [k, v] : *ta) {
+            const toml::node* w = tb.get(k.str());
+            if (!w || !same(v, *w)) {
+                return false;
+            }
+        }
+        return true;
+    }
+    if (const auto* xa = a.as_array()) {
+        const toml::array& xb = *b.as_array();
+        if (xa->size() != xb.size()) {
+            return false;
+        }
+        for (std::size_t i = 0; i < xa->size(); ++i) {
+            if (!same((*xa)[i], xb[i])) {
+                return false;
+            }
+        }
+        return true;
+    }
+    if (const auto* fa = a.as_floating_point()) {
+        const double x = fa->get();
+        const double y = b.as_floating_point()->get();
+        return x == y || (std::isnan(x) && std::isnan(y));
+    }
+    return toml::impl::node_deep_equality(&a, &b);  // what toml::array's == uses for values
 }
 
 void diff_tables(const toml::table& a, const toml::table& b, const std::string& prefix, std::vector<std::string>& out) {
@@ -39,7 +78,7 @@ void diff_tables(const toml::table& a, const toml::table& b, const std::string& 
                     diff_tables(*xa[i].as_table(), *xb[i].as_table(), pi, out);
                 }
             }
-        } else if (!toml::impl::node_deep_equality(va, &vb)) {  // what toml::array == uses
+        } else if (!same(*va, vb)) {
             out.push_back(p);
         }
     }

@@ -55,6 +55,9 @@ TEST(ChangedKeys, NamesEachChangedAddedAndRemovedKey) {
     EXPECT_EQ(diff(base, base + "[render.keyer]\ngain = 2.0\n"), Keys{"render"});
     // An array of values compares whole; a type change (integer to float) is a change.
     EXPECT_EQ(diff("a = [1, 2]\nb = 3\n", "a = [1, 2, 3]\nb = 3.0\n"), (Keys{"a", "b"}));
+    // NaN is the same NaN; inline tables and arrays of them compare deeply.
+    EXPECT_TRUE(diff("x = nan\ny = [{a = 1}, {b = [nan]}]\n", "x = nan\ny = [{a = 1}, {b = [nan]}]\n").empty());
+    EXPECT_EQ(diff("y = [{a = 1}]\n", "y = [{a = 2}]\n"), Keys{"y[0].a"});
     // Not TOML: one empty key (a restart key, never applied).
     EXPECT_EQ(diff(base, "[timing\n"), Keys{""});
 }

@@ -1,4 +1,5 @@
-// libFuzzer target: the config reader (config/reader.hpp, toml++ underneath) and, unless
+// libFuzzer target: the config reader (config/reader.hpp, toml++ underneath), the live reload's
+// key diff (config/diff.hpp: a document has no changed keys against itself) and, unless
 // VSET_FUZZ_NO_FREED_UDP is defined, the FreeD source settings parser (drivers/freed_udp.hpp).
 //
 // The bytes are TOML text. Parsing, every getter, finish() and fail() may throw
@@ -14,6 +15,7 @@
 #include <string_view>
 #include <vector>
 
+#include "config/diff.hpp"
 #include "config/reader.hpp"
 #ifndef VSET_FUZZ_NO_FREED_UDP
 #include "drivers/freed_udp.hpp"
@@ -189,6 +191,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         return 0;
     }
     check(doc != nullptr && doc->file() == "fuzz.toml");
+    check(cfg::changed_keys(text, text).empty());
+    static_cast<void>(cfg::changed_keys("[video]\nformat = \"720p50\"\n[[source]]\ntype = \"freed-udp\"\n", text));
     {
         cfg::Table root = doc->root();
         walk(root, 0);

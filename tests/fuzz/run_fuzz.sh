@@ -49,7 +49,7 @@ case $target in
         run_flags=(-max_len=128)
         ;;
     config)
-        sources=(tests/fuzz/config_fuzz.cpp config/reader.cpp
+        sources=(tests/fuzz/config_fuzz.cpp config/reader.cpp config/diff.cpp
                  drivers/freed_udp.cpp drivers/udp_listener.cpp drivers/freed_sample.cpp drivers/freed.cpp drivers/udp_socket.cpp
                  drivers/freed_profile.cpp drivers/sample_publisher.cpp drivers/source_settings.cpp
                  drivers/named_counters.cpp drivers/serial_port.cpp
@@ -59,7 +59,7 @@ case $target in
         run_flags=(-max_len=4096 -dict="$src/tests/fuzz/config.dict")
         ;;
     hid)
-        sources=(tests/fuzz/hid_fuzz.cpp drivers/hid_report.cpp tracking/device_clock.cpp config/reader.cpp core/time.cpp)
+        sources=(tests/fuzz/hid_fuzz.cpp drivers/hid_report.cpp tracking/device_clock.cpp config/reader.cpp config/diff.cpp core/time.cpp)
         defines=("${toml[@]}")
         libs=("${toml_lib[@]}")
         run_flags=(-max_len=64)
@@ -73,7 +73,7 @@ case $target in
         ;;
     modbus)
         # The RTU scanner, TCP ADU parser and register decoder (the map's config reader needs toml++).
-        sources=(tests/fuzz/modbus_fuzz.cpp drivers/modbus_map.cpp config/reader.cpp)
+        sources=(tests/fuzz/modbus_fuzz.cpp drivers/modbus_map.cpp config/reader.cpp config/diff.cpp)
         defines=("${toml[@]}")
         libs=("${toml_lib[@]}")
         run_flags=(-max_len=600)
