@@ -123,6 +123,10 @@ TEST(Reload, SighupAppliesLiveKeysRefusesABrokenConfigAndNamesRestartKeys) {
     j = status_when(c, [&](const json& s) { return s["fields"]["delivered"].get<std::uint64_t>() > before + 25; });
     EXPECT_GT(j["fields"]["delivered"].get<std::uint64_t>(), before + 25) << "fields stopped after the refusal";
     EXPECT_EQ(j["sources"][0]["state"], "running") << j["sources"][0];
+    const auto m = c.Get("/metrics");
+    ASSERT_TRUE(m);
+    EXPECT_NE(m->body.find("\nvset_reloads_total{result=\"applied\"} 1\n"), std::string::npos) << m->body;
+    EXPECT_NE(m->body.find("\nvset_reloads_total{result=\"refused\"} 1\n"), std::string::npos) << m->body;
 
     // vsetctl reload: refused (78), then a format change that needs a restart beside a live key (3).
     auto r =
