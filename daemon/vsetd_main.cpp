@@ -35,7 +35,10 @@ void usage(std::FILE* to) {
         "  --print-default-config print the built-in config and exit\n"
         "  --list-drivers         print the tracking drivers ([[source]] type) and simulated devices\n"
         "                         ([[sim.<kind>]]) of this build and exit\n"
-        "  --help                 this text\n",
+        "  --help                 this text\n"
+        "Signals: SIGTERM/SIGINT stop at the next frame boundary; SIGHUP re-reads the config and\n"
+        "applies what can change live (the rest is named as needing a restart; a broken file is\n"
+        "refused and the running config kept).\n",
         to);
 }
 
