@@ -12,6 +12,7 @@
 #include "config/diff.hpp"
 #include "config/reader.hpp"
 #include "core/log.hpp"
+#include "core/parallel.hpp"
 #include "daemon/field_loop.hpp"
 #include "daemon/notify.hpp"
 
@@ -174,6 +175,9 @@ void Reloader::start(std::atomic<bool>& sighup) {
         // Building a scene takes CPU the field loop may need: the loop wins (niceness only goes
         // up without privileges, hence a thread of its own).
         static_cast<void>(setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), kNice));
+        // And it never takes OpenCV's pool, whose busy flag is process-wide: while it held it, the
+        // loop's own parallel loops would run serially (core/parallel.hpp).
+        serial_here = true;
         std::unique_lock lock(wake_mutex_);
         while (!stop_) {
             // The signal handler can only set a flag: it is looked at ten times a second.

@@ -10,11 +10,12 @@
 //   - every other changed key needs a restart (the video format, devices, sinks, [control], ...)
 //     and is not applied: the reload says "needs a restart: <keys>" and applies the live ones,
 //     so what runs is what the file says wherever that is possible without a gap in the output.
-// The work happens on the reloader's own thread, niced, so building a scene does not take the
-// CPU from the field loop. Restart keys are judged against the config the daemon started with (they stay reported until
-// a restart), live keys against the last applied one. The outcome goes to the journal, to
-// /status ("reload") and, for POST /reload, to the caller. systemd hears RELOADING=1 and, when
-// the outcome is known, READY=1.
+// The work happens on the reloader's own thread, niced and with its parallel loops run serially
+// (core/parallel.hpp: OpenCV's pool is the loop's), so building a scene does not take the CPU or
+// the pool from the field loop. Restart keys are judged against the config the daemon started
+// with (they stay reported until a restart), live keys against the last applied one. The outcome
+// goes to the journal, to /status ("reload") and, for POST /reload, to the caller. systemd hears
+// RELOADING=1 and, when the outcome is known, READY=1.
 #pragma once
 
 #include <atomic>
