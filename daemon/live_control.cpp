@@ -265,13 +265,26 @@ LiveControl::LiveControl(const Studio& studio, std::string config_text, std::str
     if (!scene.file.empty()) {
         docs_->scene = toml::parse_file(scene.file);
     }
+    build_keys();
+    live_.keyer = render_.keyer;
+    live_.latency = studio.configured_latency;
+    live_.latency.resize(studio.sources.size());
+    live_.ladder = render::quality_ladder(render_);
+    initial_ = live_;
+}
+
+LiveControl::~LiveControl() = default;
+
+void LiveControl::build_keys() {
+    const render::Scene& scene = render_.scene;
+    keys_.clear();
     const auto add = [&](Key k) { keys_.push_back(std::move(k)); };
     for (const char* name :
          {"backing", "gain", "black_clip", "white_clip", "spill", "desaturation", "threshold", "shadow_floor"}) {
         add({std::string("render.keyer.") + name, false, {"render", "keyer"}, -1, name, Group::keyer, 0});
     }
-    for (std::size_t i = 0; i < studio.sources.size(); ++i) {
-        add({"source." + studio.sources[i]->name() + ".latency_ms",
+    for (std::size_t i = 0; i < studio_.sources.size(); ++i) {
+        add({"source." + studio_.sources[i]->name() + ".latency_ms",
              false,
              {"source"},
              static_cast<int>(i),
@@ -299,15 +312,51 @@ LiveControl::LiveControl(const Studio& studio, std::string config_text, std::str
         add({"scene.depth_of_field.levels", true, {"depth_of_field"}, -1, "levels", Group::quality, 0});
         add({"scene.depth_of_field.resolution", true, {"depth_of_field"}, -1, "resolution", Group::quality, 0});
     }
-
-    live_.keyer = render_.keyer;
-    live_.latency = studio.configured_latency;
-    live_.latency.resize(studio.sources.size());
-    live_.ladder = render::quality_ladder(render_);
-    initial_ = live_;
 }
 
-LiveControl::~LiveControl() = default;
+void LiveControl::rebase(const render::RenderSettings& render, const std::string& config_text,
+                         const std::optional<std::string>& scene_text, const std::vector<Duration>& latency) {
+    auto docs = std::make_unique<Docs>();
+    try {  // the loader has just read both texts
+        docs->config = toml::parse(config_text, config_file_.empty() ? "<built-in>" : config_file_);
+        if (scene_text) {
+            docs->scene = toml::parse(*scene_text, render.scene.file);
+        }
+    } catch (const toml::parse_error& e) {
+        log::error("control: after the reload: " + std::string(e.description()) + "; the live keys keep their values");
+        return;
+    }
+    const std::lock_guard lock(mutex_);
+    std::string dropped;
+    bool keyer = false;
+    bool quality = false;
+    for (const Key& k : keys_) {
+        if (unsaved_.contains(k.key)) {
+            dropped += (dropped.empty() ? "" : ", ") + k.key;
+            keyer = keyer || k.group == Group::keyer;
+            quality = quality || k.group == Group::quality;
+        }
+    }
+    docs_ = std::move(docs);
+    render_ = render;
+    build_keys();  // the scene's effects may have changed
+    live_.keyer = render_.keyer;
+    live_.latency = latency;
+    live_.latency.resize(studio_.sources.size());
+    live_.ladder = render::quality_ladder(render_);
+    unsaved_.clear();
+    // Always posted: it replaces a change the loop has not taken yet, which predates the reload.
+    // The keyer and the ladder only where a live change may have left the loop's differing from
+    // the file (a new ladder restarts the governor).
+    LiveSettings next = live_;
+    next.sequence = accepted_;
+    next.keyer_changed = keyer;
+    next.quality_changed = quality;
+    mailbox_.post(next);
+    if (!dropped.empty()) {
+        log::notice("control: the reload replaced the unsaved changes of " + dropped + " with the file's values");
+    }
+}
 
 nlohmann::json LiveControl::value_of(const Key& k) const {
     const render::KeyerSettings& s = live_.keyer;

@@ -22,6 +22,7 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <string>
 #include <vector>
@@ -105,6 +106,13 @@ public:
         bool can_save = false;
     };
     View view() const;
+    // After a live reload (daemon/reload.hpp): the reloaded file's values become the ones in force
+    // and the documents set() and save() start from; `latency`: per source, the latency_ms in
+    // force. Unsaved changes are dropped (the journal names them) and the loop is sent the
+    // file's keyer, latencies and ladder, so what runs, what get() shows and what save() writes
+    // agree. Any thread (the reloader's).
+    void rebase(const render::RenderSettings& render, const std::string& config_text,
+                const std::optional<std::string>& scene_text, const std::vector<Duration>& latency);
     // The settings the loop starts with (the config's), sequence 0.
     const LiveSettings& initial() const { return initial_; }
 
@@ -113,6 +121,8 @@ public:
 private:
     struct Docs;  // the toml++ documents, kept out of this header
     nlohmann::json value_of(const Key& k) const;
+    // keys_ for the sources, render_ and docs_.
+    void build_keys();
 
     const Studio& studio_;
     std::string config_file_;

@@ -64,13 +64,14 @@ green screen, renders the virtual set through the tracked camera and writes
 the composite and the matte to V4L2 outputs or files, field by field, as a
 hardened systemd service (one per camera with vsetd@.service).
 
-The package also has vsetctl (the daemon's status), vset-sim (the simulated
-studio), vset-decode (captured device bytes as JSON) and vset-grid (the
-tracking grid as a printable image).")
+The package also has vsetctl (the daemon's status, live adjustments and
+reload), vset-sim (the simulated studio), vset-decode (captured device bytes as
+JSON) and vset-grid (the tracking grid as a printable image).")
 # Depends: the libraries the programs link, found by dpkg-shlibdeps; systemd for the units and for
-# systemd-sysusers in the postinst.
+# systemd-sysusers in the postinst; procps for /bin/kill, the units' ExecReload (systemd 252 has
+# no Type=notify-reload).
 set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
-set(CPACK_DEBIAN_PACKAGE_DEPENDS systemd)
+set(CPACK_DEBIAN_PACKAGE_DEPENDS "systemd, procps")
 set(CPACK_STRIP_FILES ON)
 set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${CMAKE_CURRENT_SOURCE_DIR}/debian/conffiles
                                        ${CMAKE_CURRENT_SOURCE_DIR}/debian/postinst

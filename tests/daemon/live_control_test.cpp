@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <map>
+#include <optional>
 #include <string>
 
 #include <httplib.h>
@@ -287,6 +288,57 @@ TEST(LiveControl, SaveRewritesOnlyTheChangedValues) {
     EXPECT_EQ(again.render.scene.background.map_step, 16);
     EXPECT_TRUE(f.status()["control"]["unsaved"].empty());
     EXPECT_EQ(f.status()["control"]["saves"], 1);
+}
+
+TEST(LiveControl, AReloadMakesTheFilesValuesTheLiveOnes) {
+    const std::string dir = testing::make_temp_dir("live-reload");
+    const std::string path = dir + "/studio.toml";
+    testing::write_file(path, kConfig);
+    Fixture f(kConfig, path);
+    ASSERT_EQ(f.post("render.keyer.gain", "2.5")->status, 200);
+    ASSERT_EQ(f.post("source.crane.latency_ms", "7.25")->status, 200);
+    ASSERT_EQ(f.post("render.background.map_step", "16")->status, 200);
+    ASSERT_TRUE(f.mailbox.take(f.loop));  // the loop runs them
+
+    // The file is edited (another black_clip, the crane's latency) and reloaded, unsaved changes
+    // and all: the reloader hands over what it applied.
+    std::string edited = kConfig;
+    edited.replace(edited.find("black_clip = 0.02"), 17, "black_clip = 0.1");
+    edited.replace(edited.find("port = 2\n"), 9, "port = 2\nlatency_ms = 3.0\n");
+    testing::write_file(path, edited);
+    const Studio reloaded = studio_of(edited, path);
+    f.live.rebase(reloaded.render, edited, std::nullopt, {Duration::from_ms(2.0), Duration::from_ms(3.0)});
+
+    EXPECT_EQ(json::parse(f.client.Get("/control/render.keyer.gain")->body)["value"], 1.2);
+    EXPECT_EQ(json::parse(f.client.Get("/control/render.keyer.black_clip")->body)["value"], 0.1);
+    EXPECT_EQ(json::parse(f.client.Get("/control/source.crane.latency_ms")->body)["value"], 3.0);
+    const json s = f.status();
+    EXPECT_TRUE(s["control"]["unsaved"].empty()) << s["control"];
+    EXPECT_EQ(s["control"]["values"]["render.background.map_step"], reloaded.render.scene.background.map_step);
+    // The loop is sent the file's keyer, latencies and ladder (it ran the dropped ones).
+    ASSERT_TRUE(f.mailbox.take(f.loop));
+    EXPECT_TRUE(f.loop.keyer_changed);
+    EXPECT_TRUE(f.loop.quality_changed);
+    EXPECT_FLOAT_EQ(f.loop.keyer.gain, 1.2f);
+    EXPECT_FLOAT_EQ(f.loop.keyer.black_clip, 0.1f);
+    EXPECT_EQ(f.loop.latency[1], Duration::from_ms(3.0));
+    ASSERT_FALSE(f.loop.ladder.empty());
+    EXPECT_EQ(f.loop.ladder.front().map_step, render::quality_ladder(reloaded.render).front().map_step);
+
+    // Nothing left to save: the file stays the reloaded one.
+    auto r = f.client.Post("/save", "", "application/json");
+    ASSERT_EQ(r->status, 200) << r->body;
+    EXPECT_EQ(testing::read_file(path), edited);
+    // A later change starts from the reloaded table (its black_clip), and save writes only it.
+    ASSERT_EQ(f.post("render.keyer.gain", "2.0")->status, 200);
+    ASSERT_TRUE(f.mailbox.take(f.loop));
+    EXPECT_FLOAT_EQ(f.loop.keyer.gain, 2.0f);
+    EXPECT_FLOAT_EQ(f.loop.keyer.black_clip, 0.1f);
+    r = f.client.Post("/save", "", "application/json");
+    ASSERT_EQ(r->status, 200) << r->body;
+    std::string expected = edited;
+    expected.replace(expected.find("gain = 1.2"), 10, "gain = 2.0");
+    EXPECT_EQ(testing::read_file(path), expected);
 }
 
 TEST(LiveControl, SaveNamesTheReasonWhenItCannotWrite) {
