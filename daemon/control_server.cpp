@@ -16,6 +16,7 @@
 
 #include "core/log.hpp"
 #include "daemon/latency_monitor.hpp"
+#include "daemon/reload.hpp"
 #include "daemon/studio.hpp"
 
 namespace vset::daemon {
@@ -45,6 +46,12 @@ void clear_stale_socket(const std::string& path) {
         throw std::runtime_error("control: another daemon is already listening on unix:" + path);
     }
     unlink(path.c_str());
+}
+
+// The answer of the JSON endpoints (/control, /save, /reload).
+void reply_json(httplib::Response& res, int status, const nlohmann::ordered_json& body) {
+    res.status = status;
+    res.set_content(body.dump(2) + "\n", "application/json");
 }
 
 }  // namespace
@@ -101,6 +108,7 @@ void ControlServer::start() {
         res.set_content(prometheus_text(snapshot()), "text/plain; version=0.0.4; charset=utf-8");
     });
     register_control_routes(s);
+    register_reload_routes(s);
     register_page_routes(s);
     s.set_error_handler([](const httplib::Request&, httplib::Response& res) {
         if (res.body.empty()) {
@@ -163,10 +171,7 @@ void ControlServer::register_control_routes(httplib::Server& s) {
     if (!live_) {
         return;
     }
-    const auto reply = [](httplib::Response& res, const LiveResult& r) {
-        res.status = r.status;
-        res.set_content(r.body.dump(2) + "\n", "application/json");
-    };
+    const auto reply = [](httplib::Response& res, const LiveResult& r) { reply_json(res, r.status, r.body); };
     s.Get("/control", [this, reply](const httplib::Request&, httplib::Response& res) { reply(res, live_->list()); });
     s.Get(R"(/control/([^/]+))", [this, reply](const httplib::Request& req, httplib::Response& res) {
         reply(res, live_->get(req.matches[1]));
@@ -240,6 +245,23 @@ void ControlServer::stop() {
     }
 }
 
+void ControlServer::register_reload_routes(httplib::Server& s) {
+    if (!reloader_) {
+        return;
+    }
+    // Synchronous: the answer is the outcome (a reload takes as long as building the new scene).
+    s.Post("/reload", [this](const httplib::Request&, httplib::Response& res) {
+        log::notice("control: reload requested");
+        const ReloadOutcome o = reloader_->reload();
+        const nlohmann::ordered_json j = {{"result", o.result},
+                                          {"message", o.message},
+                                          {"applied", o.applied},
+                                          {"needs_restart", o.needs_restart},
+                                          {"field", o.field >= 0 ? nlohmann::ordered_json(o.field) : nullptr}};
+        reply_json(res, o.result == "refused" ? 422 : 200, j);
+    });
+}
+
 void ControlServer::sampler_loop() {
     std::unique_lock lock(wake_mutex_);
     while (!wake_.wait_for(lock, std::chrono::milliseconds(static_cast<int>(kSampleIntervalS * 1000)),
@@ -271,6 +293,11 @@ StatusSnapshot ControlServer::snapshot() const {
     const MonoInstant now = now_monotonic();
     s.uptime_s = (now - started_).seconds();
     s.snapshot_age_ms = s.loop.published.ns > 0 ? (now - s.loop.published).ms() : -1.0;
+    if (reloader_) {
+        s.reload = reloader_->status();
+    }
+    // A reload may have changed it (daemon/reload.hpp).
+    const double starve_after_ms = s.reload ? s.reload->starve_after_ms : studio_.timing.starve_after_ms;
     s.sources.resize(studio_.sources.size());
     for (std::size_t i = 0; i < studio_.sources.size(); ++i) {
         SourceView& v = s.sources[i];
@@ -279,7 +306,7 @@ StatusSnapshot ControlServer::snapshot() const {
         v.last_sample_age_ms = v.health.last_sample.ns > 0 ? (now - v.health.last_sample).ms() : -1.0;
         const bool degraded =
             s.loop.filter && i < s.loop.fusion_sources.size() && s.loop.fusion_sources[i].status.degraded;
-        v.verdict = source_verdict(v.health, v.last_sample_age_ms, studio_.timing.starve_after_ms, degraded);
+        v.verdict = source_verdict(v.health, v.last_sample_age_ms, starve_after_ms, degraded);
         {
             const std::lock_guard lock(history_mutex_);
             const auto& h = history_[i];

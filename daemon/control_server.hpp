@@ -9,6 +9,8 @@
 //                        the allowed range, 404 for a key that is not adjustable), applied by the
 //                        field loop from the next field
 //   POST /save           write the changes back to the config (and scene) file (409: built in)
+// with serve_reload(), a live reload (daemon/reload.hpp):
+//   POST /reload         its outcome as JSON, 422 when the new config is refused
 // the operator page (daemon/operator_page.html, compiled in):
 //   GET  /               the page: it reads the token, if any, from its URL's #token=...
 //   GET  /preview/composite.jpg, /preview/matte.jpg   the newest preview (503 before the first)
@@ -40,6 +42,7 @@ namespace vset::daemon {
 
 struct Studio;
 class LatencyMonitor;
+class Reloader;
 
 // The operator page's HTML (daemon/operator_page.html, compiled in).
 std::string_view operator_page();
@@ -62,6 +65,9 @@ public:
     void start();
     // Stops serving, joins the threads and removes the Unix socket; idempotent.
     void stop();
+    // Before start(): serve POST /reload through `reloader` (it must outlive the server) and
+    // report its status in the snapshot.
+    void serve_reload(Reloader* reloader) { reloader_ = reloader; }
     // Where it listens (the real port when 0 was asked for), once started.
     const ControlAddress& address() const { return bound_; }
 
@@ -74,6 +80,8 @@ private:
     // The operator page (GET /) and its previews (none without a Preview).
     void register_page_routes(httplib::Server& s);
     void sample_rates();
+    // POST /reload (none without serve_reload()).
+    void register_reload_routes(httplib::Server& s);
     void sampler_loop();
 
     ControlSettings settings_;
@@ -82,6 +90,7 @@ private:
     const LatencyMonitor* latency_;
     LiveControl* live_;
     const Preview* preview_;
+    Reloader* reloader_ = nullptr;
     MonoInstant started_;
     ControlAddress bound_;
     std::unique_ptr<httplib::Server> server_;

@@ -3,15 +3,15 @@
 #include <csignal>
 #include <cstdio>
 #include <exception>
-#include <fstream>
-#include <sstream>
 
+#include "config/diff.hpp"
 #include "config/reader.hpp"
 #include "core/log.hpp"
 #include "daemon/control_server.hpp"
 #include "daemon/field_loop.hpp"
 #include "daemon/live_control.hpp"
 #include "daemon/notify.hpp"
+#include "daemon/reload.hpp"
 #include "daemon/source_monitor.hpp"
 #include "sinks/y4m.hpp"
 
@@ -120,26 +120,11 @@ void print_latency(FieldLoop& loop) {
     std::fflush(stdout);
 }
 
-// The live adjustments start from the text the daemon read (the built-in config's, or the
-// file's) and save back only to that file.
-std::unique_ptr<LiveControl> make_live_control(const Studio& studio, const std::string& config_file,
-                                               LiveMailbox& mailbox) {
-    std::string text(embedded_default_config());
-    if (!config_file.empty()) {
-        std::ifstream in(config_file, std::ios::binary);
-        std::ostringstream ss;
-        ss << in.rdbuf();
-        text = ss.str();
-    }
-    return std::make_unique<LiveControl>(studio, std::move(text), config_file, mailbox);
-}
-
 }  // namespace
 
 Studio load_config(const std::string& path, const LoadOptions& options) {
-    const auto doc = path.empty()
-                         ? config::Document::parse_string(embedded_default_config(), "<built-in studio-sim.toml>")
-                         : config::Document::parse_file(path);
+    const auto doc = path.empty() ? config::Document::parse_string(embedded_default_config(), kEmbeddedConfigName)
+                                  : config::Document::parse_file(path);
     return load_studio(*doc, options);
 }
 
@@ -163,8 +148,13 @@ std::string describe(const Studio& studio) {
 
 int run_daemon(const Options& options) {
     Studio studio;
+    std::string started_text;  // what a live reload compares against
     try {
-        studio = load_config(options.config_file);
+        const bool built_in = options.config_file.empty();
+        started_text =
+            built_in ? std::string(embedded_default_config()) : config::read_config_file(options.config_file);
+        studio = load_studio(
+            *config::Document::parse_string(started_text, built_in ? kEmbeddedConfigName : options.config_file));
         if (options.duration_s > 0) {
             studio.run.duration_s = options.duration_s;
         }
@@ -197,23 +187,29 @@ int run_daemon(const Options& options) {
     }
     LiveMailbox mailbox;  // live adjustments, control server -> field loop
     std::unique_ptr<LiveControl> live;
+    Reloader reloader(options.config_file, started_text, studio, *loop, notifier);
     std::unique_ptr<Preview> preview;        // the operator page's, made on its own thread
     std::unique_ptr<ControlServer> control;  // after what it serves: destroyed (stopped) first
     if (studio.control.enabled) {
         loop->publish_status_to(&board, Duration::from_seconds(studio.control.publish_interval_s));
         try {
-            live = make_live_control(studio, options.config_file, mailbox);
+            // From the text load_studio read; save writes back only to that file.
+            live = std::make_unique<LiveControl>(studio, started_text, options.config_file, mailbox);
         } catch (const std::exception& e) {
             log::error(e.what());
             return kExitConfig;
         }
         loop->take_live_settings_from(&mailbox, live->initial());
+        // A reload makes the file's values the live ones (GET /control, a later save).
+        reloader.on_applied(
+            [&live](const ReloadedSettings& r) { live->rebase(r.render, r.config, r.scene, r.latency); });
         if (studio.control.preview_hz > 0.0) {
             preview = std::make_unique<Preview>(studio.format, studio.control.preview_hz);
             loop->preview_to(preview.get());
         }
         control =
             std::make_unique<ControlServer>(studio.control, studio, board, loop->latency(), live.get(), preview.get());
+        control->serve_reload(&reloader);
     }
     log::notice("starting: " + describe(studio));
     // Open everything before the first field; any failure names the device and stops here.
@@ -253,12 +249,14 @@ int run_daemon(const Options& options) {
     if (loop->latency()) {
         loop->latency()->start();
     }
+    reloader.start(g_reload_requested);
     try {
-        loop->run(g_stop, g_reload_requested);
-        monitor.stop();
+        loop->run(g_stop);
+        reloader.stop();  // first: a reload in progress (SIGHUP or POST /reload) gives up
         if (control) {
             control->stop();
         }
+        monitor.stop();
         if (preview) {
             preview->stop();
         }

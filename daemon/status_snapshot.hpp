@@ -10,7 +10,7 @@
 //
 // The JSON schema (docs/status.md has it with every key) groups: "daemon", "video", "fields",
 // "tracking", "genlock", "fusion", "render", "sources", "input", "sinks", "tracking_outputs",
-// "control", "preview".
+// "control", "preview" and "reload" (live reloads: daemon/reload.hpp).
 #pragma once
 
 #include <cstdint>
@@ -26,6 +26,7 @@
 #include "core/time.hpp"
 #include "daemon/latency_monitor.hpp"
 #include "daemon/preview.hpp"
+#include "daemon/reload.hpp"
 #include "drivers/source.hpp"
 #include "drivers/video_input.hpp"
 #include "render/colour_match_pass.hpp"
@@ -142,6 +143,7 @@ struct StatusSnapshot {
     std::optional<ControlView> control;   // when the server offers live adjustments
     std::optional<PreviewStats> preview;  // when the operator page has a preview
     double preview_age_ms = -1.0;         // now minus preview->made; -1: none yet
+    std::optional<ReloadStatus> reload;   // with a reloader (the daemon has one)
 };
 
 // "ok" | "degraded" | "down" (SourceView::verdict) from the health, the sample's age and the

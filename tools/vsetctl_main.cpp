@@ -1,17 +1,19 @@
 // vsetctl: the running daemon's status from its control interface ([control], GET /status), and
 // its live adjustments (POST /control/KEY, POST /save; daemon/live_control.hpp).
 //
-//   vsetctl [--connect ADDR] [--token T] [--json] [--timeout S] status | sources | get PATH
+//   vsetctl [--connect ADDR] [--token T] [--json] [--timeout S] status | sources | get PATH | reload
 //   vsetctl [...] set KEY VALUE | save
 //
 // ADDR is what [control] listen says ("127.0.0.1:8787", "[::1]:8787", "unix:/run/vset/vsetd.sock";
 // default $VSET_CONNECT, else 127.0.0.1:8787); the token defaults to $VSET_TOKEN. PATH is a dotted
 // path into the status JSON (docs/status.md): "fields.delivered", "sources.head.rate_hz" (an array
 // element by its "name" or its index), "genlock", or a live-adjustable key ("render.keyer.gain",
-// "source.head.latency_ms": its value now). VALUE is JSON: 1.2, [0.06, 0.42, 0.09]. Exit codes: 0;
-// 1 no such path or key, or an HTTP error; 64 usage; 65 the daemon refused the value (its message
-// names the key and the allowed range); 69 the daemon is not reachable; 77 the token is missing or
-// wrong.
+// "source.head.latency_ms": its value now). VALUE is JSON: 1.2, [0.06, 0.42, 0.09]. `reload` asks
+// for a live reload (POST /reload, daemon/reload.hpp) and prints its outcome. Exit codes: 0; 1 no
+// such path or key, or an HTTP error; 3 reloaded, but some changed keys need a restart; 64 usage;
+// 65 the daemon refused the value (its message names the key and the allowed range); 69 the daemon
+// is not reachable; 77 the token is missing or wrong; 78 the new config was refused (the old one
+// keeps running).
 #include <cstdio>
 #include <cstdlib>
 #include <string>
@@ -31,6 +33,10 @@ constexpr int kExitUsage = 64;
 constexpr int kExitDataErr = 65;
 constexpr int kExitUnavailable = 69;
 constexpr int kExitNoPermission = 77;
+constexpr int kExitNeedsRestart = 3;
+constexpr int kExitConfig = 78;
+// A reload answers when the new scene is built and swapped in: give it longer than a status.
+constexpr double kReloadTimeoutS = 30.0;
 
 void usage(std::FILE* to) {
     std::fputs(
@@ -41,6 +47,7 @@ void usage(std::FILE* to) {
         "               or a live-adjustable key's value (render.keyer.gain)\n"
         "  set KEY VAL  change a live-adjustable key now (VAL is JSON: 1.2, [0.06, 0.42, 0.09])\n"
         "  save         write the changes made with set back to the config (and scene) file\n"
+        "  reload       re-read the config file and apply what can change live (like systemctl reload)\n"
         "ADDR: HOST:PORT, [IPV6]:PORT or unix:/path ([control] listen; default $VSET_CONNECT or 127.0.0.1:8787)\n"
         "TOKEN: [control] token (default $VSET_TOKEN)\n",
         to);
@@ -196,6 +203,21 @@ const ordered_json* lookup(const ordered_json& root, std::string_view path) {
     return at;
 }
 
+// 0 when `res` is an answer to use; else the exit code, with the reason on stderr.
+int failed_request(const httplib::Result& res, const std::string& address, const std::string& token) {
+    if (!res) {
+        std::fprintf(stderr, "vsetctl: cannot reach vsetd at %s (%s); is it running, with a [control] table?\n",
+                     address.c_str(), httplib::to_string(res.error()).c_str());
+        return kExitUnavailable;
+    }
+    if (res->status == 401) {
+        std::fprintf(stderr, "vsetctl: vsetd at %s wants its token: %s (--token or VSET_TOKEN)\n", address.c_str(),
+                     token.empty() ? "none was given" : "the one given is not it");
+        return kExitNoPermission;
+    }
+    return 0;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Live adjustments: set and save (POST), and get for a live key (from the status's "control").
 
@@ -212,7 +234,7 @@ const ordered_json* live_value(const ordered_json& status, const std::string& ke
 
 // POST /control/KEY or /save; prints the daemon's answer. Returns the exit code.
 int change(httplib::Client& client, const httplib::Headers& headers, const std::vector<std::string>& args, bool as_json,
-           const std::string& where) {
+           const std::string& where, const std::string& token) {
     std::string path = "/save";
     std::string body;
     if (args[0] == "set") {
@@ -223,14 +245,8 @@ int change(httplib::Client& client, const httplib::Headers& headers, const std::
         body = ordered_json{{"value", v.is_discarded() ? ordered_json(args[2]) : v}}.dump();
     }
     const httplib::Result res = client.Post(path, headers, body, "application/json");
-    if (!res) {
-        std::fprintf(stderr, "vsetctl: cannot reach vsetd at %s (%s); is it running, with a [control] table?\n",
-                     where.c_str(), httplib::to_string(res.error()).c_str());
-        return kExitUnavailable;
-    }
-    if (res->status == 401) {
-        std::fprintf(stderr, "vsetctl: vsetd at %s wants its token (--token or VSET_TOKEN)\n", where.c_str());
-        return kExitNoPermission;
+    if (const int code = failed_request(res, where, token)) {
+        return code;
     }
     const ordered_json j = ordered_json::parse(res->body, nullptr, false);
     if (res->status != 200) {
@@ -255,13 +271,43 @@ int change(httplib::Client& client, const httplib::Headers& headers, const std::
     return 0;
 }
 
+// POST /reload: the outcome's message, or its JSON.
+int reload_command(httplib::Client& client, const httplib::Headers& headers, const std::string& address,
+                   const std::string& token, bool as_json) {
+    client.set_read_timeout(static_cast<time_t>(kReloadTimeoutS), 0);
+    const httplib::Result res = client.Post("/reload", headers, "", "application/json");
+    if (const int code = failed_request(res, address, token)) {
+        return code;
+    }
+    if (res->status != 200 && res->status != 422) {
+        std::fprintf(stderr, "vsetctl: vsetd at %s answered HTTP %d: %s\n", address.c_str(), res->status,
+                     res->body.c_str());
+        return 1;
+    }
+    try {
+        const ordered_json j = ordered_json::parse(res->body);
+        const std::string result = j.at("result").get<std::string>();
+        if (as_json) {
+            std::printf("%s\n", j.dump(2).c_str());
+        } else {
+            std::fprintf(result == "refused" ? stderr : stdout, "vsetctl: reload %s: %s\n", result.c_str(),
+                         str(j.at("message")).c_str());
+        }
+        return result == "refused" ? kExitConfig : result == "needs_restart" ? kExitNeedsRestart : 0;
+    } catch (const nlohmann::json::exception& e) {
+        std::fprintf(stderr, "vsetctl: vsetd at %s sent an answer this vsetctl does not understand: %s\n",
+                     address.c_str(), e.what());
+        return 1;
+    }
+}
+
 bool valid_command(const std::vector<std::string>& args) {
     if (args.empty()) {
         return false;
     }
     const std::string& c = args[0];
-    return ((c == "status" || c == "sources" || c == "save") && args.size() == 1) || (c == "get" && args.size() == 2) ||
-           (c == "set" && args.size() == 3);
+    return ((c == "status" || c == "sources" || c == "save" || c == "reload") && args.size() == 1) ||
+           (c == "get" && args.size() == 2) || (c == "set" && args.size() == 3);
 }
 
 }  // namespace
@@ -327,18 +373,14 @@ int main(int argc, char** argv) {
         headers.emplace("Authorization", "Bearer " + token);
     }
     if (args[0] == "set" || args[0] == "save") {
-        return change(*client, headers, args, as_json, address->text());
+        return change(*client, headers, args, as_json, address->text(), token);
+    }
+    if (args[0] == "reload") {
+        return reload_command(*client, headers, address->text(), token, as_json);
     }
     const httplib::Result res = client->Get("/status", headers);
-    if (!res) {
-        std::fprintf(stderr, "vsetctl: cannot reach vsetd at %s (%s); is it running, with a [control] table?\n",
-                     address->text().c_str(), httplib::to_string(res.error()).c_str());
-        return kExitUnavailable;
-    }
-    if (res->status == 401) {
-        std::fprintf(stderr, "vsetctl: vsetd at %s wants its token: %s (--token or VSET_TOKEN)\n",
-                     address->text().c_str(), token.empty() ? "none was given" : "the one given is not it");
-        return kExitNoPermission;
+    if (const int code = failed_request(res, address->text(), token)) {
+        return code;
     }
     if (res->status != 200) {
         std::fprintf(stderr, "vsetctl: vsetd at %s answered HTTP %d: %s\n", address->text().c_str(), res->status,

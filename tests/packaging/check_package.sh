@@ -136,6 +136,7 @@ for program in "$root"/usr/bin/*; do
 done
 
 # --- In a throwaway root: the units, the config, the maintainer scripts ----------------------
+external=()  # programs the units run from the package's Depends
 for unit in vsetd.service vsetd@.service; do
   instance=$unit
   [ "$unit" = vsetd@.service ] && instance=vsetd@cam1.service
@@ -143,7 +144,14 @@ for unit in vsetd.service vsetd@.service; do
   while read -r exec_line; do
     cmd=${exec_line#*=}
     binary=${cmd%% *}
-    [ -x "$root$binary" ] || fail "$unit runs $binary, which the package does not install"
+    [ -x "$root$binary" ] && continue
+    # Not the package's (ExecReload's /bin/kill): then a package it depends on must have it.
+    owner=$(dpkg -S "$binary" 2> /dev/null | head -1 | cut -d: -f1)
+    if [[ -n $owner && $dep_names == *" $owner "* ]]; then
+      [[ " ${external[*]} " == *" $binary "* ]] || external+=("$binary")
+    else
+      fail "$unit runs $binary, which neither the package nor its Depends install"
+    fi
   done < <(grep -E '^Exec[A-Za-z]*=' "$file")
   grep -q '^User=vset$' "$file" || fail "$unit does not run as vset"
 done
@@ -152,6 +160,10 @@ grep -q -E '^ExecStart=/usr/bin/vsetd --config /etc/vset/vsetd.toml$' "$root/lib
   fail "vsetd.service does not run /etc/vset/vsetd.toml"
 # systemd-analyze needs the standard targets in the root; the man page comes from the package.
 cp -n /lib/systemd/system/*.target "$root/lib/systemd/system/" 2> /dev/null || true
+# ... and the programs they run from its Depends, as an installed system has them.
+for binary in "${external[@]}"; do
+  mkdir -p "$root$(dirname "$binary")" && cp -n "$binary" "$root$binary"
+done
 for unit in vsetd.service vsetd@cam1.service; do
   MANPATH=$root/usr/share/man systemd-analyze verify --root="$root" "$unit" || fail "$unit: systemd-analyze verify"
   score_line=$(systemd-analyze security --offline=true --root="$root" "$unit" | grep 'Overall exposure level')
@@ -160,6 +172,9 @@ for unit in vsetd.service vsetd@cam1.service; do
   awk -v s="$score" 'BEGIN { exit !(s <= 4.9) }' || fail "$unit: exposure $score is above the OK band"
 done
 rm -f "$root"/lib/systemd/system/*.target
+for binary in "${external[@]}"; do
+  rm -f "$root$binary" && rmdir --ignore-fail-on-non-empty "$root$(dirname "$binary")"
+done
 
 # The shipped binary accepts the shipped config and the examples.
 for config in "$root"/etc/vset/vsetd.toml "$root"/usr/share/vset/examples/*.toml; do
