@@ -7,7 +7,9 @@
 
 #include <cerrno>
 #include <chrono>
+#include <cstdlib>
 #include <cstring>
+#include <fstream>
 #include <stdexcept>
 
 #include <httplib.h>
@@ -23,6 +25,20 @@ namespace vset::daemon {
 // The server
 
 namespace {
+
+// VmRSS and VmHWM (kB) from /proc/self/status: the memory figure /status reports, so a soak or
+// a resilience test can watch it without reading /proc itself.
+void read_memory(long& rss_kb, long& peak_kb) {
+    std::ifstream in("/proc/self/status");
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.rfind("VmRSS:", 0) == 0) {
+            rss_kb = std::strtol(line.c_str() + 6, nullptr, 10);
+        } else if (line.rfind("VmHWM:", 0) == 0) {
+            peak_kb = std::strtol(line.c_str() + 6, nullptr, 10);
+        }
+    }
+}
 
 // A path that exists: a stale socket of a daemon that died is removed; a live daemon, or
 // anything that is not a socket, is an error.
@@ -193,6 +209,7 @@ StatusSnapshot ControlServer::snapshot() const {
     const MonoInstant now = now_monotonic();
     s.uptime_s = (now - started_).seconds();
     s.snapshot_age_ms = s.loop.published.ns > 0 ? (now - s.loop.published).ms() : -1.0;
+    read_memory(s.rss_kb, s.rss_peak_kb);
     s.sources.resize(studio_.sources.size());
     for (std::size_t i = 0; i < studio_.sources.size(); ++i) {
         SourceView& v = s.sources[i];
@@ -212,6 +229,9 @@ StatusSnapshot ControlServer::snapshot() const {
             if (r.source == v.name) {
                 v.latency = r;
             }
+        }
+        if (i < s.loop.source_health.size()) {
+            v.field_health = s.loop.source_health[i];
         }
     }
     if (studio_.input) {

@@ -112,6 +112,7 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
         }
     }
     drained_.reserve(4096);
+    watches_.assign(studio_.sources.size(), SourceHealthWatch(Duration::from_ms(studio_.timing.starve_after_ms)));
     // Until the first live field arrives (or with no input at all) the loop keys an empty,
     // evenly lit screen of the keyer's backing colour: the set shows on its own.
     live_.image.create(studio.format.width, studio.format.field_height());
@@ -272,6 +273,29 @@ void FieldLoop::log_fusion_changes() {
     log::info("fusion: " + fusion_status());
 }
 
+void FieldLoop::log_health_change(std::size_t source, std::int64_t index) {
+    const FieldHealth& h = watches_[source].health();
+    const std::string who = "source \"" + studio_.sources[source]->name() + "\": ";
+    const std::string at = "field " + std::to_string(index);
+    switch (h.state) {
+        case FieldHealthState::waiting:
+            break;
+        case FieldHealthState::ok:
+            if (h.recoveries == 0) {
+                log::info(who + "first sample by " + at);
+            } else {
+                log::notice(who + "recovered at " + at + " after " + std::to_string(index - h.last_degraded.field) +
+                            " fields degraded");
+            }
+            break;
+        case FieldHealthState::degraded:
+            log::warning(who + "degraded at " + at + ": no sample for " +
+                         ms(h.last_degraded.at - h.last_degraded.newest_sample) + " ms (the newest came by field " +
+                         std::to_string(h.last_degraded.newest_sample_field) + ")");
+            break;
+    }
+}
+
 std::string FieldLoop::budget_status() const {
     const int level = governor_.level();
     return "field budget " + ms(governor_.budget()) + " ms" + (studio_.render.budget.enabled ? "" : " (governor off)") +
@@ -335,6 +359,9 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
         source->drain(drained_);
         const Duration correction = latency_ ? latency_->correction(i) : Duration{0};
         for (const auto& raw : drained_) {
+            if (!raw.lost) {
+                watches_[i].sample(raw.received, index);
+            }
             const tracking::TrackingSample* sp = &raw;
             if (correction.ns != 0) {  // an applied latency estimate
                 corrected_ = raw;
@@ -354,6 +381,9 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
                 zoom_raw_ = s.zoom_raw;
                 focus_raw_ = s.focus_raw;
             }
+        }
+        if (watches_[i].evaluate(index, wake)) {  // rare: only then is a string built
+            log_health_change(i, index);
         }
     }
     const MonoInstant eval = capture + Duration::from_ms(studio_.timing.tracking_offset_ms);
@@ -459,6 +489,7 @@ void FieldLoop::publish_status_to(StatusBoard* board, Duration every) {
             s.fusion_sources.push_back({fusion_->source_settings(i).name, fusion_->source_settings(i).observes, {}});
         }
     }
+    s.source_health.assign(watches_.size(), FieldHealth{});
     s.budget_enabled = studio_.render.budget.enabled;
     s.budget_ms = governor_.budget().ms();
     s.levels = static_cast<int>(ladder_.size());
@@ -513,6 +544,9 @@ void FieldLoop::fill_status(FieldLoopStatus& s, bool texts) const {
         s.position_sigma_m = fused_.position_sigma_m;
         s.hfov_sigma_deg = tracking::rad_to_deg(fused_.hfov_sigma_rad);
         s.fusion_counters = fusion_->counters();
+    }
+    for (std::size_t i = 0; i < s.source_health.size() && i < watches_.size(); ++i) {
+        s.source_health[i] = watches_[i].health();
     }
     s.level = governor_.level();
     s.level_name = ladder_[static_cast<std::size_t>(s.level)].name;

@@ -15,6 +15,7 @@
 #include "core/image.hpp"
 #include "core/time.hpp"
 #include "daemon/notify.hpp"
+#include "daemon/source_watch.hpp"
 #include "daemon/status_snapshot.hpp"
 #include "daemon/studio.hpp"
 #include "render/compositor.hpp"
@@ -56,6 +57,8 @@ public:
     // The field budget: the quality level rendered at and how often it moved.
     std::string budget_status() const;
     const tracking::CameraFusion* fusion() const { return fusion_.get(); }
+    // Each source's field-stamped health (daemon/source_watch.hpp), in studio.sources order.
+    const FieldHealth& source_health(std::size_t i) const { return watches_[i].health(); }
     const FieldReference& reference() const { return *reference_; }
     LatencyMonitor* latency() { return latency_.get(); }
     // From the next run(): the loop's status goes to `board` every `every`, between fields and
@@ -76,6 +79,7 @@ private:
     TrackingVerdict camera_fused(MonoInstant eval, tracking::CameraState& camera);
     void publish_camera(std::int64_t index, MonoInstant capture, const tracking::CameraState& camera, bool predicted);
     void log_fusion_changes();
+    void log_health_change(std::size_t source, std::int64_t index);
     void write_field_log(const VideoField& field, const TrackingVerdict& v, bool video_ok, Duration cost, bool late);
     // Everything that changes per field into `s` (no allocation once its strings have grown);
     // `texts`: also the passes' and the background's status texts (which allocate).
@@ -97,6 +101,7 @@ private:
     std::optional<double> focus_raw_;
     sinks::PublishedCamera published_;
     std::vector<tracking::TrackingSample> drained_;
+    std::vector<SourceHealthWatch> watches_;  // one per source
     render::FieldCompositor compositor_;
     std::vector<render::QualityLevel> ladder_;  // the field budget's quality levels
     render::FieldBudgetGovernor governor_;

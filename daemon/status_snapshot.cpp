@@ -180,6 +180,32 @@ json realism_json(const FieldLoopStatus& l) {
             {"last", last}};
 }
 
+json change_json(const FieldHealthChange& c) {
+    if (c.field < 0) {
+        return nullptr;
+    }
+    return {{"field", c.field},
+            {"at_ns", c.at.ns},
+            {"newest_sample_field", c.newest_sample_field},
+            {"newest_sample_ns", c.newest_sample.ns},
+            {"sample_age_ms", (c.at - c.newest_sample).ms()}};
+}
+
+json field_health_json(const std::optional<FieldHealth>& f) {
+    if (!f) {
+        return nullptr;
+    }
+    return {{"state", to_string(f->state)},
+            {"since_field", f->since_field},
+            {"degradations", f->degradations},
+            {"recoveries", f->recoveries},
+            {"newest_sample_field", f->newest_sample_field},
+            {"newest_sample_ns", f->newest_sample.ns > 0 ? json(f->newest_sample.ns) : json(nullptr)},
+            {"last_degraded", change_json(f->last_degraded)},
+            {"last_recovered", change_json(f->last_recovered)},
+            {"longest_outage_fields", f->longest_outage_fields}};
+}
+
 json source_json(const SourceView& s) {
     const drivers::SourceHealth& h = s.health;
     json latency = nullptr;
@@ -202,7 +228,8 @@ json source_json(const SourceView& s) {
             {"queue_overflows", h.queue_overflows},
             {"rejected", counts_json(h.rejected)},
             {"events", counts_json(h.events)},
-            {"latency", latency}};
+            {"latency", latency},
+            {"field_health", field_health_json(s.field_health)}};
 }
 
 json sink_json(const SinkView& s) {
@@ -229,7 +256,9 @@ nlohmann::ordered_json status_json(const StatusSnapshot& s) {
                    {"config", s.config},
                    {"pid", s.pid},
                    {"uptime_s", s.uptime_s},
-                   {"snapshot_age_ms", s.snapshot_age_ms}};
+                   {"snapshot_age_ms", s.snapshot_age_ms},
+                   {"rss_kb", s.rss_kb >= 0 ? json(s.rss_kb) : json(nullptr)},
+                   {"rss_peak_kb", s.rss_peak_kb >= 0 ? json(s.rss_peak_kb) : json(nullptr)}};
     j["video"] = {{"format", l.format}, {"field_rate_hz", l.field_rate_hz}, {"field_period_ms", l.field_period_ms}};
     j["fields"] = {{"delivered", l.delivered},       {"late", l.late},
                    {"skipped", l.skipped},           {"video_missing", l.video_missing},
@@ -413,6 +442,10 @@ std::string prometheus_text(const StatusSnapshot& s) {
         .sample(1, {{"version", s.version}, {"format", l.format}});
     Family(o, "vset_uptime_seconds", "gauge", "Seconds since the daemon started.").sample(s.uptime_s);
     Family(o, "vset_field_period_seconds", "gauge", "The nominal field period.").sample(l.field_period_ms / 1e3);
+    if (s.rss_kb >= 0) {
+        Family(o, "vset_resident_memory_bytes", "gauge", "The daemon's resident set (VmRSS).")
+            .sample(static_cast<double>(s.rss_kb) * 1024.0);
+    }
     Family(o, "vset_fields_delivered_total", "counter", "Fields handed to the sinks.").sample(u(l.delivered));
     Family(o, "vset_fields_late_total", "counter", "Fields that finished after their deadline.").sample(u(l.late));
     Family(o, "vset_fields_skipped_total", "counter", "Fields never processed because the loop fell behind.")
@@ -523,6 +556,13 @@ std::string prometheus_text(const StatusSnapshot& s) {
         for (const SourceView& v : s.sources) {
             for (const auto& [event, n] : v.health.events) {
                 events.sample(u(n), {{"source", v.name}, {"event", event}});
+            }
+        }
+        Family degradations(o, "vset_source_degradations_total", "counter",
+                            "Times the field loop marked the source degraded (no sample within starve_after_ms).");
+        for (const SourceView& v : s.sources) {
+            if (v.field_health) {
+                degradations.sample(u(v.field_health->degradations), {{"source", v.name}});
             }
         }
         Family rate(o, "vset_source_rate_hertz", "gauge", "Accepted samples per second over the last 2 s.");

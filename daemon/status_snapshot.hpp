@@ -24,6 +24,7 @@
 #include "core/histogram.hpp"
 #include "core/time.hpp"
 #include "daemon/latency_monitor.hpp"
+#include "daemon/source_watch.hpp"
 #include "drivers/source.hpp"
 #include "drivers/video_input.hpp"
 #include "render/colour_match_pass.hpp"
@@ -85,6 +86,8 @@ struct FieldLoopStatus {
     std::vector<PassView> passes;   // set passes then row passes, in pipeline order
     bool has_realism = false;       // a colour_match pass with a white probe
     render::RealismStats realism;
+    // Each source's field-stamped health (daemon/source_watch.hpp), in studio.sources order.
+    std::vector<FieldHealth> source_health;
 };
 
 struct SourceView {
@@ -96,7 +99,8 @@ struct SourceView {
     // or the fusion ignores it (stale, failing the gate); "down": not running (waiting for the
     // device, an error).
     std::string verdict;
-    std::optional<LatencyReport> latency;  // when [latency] estimates it
+    std::optional<LatencyReport> latency;     // when [latency] estimates it
+    std::optional<FieldHealth> field_health;  // as of the field loop's last published status
 };
 
 struct SinkView {
@@ -120,6 +124,8 @@ struct StatusSnapshot {
     long pid = 0;
     double uptime_s = 0.0;
     double snapshot_age_ms = 0.0;  // now minus loop.published
+    long rss_kb = -1;              // resident set (VmRSS of /proc/self/status); -1: unknown
+    long rss_peak_kb = -1;         // its high-water mark (VmHWM)
     FieldLoopStatus loop;
     std::vector<SourceView> sources;
     std::optional<InputView> input;

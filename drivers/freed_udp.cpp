@@ -93,6 +93,7 @@ SourceHealth FreedUdpSource::health() const {
     h.frames_received = listener_.frames_received();
     publisher_.fill_health(h);
     rejected_.fill(h.rejected);  // only reasons that occurred: a healthy source reports none
+    listener_.fill_events(h.events);
     h.state = listener_.state();
     return h;
 }

@@ -283,6 +283,7 @@ SourceHealth OpenTrackioSource::health() const {
     rejected_.fill(h.rejected);
     events_.fill(h.events);
     clock_health_.fill(h.events);
+    listener_.fill_events(h.events);
     h.state = listener_.state();
     return h;
 }

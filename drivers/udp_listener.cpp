@@ -35,6 +35,7 @@ void UdpListener::run(UdpReceiver& rx, const Callbacks& callbacks) {
     Datagram d;
     while (!stop_requested_.load(std::memory_order_relaxed)) {
         const ReceiveStatus st = rx.receive(d, kPollTimeoutMs);
+        kernel_drops_.store(rx.counters().kernel_drops, std::memory_order_relaxed);
         switch (st) {
             case ReceiveStatus::timeout:
                 if (callbacks.idle) {
@@ -57,6 +58,12 @@ void UdpListener::run(UdpReceiver& rx, const Callbacks& callbacks) {
         }
         frames_received_.fetch_add(1, std::memory_order_relaxed);
         callbacks.datagram(d);
+    }
+}
+
+void UdpListener::fill_events(std::map<std::string, std::uint64_t>& events) const {
+    if (const std::uint64_t n = kernel_drops(); n > 0) {
+        events["receive buffer overflows"] = n;
     }
 }
 

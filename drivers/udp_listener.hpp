@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <string>
 #include <thread>
 
@@ -47,6 +48,10 @@ public:
     std::uint16_t bound_port() const { return bound_port_.load(std::memory_order_acquire); }
     // Every datagram read, refused ones included.
     std::uint64_t frames_received() const { return frames_received_.load(std::memory_order_relaxed); }
+    // Datagrams the kernel dropped with the receive buffer full (UdpReceiverCounters::kernel_drops).
+    std::uint64_t kernel_drops() const { return kernel_drops_.load(std::memory_order_relaxed); }
+    // Adds the listener's events that occurred ("receive buffer overflows") to a source's health.
+    void fill_events(std::map<std::string, std::uint64_t>& events) const;
     // "stopped", "waiting for data", "running" or "receive error: <the system's message>".
     std::string state() const;
 
@@ -61,6 +66,7 @@ private:
     std::atomic<State> state_{State::stopped};
     std::atomic<int> last_errno_{0};
     std::atomic<std::uint64_t> frames_received_{0};
+    std::atomic<std::uint64_t> kernel_drops_{0};
 };
 
 }  // namespace vset::drivers

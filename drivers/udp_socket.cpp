@@ -128,6 +128,9 @@ UdpReceiver::UdpReceiver(const UdpReceiverOptions& options)
     if (::setsockopt(fd_, SOL_SOCKET, SO_TIMESTAMPNS, &one, sizeof one) != 0) {
         fail("cannot enable SO_TIMESTAMPNS");
     }
+    if (::setsockopt(fd_, SOL_SOCKET, SO_RXQ_OVFL, &one, sizeof one) != 0) {
+        fail("cannot enable SO_RXQ_OVFL");
+    }
     if (options.receive_buffer_bytes > 0 && ::setsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &options.receive_buffer_bytes,
                                                          sizeof options.receive_buffer_bytes) != 0) {
         fail("cannot set SO_RCVBUF");
@@ -212,6 +215,14 @@ ReceiveStatus UdpReceiver::receive(Datagram& out, int timeout_ms) {
     out.kernel_timestamp = false;
     out.received = MonoInstant{mono_before};
     for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c != nullptr; c = CMSG_NXTHDR(&msg, c)) {
+        if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL &&
+            c->cmsg_len >= CMSG_LEN(sizeof(std::uint32_t))) {
+            std::uint32_t drops = 0;  // cumulative for the socket, wrapping at 2^32
+            std::memcpy(&drops, CMSG_DATA(c), sizeof drops);
+            const auto low = static_cast<std::uint32_t>(counters_.kernel_drops);
+            counters_.kernel_drops += static_cast<std::uint32_t>(drops - low);
+            continue;
+        }
         if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS &&
             c->cmsg_len >= CMSG_LEN(sizeof(timespec))) {
             timespec ts{};
@@ -224,7 +235,7 @@ ReceiveStatus UdpReceiver::receive(Datagram& out, int timeout_ms) {
                 out.received = MonoInstant{std::min(mono, mono_before)};
                 out.kernel_timestamp = true;
             }
-            break;
+            continue;
         }
     }
     if (!out.kernel_timestamp) {

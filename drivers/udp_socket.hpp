@@ -52,6 +52,9 @@ struct UdpReceiverCounters {
     std::uint64_t truncated = 0;
     std::uint64_t sender_not_allowed = 0;
     std::uint64_t timestamp_fallbacks = 0;  // no usable kernel timestamp: user-space time used
+    // Datagrams the kernel dropped because the socket's receive buffer was full (SO_RXQ_OVFL:
+    // the count as of the newest datagram read): a flood the thread could not keep up with.
+    std::uint64_t kernel_drops = 0;
     std::uint64_t errors = 0;
 };
 

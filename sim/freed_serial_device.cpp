@@ -11,7 +11,7 @@ FreedSerialDevice::FreedSerialDevice(const FreedSender& sender, FreedSerialDevic
     : sender_(sender),
       options_(options),
       period_{options.rate.den * 1'000'000'000 / options.rate.num},
-      pty_("simulated serial FreeD head", *this) {}
+      pty_("simulated serial FreeD head", *this, options_.link) {}
 
 FreedSerialDevice::~FreedSerialDevice() {
     pty_.stop();

@@ -26,6 +26,7 @@ namespace vset::sim {
 struct FreedSerialDeviceOptions {
     Rational rate{30, 1};           // stream mode messages per second (about 30 on serial heads)
     std::size_t garbage_bytes = 0;  // noise bytes before every frame
+    std::string link;               // a by-id style symlink kept at the slave while plugged ("": none)
 };
 
 struct FreedSerialDeviceCounters {
