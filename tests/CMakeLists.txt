@@ -53,6 +53,12 @@ target_compile_definitions(test_e2e PRIVATE VSET_SOURCE_DIR="${CMAKE_SOURCE_DIR}
 add_dependencies(test_e2e vsetd vset-sim vsetctl)
 gtest_discover_tests(test_e2e DISCOVERY_TIMEOUT 60 PROPERTIES LABELS e2e RUN_SERIAL TRUE TIMEOUT 300)
 
+# The soak (tools/soak.sh): an hour of fields at 59.94 with the simulated studio (215,784), zero
+# missed fields and flat memory. Not a ctest entry (an hour): `ninja -C build/release soak`
+# writes build/release/soak/result.txt.
+add_custom_target(soak COMMAND ${CMAKE_SOURCE_DIR}/tools/soak.sh ${CMAKE_BINARY_DIR} 3600 ${CMAKE_BINARY_DIR}/soak
+                  DEPENDS vsetd USES_TERMINAL VERBATIM)
+
 # Kernel-tier programs of their own (tests/kernel/*.cpp): tests that need a kernel driver and the
 # daemon's wiring together (vivid capture as the live input through the key). They skip on the
 # host; the kernel_tier test below runs them in the guest.

@@ -304,6 +304,29 @@ TEST(UdpReceiver, KernelTimestampSenderAndTruncation) {
     EXPECT_EQ(rx.counters().timestamp_fallbacks, 0u);
 }
 
+// A flood into a tiny receive buffer: what the kernel drops is counted (SO_RXQ_OVFL), so every
+// datagram sent is either read or in kernel_drops. The count rides on the next datagram read,
+// so one more is sent after the buffer has been drained.
+TEST(UdpReceiver, KernelDropsOfAFullReceiveBufferAreCounted) {
+    UdpReceiverOptions o;
+    o.receive_buffer_bytes = 4096;  // a few datagrams' worth
+    UdpReceiver rx(o);
+    UdpSender tx("127.0.0.1", rx.port());
+    const std::vector<std::uint8_t> payload(100, 0x5A);
+    constexpr int kSent = 2000;
+    for (int i = 0; i < kSent; ++i) {
+        ASSERT_TRUE(tx.send(bytes_of(payload)));
+    }
+    Datagram d;
+    while (rx.receive(d, 50) == ReceiveStatus::datagram) {
+    }
+    ASSERT_TRUE(tx.send(bytes_of(payload)));
+    ASSERT_EQ(rx.receive(d, 1000), ReceiveStatus::datagram);
+    EXPECT_GT(rx.counters().kernel_drops, 0u);
+    EXPECT_LT(rx.counters().datagrams, static_cast<std::uint64_t>(kSent));
+    EXPECT_EQ(rx.counters().datagrams + rx.counters().kernel_drops, static_cast<std::uint64_t>(kSent + 1));
+}
+
 TEST(UdpReceiver, RejectsBadAddresses) {
     UdpReceiverOptions o;
     o.bind_address = "localhost";  // names are not resolved: the config must say what it binds
