@@ -113,6 +113,7 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
     }
     drained_.reserve(4096);
     watches_.assign(studio_.sources.size(), SourceHealthWatch(Duration::from_ms(studio_.timing.starve_after_ms)));
+    health_log_.assign(studio_.sources.size(), HealthLog{});
     // Until the first live field arrives (or with no input at all) the loop keys an empty,
     // evenly lit screen of the keyer's backing colour: the set shows on its own.
     live_.image.create(studio.format.width, studio.format.field_height());
@@ -275,6 +276,18 @@ void FieldLoop::log_fusion_changes() {
 
 void FieldLoop::log_health_change(std::size_t source, std::int64_t index) {
     const FieldHealth& h = watches_[source].health();
+    HealthLog& l = health_log_[source];
+    if (h.state == FieldHealthState::degraded) {
+        if (l.last_logged.ns != 0 && h.last_degraded.at - l.last_logged < Duration::from_seconds(1.0)) {
+            ++l.suppressed;  // counted in /status; the next line says how many went unlogged
+            l.outage_logged = false;
+            return;
+        }
+        l.last_logged = h.last_degraded.at;
+        l.outage_logged = true;
+    } else if (h.recoveries > 0 && !l.outage_logged) {
+        return;  // the recovery from an outage that was not logged
+    }
     const std::string who = "source \"" + studio_.sources[source]->name() + "\": ";
     const std::string at = "field " + std::to_string(index);
     switch (h.state) {
@@ -291,7 +304,10 @@ void FieldLoop::log_health_change(std::size_t source, std::int64_t index) {
         case FieldHealthState::degraded:
             log::warning(who + "degraded at " + at + ": no sample for " +
                          ms(h.last_degraded.at - h.last_degraded.newest_sample) + " ms (the newest came by field " +
-                         std::to_string(h.last_degraded.newest_sample_field) + ")");
+                         std::to_string(h.last_degraded.newest_sample_field) + ")" +
+                         (l.suppressed > 0 ? "; " + std::to_string(l.suppressed) + " more outages since the last line"
+                                           : std::string()));
+            l.suppressed = 0;
             break;
     }
 }

@@ -102,6 +102,13 @@ private:
     sinks::PublishedCamera published_;
     std::vector<tracking::TrackingSample> drained_;
     std::vector<SourceHealthWatch> watches_;  // one per source
+    // Per source: a flapping source logs at most one outage (degraded and its recovery) a second.
+    struct HealthLog {
+        MonoInstant last_logged;     // the last degradation logged
+        bool outage_logged = false;  // the current outage's line went out: so does its recovery's
+        std::uint64_t suppressed = 0;
+    };
+    std::vector<HealthLog> health_log_;
     render::FieldCompositor compositor_;
     std::vector<render::QualityLevel> ladder_;  // the field budget's quality levels
     render::FieldBudgetGovernor governor_;

@@ -657,7 +657,14 @@ TEST_P(Resilience, FaultsAreCountedAndSurvivedWithoutAMissedField) {
     const json end = d.status();
     const long rss_after = end["daemon"]["rss_kb"];
     const json& f = end["fields"];
-    EXPECT_EQ(f["skipped"].get<std::uint64_t>(), 0u) << kind.name << ": " << f.dump();
+    const testing::ProcessResult r = d.stop();
+    // Where the loop fell behind, if it did: the daemon logs each skip with the field it resumed at.
+    std::string skips;
+    for (std::size_t at = r.err.find("field loop fell"); at != std::string::npos;
+         at = r.err.find("field loop fell", at + 1)) {
+        skips += r.err.substr(at, r.err.find('\n', at) - at) + "\n";
+    }
+    EXPECT_EQ(f["skipped"].get<std::uint64_t>(), 0u) << kind.name << ": " << f.dump() << "\n" << skips;
     EXPECT_EQ(f["delivered"].get<std::int64_t>(),
               f["last_index"].get<std::int64_t>() - f["first_index"].get<std::int64_t>() + 1)
         << f.dump();
@@ -666,7 +673,6 @@ TEST_P(Resilience, FaultsAreCountedAndSurvivedWithoutAMissedField) {
                 kind.name, static_cast<unsigned long long>(f["delivered"].get<std::uint64_t>()),
                 static_cast<unsigned long long>(f["late"].get<std::uint64_t>()),
                 static_cast<unsigned long long>(f["skipped"].get<std::uint64_t>()), rss_before, rss_after);
-    const testing::ProcessResult r = d.stop();
     EXPECT_EQ(r.exit_code, 0) << r.err;
     EXPECT_NE(r.err.find("source \"dev\": degraded at field"), std::string::npos) << r.err;
     EXPECT_NE(r.err.find("source \"dev\": recovered at field"), std::string::npos) << r.err;
