@@ -1,7 +1,11 @@
 #include "daemon/daemon.hpp"
 
+#include <pthread.h>
+#include <sched.h>
+
 #include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <exception>
 
 #include "config/reader.hpp"
@@ -217,6 +221,25 @@ int run_daemon(const Options& options) {
     monitor.start();
     if (loop->latency()) {
         loop->latency()->start();
+    }
+    // Only the field loop's own thread (this one) goes real-time, after every other thread has
+    // been started, so the device threads keep the normal policy they were created with.
+    if (const int prio = studio.run.realtime_priority; prio > 0) {
+        sched_param p{};
+        p.sched_priority = prio;
+        if (const int e = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p); e != 0) {
+            const std::string m = "[run] realtime_priority = " + std::to_string(prio) +
+                                  ": cannot run the field loop SCHED_FIFO: " + std::strerror(e) +
+                                  " (needs CAP_SYS_NICE, or LimitRTPRIO= in the unit)";
+            log::error(m);
+            notifier.status("failed: " + m);
+            monitor.stop();
+            if (loop->latency()) {
+                loop->latency()->stop();
+            }
+            return kExitDevice;  // the control server and the devices stop with their owners
+        }
+        log::info("field loop: SCHED_FIFO priority " + std::to_string(prio));
     }
     try {
         loop->run(g_stop, g_reload_requested);

@@ -109,6 +109,7 @@ RunSettings read_run(config::Table& root) {
     r.field_log = rt->string("field_log", "");
     r.status_interval_s = rt->number("status_interval_s", r.status_interval_s, 0.1, 3600.0);
     r.health_log_s = rt->number("health_log_s", r.health_log_s, 0.0, 86400.0);
+    r.realtime_priority = static_cast<int>(rt->integer("realtime_priority", 0, 0, 99));
     rt->finish();
     return r;
 }

@@ -11,14 +11,11 @@
 # and the end. Late fields (finished after their deadline but delivered) are reported, not
 # failed on: on a shared machine they measure the machine. The load average goes in the result.
 # Exit code: 0 PASS, 1 FAIL, 2 could not run.
+#   tools/soak.sh --result BUILD_DIR SECONDS OUT_DIR   (the result of a run again, from its files)
+# The body is in functions, so bash has read all of it before anything runs (editing the script
+# during an hour-long run must not change what the run does).
 set -u
-build=${1:?usage: tools/soak.sh BUILD_DIR [SECONDS] [OUT_DIR]}
-seconds=${2:-3600}
-out=${3:-$build/soak}
-here=$(cd "$(dirname "$0")/.." && pwd)
-rss_tolerance_kb=${VSET_SOAK_RSS_TOLERANCE_KB:-4096}  # 4 MiB: allocator arenas settle, leaks do not
-warmup_s=60
-period_s=30
+run() {
 
 mkdir -p "$out" || exit 2
 # A copy: a rebuild during the hour must not swap the binary under the running daemon.
@@ -29,6 +26,10 @@ freed_port=$(free_port)
 # The studio-sim example on ports of its own (another run on the machine may hold 40000).
 sed "s/port = 40000/port = $freed_port/" "$here/config/examples/studio-sim.toml" >"$out/soak.toml"
 printf '\n[control]\nlisten = "127.0.0.1:%s"\npublish_ms = 100\n' "$control_port" >>"$out/soak.toml"
+# VSET_SOAK_REALTIME=N: the field loop SCHED_FIFO at N ([run] realtime_priority), as a studio runs it.
+if [ -n "${VSET_SOAK_REALTIME:-}" ]; then
+    sed -i "s/^\[run\]\$/[run]\nrealtime_priority = $VSET_SOAK_REALTIME/" "$out/soak.toml"
+fi
 
 fields_expected=$(python3 -c "print(int($seconds * 60000 / 1001))")
 "$out/vsetd" --config "$out/soak.toml" --duration "$((seconds + 1))" >"$out/vsetd.out" 2>"$out/vsetd.err" &
@@ -60,7 +61,16 @@ while kill -0 "$pid" 2>/dev/null; do
     fi
 done
 wait "$pid"
-rc=$?
+echo $? >"$out/vsetd.rc"
+}
+
+result() {
+rc=$(cat "$out/vsetd.rc" 2>/dev/null || echo 2)
+fields_expected=$(python3 -c "print(int($seconds * 60000 / 1001))")
+started=$(stat -c %y "$out/soak.toml" | cut -d. -f1)
+last=$(tail -n +2 "$out/samples.csv" | tail -1)
+baseline_rss=$(awk -F, -v w="$warmup_s" 'NR > 1 && $1 >= w {print $7; exit}' "$out/samples.csv")
+load_mean=$(awk -F, 'NR > 1 {s += $8; n++; if ($8 > m) m = $8} END {if (n) printf "%.1f (max %.1f)", s / n, m}' "$out/samples.csv")
 
 # The final counts come from the daemon's own end-of-run summary ("vsetd: ..., N fields delivered
 # in S s (fields A..B), L late, K skipped"); the memory from the samples.
@@ -84,13 +94,31 @@ why=""
 [ "$growth" -le "$rss_tolerance_kb" ] || { verdict=FAIL; why+=" RSS grew $growth kB > $rss_tolerance_kb kB;"; }
 {
     echo "soak $verdict${why:+:$why}"
-    echo "started $started, ended $(date -u +%FT%TZ), $seconds s at 59.94 (1080i59.94, studio-sim)"
+    echo "started $started, result written $(date -u +%FT%TZ), $seconds s at 59.94 (1080i59.94, studio-sim)$(grep -q realtime_priority "$out/soak.toml" && echo ', field loop SCHED_FIFO')"
     echo "fields delivered $delivered (expected at least $fields_expected), skipped ${skipped:-?}, late ${late:-?}"
     echo "fields ${first:-?}..${last_index:-?}: $contiguous in that span"
     echo "RSS after ${warmup_s} s warm-up ${baseline_rss} kB, at the end ${end_rss:-?} kB, growth $growth kB" \
         "(tolerance $rss_tolerance_kb kB)"
-    echo "load average at the end: $(cut -d' ' -f1-3 /proc/loadavg) on $(nproc) cores"
+    echo "load average (1 min) over the run: mean $load_mean on $(nproc) cores, from the samples"
     echo "daemon summary: $summary"
 } >"$out/result.txt"
 cat "$out/result.txt"
 [ "$verdict" = PASS ]
+}
+
+only_result=0
+if [ "${1:-}" = --result ]; then
+    only_result=1
+    shift
+fi
+build=${1:?usage: tools/soak.sh BUILD_DIR [SECONDS] [OUT_DIR]}
+seconds=${2:-3600}
+out=${3:-$build/soak}
+here=$(cd "$(dirname "$0")/.." && pwd)
+rss_tolerance_kb=${VSET_SOAK_RSS_TOLERANCE_KB:-4096}  # 4 MiB: allocator arenas settle, leaks do not
+warmup_s=60
+period_s=30
+if [ "$only_result" -eq 0 ]; then
+    run
+fi
+result

@@ -14,6 +14,8 @@
 // many fields each detection took, the flood rates reached) are printed for the README.
 #include <arpa/inet.h>
 #include <netinet/in.h>
+#include <pthread.h>
+#include <sched.h>
 #include <signal.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -480,6 +482,20 @@ struct Source {
     }
 };
 
+// Whether this process may make a thread SCHED_FIFO (root with CAP_SYS_NICE, or an RLIMIT_RTPRIO):
+// then the daemon's field loop runs real-time, as a studio machine runs it ([run]
+// realtime_priority), so the other work on a shared machine cannot delay its wake-ups past
+// max_lag_fields and only the faults are judged. Probed on a thread of its own.
+bool may_run_realtime() {
+    bool ok = false;
+    std::thread([&ok] {
+        sched_param p{};
+        p.sched_priority = 1;
+        ok = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p) == 0;
+    }).join();
+    return ok;
+}
+
 class Daemon {
 public:
     Daemon(const Rig& rig, const std::string& dir) : port_(testing::free_tcp_port()), client_("127.0.0.1", port_) {
@@ -488,7 +504,8 @@ public:
                             "[video]\nformat = \"486i59.94\"\n[input]\ntype = \"sim\"\n[timing]\nstarve_after_ms = " +
                                 std::to_string(kStaleMs) +
                                 "\n[[sink]]\ntype = \"raw\"\nname = \"program\"\npath = \"/dev/null\"\n"
-                                "[run]\nhealth_log_s = 0\n[control]\nlisten = \"127.0.0.1:" +
+                                "[run]\nhealth_log_s = 0\nrealtime_priority = " +
+                                std::string(may_run_realtime() ? "10" : "0") + "\n[control]\nlisten = \"127.0.0.1:" +
                                 std::to_string(port_) + "\"\npublish_ms = 20\n" + rig.source_toml());
         client_.set_read_timeout(2, 0);
         process_ = std::make_unique<testing::Process>(
@@ -513,7 +530,7 @@ public:
             if (s["field_health"].is_object() && s["field_health"]["state"] == state) {
                 return true;
             }
-            sleep_ms(10);
+            sleep_ms(25);  // the daemon stamps the changes itself: polling faster only loads the machine
         }
         return false;
     }
@@ -576,7 +593,14 @@ TEST_P(Resilience, FaultsAreCountedAndSurvivedWithoutAMissedField) {
     ASSERT_TRUE(d.wait_for("ok", 15.0)) << kind.name << ": the source never came up: " << d.status().dump();
     sleep_ms(500);  // warmed up: the memory baseline
     const long rss_before = d.status()["daemon"]["rss_kb"];
+    // Which field each phase began at, for a failure message that says where fields were skipped.
+    std::string phases;
+    const auto phase = [&](const char* name) {
+        phases +=
+            std::string(" ") + name + " " + std::to_string(d.status()["fields"]["last_index"].get<std::int64_t>());
+    };
 
+    phase("corrupt");
     {  // corrupt frames: each counted under its reason
         const Source before = d.source();
         std::uint64_t spoiled = 0;
@@ -592,6 +616,7 @@ TEST_P(Resilience, FaultsAreCountedAndSurvivedWithoutAMissedField) {
                     static_cast<unsigned long long>(after.rejected(reason) - before.rejected(reason)), reason.c_str());
         ASSERT_TRUE(d.wait_for("ok", 3.0));
     }
+    phase("garbage flood");
     {  // garbage flood
         const Source before = d.source();
         const std::int64_t t0 = mono_ns();
@@ -626,6 +651,7 @@ TEST_P(Resilience, FaultsAreCountedAndSurvivedWithoutAMissedField) {
         }
         EXPECT_TRUE(d.wait_for("ok", 3.0)) << kind.name << ": not back after the garbage flood";
     }
+    phase("valid flood");
     if (rig->udp()) {  // valid flood: more than the queue takes per field, the excess counted
         const Source before = d.source();
         const std::int64_t t0 = mono_ns();
@@ -649,8 +675,10 @@ TEST_P(Resilience, FaultsAreCountedAndSurvivedWithoutAMissedField) {
             static_cast<unsigned long long>(after.rejected_total() - before.rejected_total()));
         EXPECT_TRUE(d.wait_for("ok", 3.0));
     }
+    phase("silent");
     outage(
         d, [&] { rig->silence(true); }, [&] { rig->silence(false); }, "silent", kind.name);
+    phase("unplugged");
     outage(
         d, [&] { rig->unplug(); }, [&] { rig->replug(); }, "unplugged", kind.name);
 
@@ -664,7 +692,8 @@ TEST_P(Resilience, FaultsAreCountedAndSurvivedWithoutAMissedField) {
          at = r.err.find("field loop fell", at + 1)) {
         skips += r.err.substr(at, r.err.find('\n', at) - at) + "\n";
     }
-    EXPECT_EQ(f["skipped"].get<std::uint64_t>(), 0u) << kind.name << ": " << f.dump() << "\n" << skips;
+    EXPECT_EQ(f["skipped"].get<std::uint64_t>(), 0u) << kind.name << ": " << f.dump() << "\n"
+                                                     << skips << "phases began at fields:" << phases;
     EXPECT_EQ(f["delivered"].get<std::int64_t>(),
               f["last_index"].get<std::int64_t>() - f["first_index"].get<std::int64_t>() + 1)
         << f.dump();
