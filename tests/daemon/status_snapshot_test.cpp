@@ -330,6 +330,49 @@ TEST(StatusJson, KnownSnapshotParsesBack) {
     EXPECT_EQ(j["tracking_outputs"][0]["dropped"]["queue full"], 4);
 }
 
+// The field loop's per-source health and the memory figure: rendered where docs/status.md says,
+// null or absent when unknown.
+TEST(StatusJson, FieldHealthAndMemory) {
+    StatusSnapshot s = known();
+    s.rss_kb = 171532;
+    s.rss_peak_kb = 175020;
+    FieldHealth h;
+    h.state = FieldHealthState::degraded;
+    h.since_field = 1015;
+    h.degradations = 2;
+    h.recoveries = 1;
+    h.newest_sample = MonoInstant{9'900'000'000};
+    h.newest_sample_field = 1010;
+    h.last_degraded = {1015, MonoInstant{10'000'000'000}, MonoInstant{9'900'000'000}, 1010};
+    h.last_recovered = {900, MonoInstant{8'000'000'000}, MonoInstant{7'995'000'000}, 900};
+    h.longest_outage_fields = 40;
+    s.sources[0].field_health = h;
+    const json j = json::parse(status_json(s).dump());
+    EXPECT_EQ(j["daemon"]["rss_kb"], 171532);
+    EXPECT_EQ(j["daemon"]["rss_peak_kb"], 175020);
+    const json& f = j["sources"][0]["field_health"];
+    EXPECT_EQ(f["state"], "degraded");
+    EXPECT_EQ(f["since_field"], 1015);
+    EXPECT_EQ(f["degradations"], 2);
+    EXPECT_EQ(f["recoveries"], 1);
+    EXPECT_EQ(f["newest_sample_field"], 1010);
+    EXPECT_EQ(f["last_degraded"]["field"], 1015);
+    EXPECT_EQ(f["last_degraded"]["at_ns"], 10'000'000'000);
+    EXPECT_EQ(f["last_degraded"]["newest_sample_field"], 1010);
+    EXPECT_DOUBLE_EQ(f["last_degraded"]["sample_age_ms"].get<double>(), 100.0);
+    EXPECT_DOUBLE_EQ(f["last_recovered"]["sample_age_ms"].get<double>(), 5.0);
+    EXPECT_EQ(f["longest_outage_fields"], 40);
+    EXPECT_TRUE(j["sources"][1]["field_health"].is_null());
+    const std::string t = prometheus_text(s);
+    EXPECT_TRUE(contains(t, "\nvset_resident_memory_bytes 175648768\n")) << t;
+    EXPECT_TRUE(contains(t, "\nvset_source_degradations_total{source=\"head\"} 2\n")) << t;
+    EXPECT_FALSE(contains(t, "vset_source_degradations_total{source=\"grid\"}"));  // no field health yet
+
+    const json never = json::parse(status_json(known()).dump());
+    EXPECT_TRUE(never["daemon"]["rss_kb"].is_null());
+    EXPECT_FALSE(contains(prometheus_text(known()), "vset_resident_memory_bytes"));
+}
+
 TEST(StatusJson, SingleSourceAndNothingYet) {
     StatusSnapshot s;
     s.loop.camera_source = "head";
