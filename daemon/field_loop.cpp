@@ -178,8 +178,22 @@ void FieldLoop::run(const std::atomic<bool>& stop, std::atomic<bool>& reload) {
             const ScheduledField resume = reference_->skip_ahead(after);
             const std::int64_t lost = std::max<std::int64_t>(0, resume.index - next.index);
             stats_.skipped += static_cast<std::uint64_t>(lost);
-            log::warning("field loop fell " + std::to_string(lost) + " fields behind; skipped to field " +
-                         std::to_string(resume.index - studio_.timing.video_delay_fields));
+            // At most one line a second: a starved machine skips many times a second, and the
+            // counts are in the status anyway; the next line says what went unlogged.
+            if (skip_log_at_.ns != 0 && after - skip_log_at_ < Duration::from_seconds(1.0)) {
+                ++skips_unlogged_;
+                fields_unlogged_ += static_cast<std::uint64_t>(lost);
+            } else {
+                log::warning("field loop fell " + std::to_string(lost) + " fields behind; skipped to field " +
+                             std::to_string(resume.index - studio_.timing.video_delay_fields) +
+                             (skips_unlogged_ > 0
+                                  ? " (and " + std::to_string(skips_unlogged_) + " skips of " +
+                                        std::to_string(fields_unlogged_) + " fields since the last line)"
+                                  : std::string()));
+                skip_log_at_ = after;
+                skips_unlogged_ = 0;
+                fields_unlogged_ = 0;
+            }
             next = resume;
         }
         field = next;

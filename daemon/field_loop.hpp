@@ -109,6 +109,8 @@ private:
         std::uint64_t suppressed = 0;
     };
     std::vector<HealthLog> health_log_;
+    MonoInstant skip_log_at_;  // the last "fell behind" line; at most one a second
+    std::uint64_t skips_unlogged_ = 0, fields_unlogged_ = 0;
     render::FieldCompositor compositor_;
     std::vector<render::QualityLevel> ladder_;  // the field budget's quality levels
     render::FieldBudgetGovernor governor_;
