@@ -121,6 +121,13 @@ void print_latency(FieldLoop& loop) {
     std::fflush(stdout);
 }
 
+// This thread SCHED_FIFO at `priority`, or SCHED_OTHER for 0; the pthread error number (0: done).
+int set_realtime(int priority) {
+    sched_param p{};
+    p.sched_priority = priority;
+    return pthread_setschedparam(pthread_self(), priority > 0 ? SCHED_FIFO : SCHED_OTHER, &p);
+}
+
 }  // namespace
 
 Studio load_config(const std::string& path, const LoadOptions& options) {
@@ -176,12 +183,27 @@ int run_daemon(const Options& options) {
     // that before any device is opened, so such a failure is a config error like the others.
     StatusBoard board;  // the field loop's status, for the control server
     std::unique_ptr<FieldLoop> loop;
+    // [run] realtime_priority: the loop's warm-up field starts the render's worker threads
+    // (OpenCV's pool, core/parallel.hpp), which inherit this thread's policy, so it is made
+    // SCHED_FIFO for the construction, normal again while the devices' threads are started, and
+    // SCHED_FIFO for good just before the first field.
+    if (const int prio = studio.run.realtime_priority; prio > 0) {
+        if (const int e = set_realtime(prio); e != 0) {
+            const std::string m = "[run] realtime_priority = " + std::to_string(prio) +
+                                  ": cannot run the field loop SCHED_FIFO: " + std::strerror(e) +
+                                  " (needs CAP_SYS_NICE, or LimitRTPRIO= in the unit)";
+            log::error(m);
+            notifier.status("failed: " + m);
+            return kExitDevice;
+        }
+    }
     try {
         loop = std::make_unique<FieldLoop>(studio, notifier);
     } catch (const std::exception& e) {
         log::error(std::string(e.what()));
         return kExitConfig;
     }
+    set_realtime(0);
     std::unique_ptr<ControlServer> control;
     if (studio.control.enabled) {
         loop->publish_status_to(&board, Duration::from_seconds(studio.control.publish_interval_s));
@@ -222,24 +244,12 @@ int run_daemon(const Options& options) {
     if (loop->latency()) {
         loop->latency()->start();
     }
-    // Only the field loop's own thread (this one) goes real-time, after every other thread has
-    // been started, so the device threads keep the normal policy they were created with.
-    if (const int prio = studio.run.realtime_priority; prio > 0) {
-        sched_param p{};
-        p.sched_priority = prio;
-        if (const int e = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p); e != 0) {
-            const std::string m = "[run] realtime_priority = " + std::to_string(prio) +
-                                  ": cannot run the field loop SCHED_FIFO: " + std::strerror(e) +
-                                  " (needs CAP_SYS_NICE, or LimitRTPRIO= in the unit)";
-            log::error(m);
-            notifier.status("failed: " + m);
-            monitor.stop();
-            if (loop->latency()) {
-                loop->latency()->stop();
-            }
-            return kExitDevice;  // the control server and the devices stop with their owners
-        }
-        log::info("field loop: SCHED_FIFO priority " + std::to_string(prio));
+    // The loop's own thread (this one) real-time again, for good: every other thread has been
+    // started by now with the normal policy (checked above: this cannot be refused now).
+    if (studio.run.realtime_priority > 0) {
+        set_realtime(studio.run.realtime_priority);
+        log::info("field loop: SCHED_FIFO priority " + std::to_string(studio.run.realtime_priority) +
+                  " (its thread and the render's worker threads)");
     }
     try {
         loop->run(g_stop, g_reload_requested);

@@ -50,7 +50,7 @@ struct RunSettings {
     std::string field_log;           // per-field JSON lines (diagnostics); empty: off
     double status_interval_s = 1.0;  // STATUS= and journal status cadence
     double health_log_s = 10.0;      // one health line per source this often; 0: state changes only
-    int realtime_priority = 0;       // 1..99: the field loop's thread runs SCHED_FIFO at it; 0: normal
+    int realtime_priority = 0;       // 1..99: the loop and render threads run SCHED_FIFO at it; 0: normal
 };
 
 struct Studio {
