@@ -3,10 +3,14 @@
 #include <pthread.h>
 #include <sched.h>
 
+#include <algorithm>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <exception>
+#include <filesystem>
+#include <vector>
 
 #include "config/reader.hpp"
 #include "core/log.hpp"
@@ -128,6 +132,16 @@ int set_realtime(int priority) {
     return pthread_setschedparam(pthread_self(), priority > 0 ? SCHED_FIFO : SCHED_OTHER, &p);
 }
 
+// This thread's and its siblings' kernel ids (/proc/self/task).
+std::vector<pid_t> thread_ids() {
+    std::vector<pid_t> out;
+    std::error_code ec;
+    for (const auto& e : std::filesystem::directory_iterator("/proc/self/task", ec)) {
+        out.push_back(static_cast<pid_t>(std::strtol(e.path().filename().c_str(), nullptr, 10)));
+    }
+    return out;
+}
+
 }  // namespace
 
 Studio load_config(const std::string& path, const LoadOptions& options) {
@@ -183,10 +197,10 @@ int run_daemon(const Options& options) {
     // that before any device is opened, so such a failure is a config error like the others.
     StatusBoard board;  // the field loop's status, for the control server
     std::unique_ptr<FieldLoop> loop;
-    // [run] realtime_priority: the loop's warm-up field starts the render's worker threads
-    // (OpenCV's pool, core/parallel.hpp), which inherit this thread's policy, so it is made
-    // SCHED_FIFO for the construction, normal again while the devices' threads are started, and
-    // SCHED_FIFO for good just before the first field.
+    // [run] realtime_priority: refused now, before anything is opened, if not permitted. The
+    // loop's warm-up field starts the render's worker threads (OpenCV's pool, core/parallel.hpp):
+    // the threads that appear while the loop is built are those, made SCHED_FIFO with this one
+    // just before the first field (the building itself, loading and tabulating, stays normal).
     if (const int prio = studio.run.realtime_priority; prio > 0) {
         if (const int e = set_realtime(prio); e != 0) {
             const std::string m = "[run] realtime_priority = " + std::to_string(prio) +
@@ -196,14 +210,21 @@ int run_daemon(const Options& options) {
             notifier.status("failed: " + m);
             return kExitDevice;
         }
+        set_realtime(0);
     }
+    const std::vector<pid_t> threads_before = thread_ids();
     try {
         loop = std::make_unique<FieldLoop>(studio, notifier);
     } catch (const std::exception& e) {
         log::error(std::string(e.what()));
         return kExitConfig;
     }
-    set_realtime(0);
+    std::vector<pid_t> render_threads;
+    for (const pid_t t : thread_ids()) {
+        if (std::find(threads_before.begin(), threads_before.end(), t) == threads_before.end()) {
+            render_threads.push_back(t);
+        }
+    }
     std::unique_ptr<ControlServer> control;
     if (studio.control.enabled) {
         loop->publish_status_to(&board, Duration::from_seconds(studio.control.publish_interval_s));
@@ -244,12 +265,18 @@ int run_daemon(const Options& options) {
     if (loop->latency()) {
         loop->latency()->start();
     }
-    // The loop's own thread (this one) real-time again, for good: every other thread has been
-    // started by now with the normal policy (checked above: this cannot be refused now).
-    if (studio.run.realtime_priority > 0) {
-        set_realtime(studio.run.realtime_priority);
-        log::info("field loop: SCHED_FIFO priority " + std::to_string(studio.run.realtime_priority) +
-                  " (its thread and the render's worker threads)");
+    // Real-time for good: this thread (the loop's) and the render's workers; every device thread
+    // was started with the normal policy. Permitted (checked above).
+    if (const int prio = studio.run.realtime_priority; prio > 0) {
+        set_realtime(prio);
+        sched_param p{};
+        p.sched_priority = prio;
+        std::size_t workers = 0;
+        for (const pid_t t : render_threads) {
+            workers += sched_setscheduler(t, SCHED_FIFO, &p) == 0 ? 1 : 0;
+        }
+        log::info("field loop: SCHED_FIFO priority " + std::to_string(prio) + ", with " + std::to_string(workers) +
+                  " render worker thread(s)");
     }
     try {
         loop->run(g_stop, g_reload_requested);
