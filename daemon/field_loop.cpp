@@ -157,6 +157,8 @@ FieldLoop::FieldLoop(Studio& studio, Notifier& notifier)
         }
     }
     drained_.reserve(4096);
+    watches_.assign(studio_.sources.size(), SourceHealthWatch(Duration::from_ms(studio_.timing.starve_after_ms)));
+    health_log_.assign(studio_.sources.size(), HealthLog{});
     // Until the first live field arrives (or with no input at all) the loop keys an empty,
     // evenly lit screen of the keyer's backing colour: the set shows on its own.
     live_.image.create(studio.format.width, studio.format.field_height());
@@ -225,8 +227,22 @@ void FieldLoop::run(const std::atomic<bool>& stop) {
             const ScheduledField resume = reference_->skip_ahead(after);
             const std::int64_t lost = std::max<std::int64_t>(0, resume.index - next.index);
             stats_.skipped += static_cast<std::uint64_t>(lost);
-            log::warning("field loop fell " + std::to_string(lost) + " fields behind; skipped to field " +
-                         std::to_string(resume.index - studio_.timing.video_delay_fields));
+            // At most one line a second: a starved machine skips many times a second, and the
+            // counts are in the status anyway; the next line says what went unlogged.
+            if (skip_log_at_.ns != 0 && after - skip_log_at_ < Duration::from_seconds(1.0)) {
+                ++skips_unlogged_;
+                fields_unlogged_ += static_cast<std::uint64_t>(lost);
+            } else {
+                log::warning("field loop fell " + std::to_string(lost) + " fields behind; skipped to field " +
+                             std::to_string(resume.index - studio_.timing.video_delay_fields) +
+                             (skips_unlogged_ > 0
+                                  ? " (and " + std::to_string(skips_unlogged_) + " skips of " +
+                                        std::to_string(fields_unlogged_) + " fields since the last line)"
+                                  : std::string()));
+                skip_log_at_ = after;
+                skips_unlogged_ = 0;
+                fields_unlogged_ = 0;
+            }
             next = resume;
         }
         field = next;
@@ -321,6 +337,44 @@ void FieldLoop::log_fusion_changes() {
     log::info("fusion: " + fusion_status());
 }
 
+void FieldLoop::log_health_change(std::size_t source, std::int64_t index) {
+    const FieldHealth& h = watches_[source].health();
+    HealthLog& l = health_log_[source];
+    if (h.state == FieldHealthState::degraded) {
+        if (l.last_logged.ns != 0 && h.last_degraded.at - l.last_logged < Duration::from_seconds(1.0)) {
+            ++l.suppressed;  // counted in /status; the next line says how many went unlogged
+            l.outage_logged = false;
+            return;
+        }
+        l.last_logged = h.last_degraded.at;
+        l.outage_logged = true;
+    } else if (h.recoveries > 0 && !l.outage_logged) {
+        return;  // the recovery from an outage that was not logged
+    }
+    const std::string who = "source \"" + studio_.sources[source]->name() + "\": ";
+    const std::string at = "field " + std::to_string(index);
+    switch (h.state) {
+        case FieldHealthState::waiting:
+            break;
+        case FieldHealthState::ok:
+            if (h.recoveries == 0) {
+                log::info(who + "first sample by " + at);
+            } else {
+                log::notice(who + "recovered at " + at + " after " + std::to_string(index - h.last_degraded.field) +
+                            " fields degraded");
+            }
+            break;
+        case FieldHealthState::degraded:
+            log::warning(who + "degraded at " + at + ": no sample for " +
+                         ms(h.last_degraded.at - h.last_degraded.newest_sample) + " ms (the newest came by field " +
+                         std::to_string(h.last_degraded.newest_sample_field) + ")" +
+                         (l.suppressed > 0 ? "; " + std::to_string(l.suppressed) + " more outages since the last line"
+                                           : std::string()));
+            l.suppressed = 0;
+            break;
+    }
+}
+
 std::string FieldLoop::budget_status() const {
     const RenderPipeline& p = *pipeline_;
     const int level = p.governor.level();
@@ -387,6 +441,9 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
         // configured one, so the stamps move by the difference (t = receive - latency).
         const Duration correction = (latency_ ? latency_->correction(i) : Duration{0}) + latency_shift_[i];
         for (const auto& raw : drained_) {
+            if (!raw.lost) {
+                watches_[i].sample(raw.received, index);
+            }
             const tracking::TrackingSample* sp = &raw;
             if (correction.ns != 0) {  // an applied latency estimate
                 corrected_ = raw;
@@ -406,6 +463,9 @@ void FieldLoop::process_field(std::int64_t tick, MonoInstant wake) {
                 zoom_raw_ = s.zoom_raw;
                 focus_raw_ = s.focus_raw;
             }
+        }
+        if (watches_[i].evaluate(index, wake)) {  // rare: only then is a string built
+            log_health_change(i, index);
         }
     }
     const MonoInstant eval = capture + Duration::from_ms(timing_.tracking_offset_ms);
@@ -515,6 +575,7 @@ void FieldLoop::publish_status_to(StatusBoard* board, Duration every) {
             s.fusion_sources.push_back({fusion_->source_settings(i).name, fusion_->source_settings(i).observes, {}});
         }
     }
+    s.source_health.assign(watches_.size(), FieldHealth{});
     s.level_name.reserve(128);
     s.passes = pipeline_->pass_views;
     set_pipeline_status(s, *pipeline_);
@@ -585,6 +646,9 @@ void FieldLoop::fill_status(FieldLoopStatus& s, bool texts) const {
         s.position_sigma_m = fused_.position_sigma_m;
         s.hfov_sigma_deg = tracking::rad_to_deg(fused_.hfov_sigma_rad);
         s.fusion_counters = fusion_->counters();
+    }
+    for (std::size_t i = 0; i < s.source_health.size() && i < watches_.size(); ++i) {
+        s.source_health[i] = watches_[i].health();
     }
     const RenderPipeline& p = *pipeline_;
     s.level = p.governor.level();

@@ -18,6 +18,7 @@
 #include "daemon/live_control.hpp"
 #include "daemon/notify.hpp"
 #include "daemon/preview.hpp"
+#include "daemon/source_watch.hpp"
 #include "daemon/status_snapshot.hpp"
 #include "daemon/studio.hpp"
 #include "render/compositor.hpp"
@@ -110,6 +111,8 @@ public:
     std::unique_ptr<LiveChange> take_applied();
     // A pending change back, unapplied (null if the loop took it meanwhile: see take_applied).
     std::unique_ptr<LiveChange> withdraw();
+    // Each source's field-stamped health (daemon/source_watch.hpp), in studio.sources order.
+    const FieldHealth& source_health(std::size_t i) const { return watches_[i].health(); }
     const FieldReference& reference() const { return *reference_; }
     LatencyMonitor* latency() { return latency_.get(); }
     // From the next run(): the loop's status goes to `board` every `every`, between fields and
@@ -137,6 +140,7 @@ private:
     TrackingVerdict camera_fused(MonoInstant eval, tracking::CameraState& camera);
     void publish_camera(std::int64_t index, MonoInstant capture, const tracking::CameraState& camera, bool predicted);
     void log_fusion_changes();
+    void log_health_change(std::size_t source, std::int64_t index);
     void write_field_log(const VideoField& field, const TrackingVerdict& v, bool video_ok, Duration cost, bool late);
     // Everything that changes per field into `s` (no allocation once its strings have grown);
     // `texts`: also the passes' and the background's status texts (which allocate).
@@ -170,6 +174,16 @@ private:
     std::atomic<bool> offered_flag_{false};
     std::unique_ptr<LiveChange> offered_;
     std::unique_ptr<LiveChange> applied_;
+    std::vector<SourceHealthWatch> watches_;  // one per source
+    // Per source: a flapping source logs at most one outage (degraded and its recovery) a second.
+    struct HealthLog {
+        MonoInstant last_logged;     // the last degradation logged
+        bool outage_logged = false;  // the current outage's line went out: so does its recovery's
+        std::uint64_t suppressed = 0;
+    };
+    std::vector<HealthLog> health_log_;
+    MonoInstant skip_log_at_;  // the last "fell behind" line; at most one a second
+    std::uint64_t skips_unlogged_ = 0, fields_unlogged_ = 0;
     VideoField live_;
     VideoField out_;
     cv::Mat matte_;
