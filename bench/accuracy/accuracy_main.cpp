@@ -331,6 +331,21 @@ void pose_table(std::ostream& md) {
 // ---------------------------------------------------------------------------------------------
 // 2. Panorama lookup grid.
 
+// `renders` renders of one field (parities alternating) after 10 of warm-up, wall time each.
+Stats time_panorama_renders(render::Panorama& pano, const tracking::CameraState& camera, const VideoFormat& format,
+                            int renders, cv::Mat& out) {
+    std::vector<double> times;
+    for (int i = 0; i < renders + 10; ++i) {
+        const auto t0 = SteadyClock::now();
+        pano.render_planar(camera, format, i % 2, out);
+        const auto t1 = SteadyClock::now();
+        if (i >= 10) {
+            times.push_back(elapsed_ns(t0, t1));
+        }
+    }
+    return summarize(std::move(times));
+}
+
 struct PanoramaCamera {
     std::string name;
     tracking::CameraState state;
@@ -387,16 +402,7 @@ void column_step_table(std::ostream& md, const render::RenderSettings& settings,
             }
             md << " " << fixed(sim::psnr_709(out, reference[i]), 1) << " / " << fixed(worst, 1) << " |";
         }
-        std::vector<double> times;
-        for (int i = 0; i < kRenders + 10; ++i) {
-            const auto t0 = SteadyClock::now();
-            pano.render_planar(cams[0].state, format, i % 2, out);
-            const auto t1 = SteadyClock::now();
-            if (i >= 10) {
-                times.push_back(elapsed_ns(t0, t1));
-            }
-        }
-        const Stats t = summarize(std::move(times));
+        const Stats t = time_panorama_renders(pano, cams[0].state, format, kRenders, out);
         md << " " << ms(t.median) << " | " << ms(t.p99) << " |\n";
     }
     pano.set_column_step(settings.scene.background.column_step);
@@ -437,16 +443,7 @@ void panorama_table(std::ostream& md, const render::RenderSettings& settings, re
             md << " " << fixed(e.max_px, 4) << " / " << fixed(e.rms_px, 4) << " |";
         }
         pano.set_map_step(step);
-        std::vector<double> times;
-        for (int i = 0; i < kRenders + 10; ++i) {
-            const auto t0 = SteadyClock::now();
-            pano.render_planar(cams[0].state, format, i % 2, out);
-            const auto t1 = SteadyClock::now();
-            if (i >= 10) {
-                times.push_back(elapsed_ns(t0, t1));
-            }
-        }
-        const Stats t = summarize(std::move(times));
+        const Stats t = time_panorama_renders(pano, cams[0].state, format, kRenders, out);
         md << " " << ms(t.median) << " | " << ms(t.p99) << " | "
            << (step == 1 ? "exact lookup at every pixel; the error is float rounding" : "") << " |\n";
     }
