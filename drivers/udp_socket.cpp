@@ -135,7 +135,12 @@ UdpReceiver::UdpReceiver(const UdpReceiverOptions& options)
                                                          sizeof options.receive_buffer_bytes) != 0) {
         fail("cannot set SO_RCVBUF");
     }
-    // No SO_REUSEADDR: a second daemon on the same port must fail loudly, not share the stream.
+    // A unicast port is exclusive: a second daemon on it must fail loudly, not share the stream.
+    // A multicast group is shared: each daemon on the machine that joins it (one per camera,
+    // vsetd@.service) gets every datagram, which SO_REUSEADDR allows on Linux.
+    if (!group_text.empty() && ::setsockopt(fd_, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one) != 0) {
+        fail("cannot set SO_REUSEADDR");
+    }
     const sockaddr_in addr = make_addr(bind_ip, options.port);
     if (::bind(fd_, as_sockaddr(&addr), sizeof addr) != 0) {
         fail("cannot bind");

@@ -533,6 +533,38 @@ TEST(OpenTrackioMulticast, ReceivesItsGroupOnLoopback) {
     expect_camera(got[1], 13.0);
 }
 
+// One tracker seen by several cameras: two daemons (vsetd@cam1, vsetd@cam2) join the same group
+// on the same port and each gets every datagram; a unicast listener cannot take that port.
+TEST(OpenTrackioMulticast, TwoInstancesShareAGroupAndEachGetsEveryDatagram) {
+    std::string why;
+    if (!multicast_on_lo(why)) {
+        GTEST_SKIP() << "multicast on lo does not work here: " << why;
+    }
+    OpenTrackioSettings s = loopback();
+    s.bind = "0.0.0.0";
+    s.multicast_group = opentrackio_multicast_group(19);
+    s.interface_name = "lo";
+    OpenTrackioSource cam1("cam1", s);
+    cam1.start();
+    s.port = cam1.bound_port();
+    OpenTrackioSource cam2("cam2", s);
+    ASSERT_NO_THROW(cam2.start());
+    UdpSender tx = multicast_sender(s.multicast_group, s.port);
+    ASSERT_TRUE(tx.send(datagram(camera(21.0), 1))) << std::strerror(tx.last_error());
+    ASSERT_TRUE(tx.send(datagram(camera(22.0), 2)));
+    for (OpenTrackioSource* src : {&cam1, &cam2}) {
+        const std::vector<TrackingSample> got = drain_until(*src, 2);
+        ASSERT_EQ(got.size(), 2u) << src->name();
+        expect_camera(got[0], 21.0);
+        expect_camera(got[1], 22.0);
+    }
+    OpenTrackioSettings unicast = loopback();
+    unicast.bind = "0.0.0.0";
+    unicast.port = s.port;
+    OpenTrackioSource other("unicast", unicast);
+    EXPECT_THROW(other.start(), DeviceError);
+}
+
 TEST(OpenTrackioMulticast, OtherGroupsOnTheSamePortAreNotDelivered) {
     std::string why;
     if (!multicast_on_lo(why)) {
