@@ -503,10 +503,16 @@ TEST(VividCapture, EndToEndThroughTheKeyInTheDaemonsCompositor) {
 // field loop, and Y4M sinks for the program and the matte. Every frame both of whose fields had
 // live video (the field log says which) is judged: vivid's solid green keys to a fully
 // transparent matte, solid white to a fully opaque one that passes through as white.
+struct LoggedField {
+    std::int64_t index = 0;
+    int parity = 0;
+    bool video = false;
+};
+
 struct DaemonRun {
     testing::Y4mFile program;
     testing::Y4mFile matte;
-    std::vector<bool> video;  // per field, in order
+    std::vector<LoggedField> fields;  // the field log, in order
     std::string err;
 };
 
@@ -529,7 +535,8 @@ DaemonRun run_vsetd_on(const std::string& node, const std::string& tag) {
     out.matte = testing::read_y4m(dir + "/matte.y4m");
     std::ifstream in(dir + "/fields.jsonl");
     for (std::string line; std::getline(in, line);) {
-        out.video.push_back(nlohmann::json::parse(line)["video"].get<bool>());
+        const auto j = nlohmann::json::parse(line);
+        out.fields.push_back({j["field"].get<std::int64_t>(), j["parity"].get<int>(), j["video"].get<bool>()});
     }
     return out;
 }
@@ -545,25 +552,40 @@ TEST(VividCapture, TheDaemonKeysVividsCameraIntoItsOutputs) {
         const DaemonRun run = run_vsetd_on(node, white ? "white" : "green");
         ASSERT_FALSE(run.program.y.empty()) << run.err;
         ASSERT_EQ(run.program.y.size(), run.matte.y.size());
+        // Judged field by field, by the field log: the emulated guest renders a field in about
+        // 100 ms, so the loop skips most fields, and a frame's other field may be lines repeated
+        // from this one (not judged). A file frame is each frame number that got a field, in order.
         int judged = 0;
-        for (std::size_t f = 0; f < run.matte.y.size(); ++f) {
-            if (2 * f + 1 >= run.video.size() || !run.video[2 * f] || !run.video[2 * f + 1]) {
+        std::int64_t frame_no = -1;
+        int file_frame = -1;
+        for (const LoggedField& lf : run.fields) {
+            if (lf.index / 2 != frame_no) {
+                frame_no = lf.index / 2;
+                ++file_frame;
+            }
+            if (!lf.video || file_frame >= static_cast<int>(run.matte.y.size())) {
                 continue;
             }
             ++judged;
-            // Frame row 0 is the top field's first row: vivid's simulated WSS data (see solid()).
-            const cv::Rect below_wss(0, 1, run.matte.width, run.matte.height - 1);
-            const cv::Mat m = run.matte.y[f](below_wss);
-            if (white) {
-                EXPECT_EQ(cv::countNonZero(m != 255), 0) << "frame " << f << ": white is opaque talent";
-                double ymin = 0;
-                cv::minMaxLoc(run.program.y[f](below_wss), &ymin);
-                EXPECT_GE(ymin, 233.0) << "frame " << f << ": white (vivid's 234) passes through";
-            } else {
-                EXPECT_EQ(cv::countNonZero(m), 0) << "frame " << f << ": green keys to the set";
+            const auto f = static_cast<std::size_t>(file_frame);
+            // This field's rows of the woven frame; a top field's first row is vivid's simulated
+            // WSS data (see solid()), not the picture.
+            for (int r = lf.parity == 0 ? 2 : 1; r < run.matte.height; r += 2) {
+                const cv::Mat m = run.matte.y[f].row(r);
+                if (white) {
+                    ASSERT_EQ(cv::countNonZero(m != 255), 0)
+                        << "field " << lf.index << " row " << r << ": white is opaque talent";
+                    double ymin = 0;
+                    cv::minMaxLoc(run.program.y[f].row(r), &ymin);
+                    ASSERT_GE(ymin, 233.0)
+                        << "field " << lf.index << " row " << r << ": white (vivid's 234) passes through";
+                } else {
+                    ASSERT_EQ(cv::countNonZero(m), 0)
+                        << "field " << lf.index << " row " << r << ": green keys to the set";
+                }
             }
         }
-        EXPECT_GE(judged, 5) << "too few frames with live video in both fields; " << run.err;
+        EXPECT_GE(judged, 5) << "too few fields with live video; " << run.err;
     }
 }
 
