@@ -94,15 +94,32 @@ std::vector<std::uint8_t> random_bytes(std::mt19937& rng, std::size_t n, const s
     return out;
 }
 
+sockaddr_in loopback_address(int port) {
+    sockaddr_in to{};
+    to.sin_family = AF_INET;
+    to.sin_port = htons(static_cast<std::uint16_t>(port));
+    to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    return to;
+}
+
+// Sends datagram(0) .. datagram(count - 1) to 127.0.0.1:port, 2 ms apart.
+void send_udp(int port, int count, const std::function<std::vector<std::uint8_t>(int)>& datagram) {
+    const int fd = socket(AF_INET, SOCK_DGRAM, 0);
+    sockaddr_in to = loopback_address(port);
+    for (int i = 0; i < count; ++i) {
+        const std::vector<std::uint8_t> d = datagram(i);
+        sendto(fd, d.data(), d.size(), 0, reinterpret_cast<sockaddr*>(&to), sizeof to);
+        sleep_ms(2);
+    }
+    close(fd);
+}
+
 // Sends datagrams to 127.0.0.1:port at `rate` per second for `seconds` (sendmmsg batches of one
 // millisecond's worth, on an absolute schedule); returns how many the kernel took.
 std::uint64_t flood_udp(int port, double rate, double seconds,
                         const std::function<std::vector<std::uint8_t>(std::uint64_t)>& datagram) {
     const int fd = socket(AF_INET, SOCK_DGRAM, 0);
-    sockaddr_in to{};
-    to.sin_family = AF_INET;
-    to.sin_port = htons(static_cast<std::uint16_t>(port));
-    to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    sockaddr_in to = loopback_address(port);
     constexpr std::size_t kBatch = 100;
     std::vector<std::vector<std::uint8_t>> pool;
     for (std::uint64_t i = 0; i < 256; ++i) {  // a pool, so the flood costs the sender no building
@@ -199,15 +216,12 @@ public:
     }
     std::string corrupt(std::uint64_t& device_count) override {
         device_count = kCorruptFrames;
-        const int fd = socket(AF_INET, SOCK_DGRAM, 0);
-        sockaddr_in to = loopback();
-        for (int i = 0; i < kCorruptFrames; ++i) {
-            auto b = sender_->sample(1000 + i).bytes;
-            b.back() ^= 0x5A;  // the checksum byte
-            sendto(fd, b.data(), b.size(), 0, reinterpret_cast<sockaddr*>(&to), sizeof to);
-            sleep_ms(2);
-        }
-        close(fd);
+        send_udp(port_, kCorruptFrames, [this](int i) {
+            const auto b = sender_->sample(1000 + i).bytes;
+            std::vector<std::uint8_t> d(b.begin(), b.end());
+            d.back() ^= 0x5A;  // the checksum byte
+            return d;
+        });
         return "bad checksum";
     }
     std::uint64_t flood_garbage() override {
@@ -225,13 +239,6 @@ public:
     bool udp() const override { return true; }
 
 private:
-    sockaddr_in loopback() const {
-        sockaddr_in to{};
-        to.sin_family = AF_INET;
-        to.sin_port = htons(static_cast<std::uint16_t>(port_));
-        to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-        return to;
-    }
     int port_ = testing::free_udp_port();
     std::unique_ptr<sim::FreedSender> sender_;
 };
@@ -255,15 +262,11 @@ public:
     }
     std::string corrupt(std::uint64_t& device_count) override {
         device_count = kCorruptFrames;
-        const int fd = socket(AF_INET, SOCK_DGRAM, 0);
-        sockaddr_in to = loopback();
-        for (int i = 0; i < kCorruptFrames; ++i) {
+        send_udp(port_, kCorruptFrames, [this](int i) {
             auto d = sender_->sample(tick_now() + i, false, tai_minus_monotonic_ns()).datagrams.at(0);
             d.back() ^= 0x01;  // a payload byte: the Fletcher-16 no longer matches
-            sendto(fd, d.data(), d.size(), 0, reinterpret_cast<sockaddr*>(&to), sizeof to);
-            sleep_ms(2);
-        }
-        close(fd);
+            return d;
+        });
         return "bad checksum";
     }
     std::uint64_t flood_garbage() override {
@@ -281,13 +284,6 @@ public:
     bool udp() const override { return true; }
 
 private:
-    sockaddr_in loopback() const {
-        sockaddr_in to{};
-        to.sin_family = AF_INET;
-        to.sin_port = htons(static_cast<std::uint16_t>(port_));
-        to.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-        return to;
-    }
     int port_ = testing::free_udp_port();
     std::unique_ptr<sim::OpenTrackioSender> sender_;
 };
